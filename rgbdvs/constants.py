@@ -1,0 +1,17 @@
+"""Names shared by every module: views, modalities, tasks, classes.
+
+Everything is keyed by these names; position in these tuples is the order used
+in every cross-view concatenation (paper Fig. 2: front, left, right, back).
+"""
+
+VIEWS = ("front", "left", "right", "back")
+# Folder suffixes of the authors' dataset layout (rgb_f, rgb_l, rgb_ri, rgb_r).
+VIEW_SUFFIX = {"front": "f", "left": "l", "right": "ri", "back": "r"}
+VIEW_LETTER = {"front": "F", "left": "L", "right": "R", "back": "B"}
+
+MODALITY_CHANNELS = {"rgb": 3, "dvs": 2}
+TASK_CHANNELS = {"depth": 1, "seg": 6}
+
+CLASSES = ("pole", "road", "road_line", "sidewalk", "pedestrian", "vehicle")
+
+IMAGE_SIZE = 128
