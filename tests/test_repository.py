@@ -1,0 +1,30 @@
+"""The repository keeps its promises: CI runs the README's test command, pins hold."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _readme_test_command() -> str:
+    readme = (ROOT / "README.md").read_text()
+    commands = [line.strip() for line in readme.splitlines() if "pytest" in line and "--nbval" in line]
+    assert len(commands) == 1, f"README.md should name one test command, found {commands}"
+    return commands[0]
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+    ci_lines = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert _readme_test_command() in ci_lines
+
+
+def test_torch_is_pinned_to_the_cpu_build_on_disk():
+    pins = (ROOT / "environment.txt").read_text()
+    assert re.search(r"^torch==2\.13\.0$", pins, flags=re.M)
+
+
+def test_every_requirement_is_pinned():
+    for line in (ROOT / "environment.txt").read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if line and not line.startswith("-e"):
+            assert "==" in line, f"environment.txt: {line!r} is not pinned"
