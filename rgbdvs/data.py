@@ -1,0 +1,292 @@
+"""The authors' on-disk layout (DEVELOPERS.md): writer, torch Dataset, in-memory Dataset.
+
+Layout written by `write_dataset` (one root holds both sets, as the authors' release):
+```
+<root>/TrSet|VaSet|TeSet/rgb_<s>/<id>.png             RGB, stored so cv2.imread gives BGR
+<root>/.../dvs_<s>/<id>.png                           B = positive, G = 0, R = negative
+<root>/.../depth_<s>/<id>.png                         8-bit CARLA log depth
+<root>/.../segmentation_<s>_min/<id-stem>_<S>.npy     (6, S, S) uint8 0/1, S = image size
+<root>/.../events_<s>/<id-stem>.npy                   raw events, events.EVENT_DTYPE
+<root>/.../meta/<id-stem>.json                        per-sample metadata (written last)
+<root>/Tr1|Tr2|Va1|Va2|Te1|Te2/data_infon.yml         file ids of one town's split
+<root>/<same folder>/metadata.csv                     file_id, set, split, town, weather, ...
+```
+<s> is the view suffix (f, l, ri, r). File ids are numeric, `<town digit><index:06d>.png`
+(town01 sample 12 → `1000012.png`), so ids never collide across towns in one split folder.
+The authors name masks `<stem>_128.npy`; we write `_<image size>` (the same at 128) and
+record `image_size` in the YAML so that a reader finds them at other sizes too.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import yaml
+from torch.utils.data import Dataset
+
+from rgbdvs.constants import CLASSES, VIEW_SUFFIX, VIEWS
+from rgbdvs.encoding import PALETTE
+from rgbdvs.events import EVENT_DTYPE, rasterize
+from rgbdvs.synthetic.generate import (DEFAULT_SIZES, SETS, SPLITS, Sample, generate_sample,
+                                       generate_split, split_spec)
+
+SPLIT_DIR = {"train": "TrSet", "val": "VaSet", "test": "TeSet"}
+SPLIT_PREFIX = {"train": "Tr", "val": "Va", "test": "Te"}
+SPLIT_KEY = {"train": "train_idx", "val": "val_idx", "test": "test_idx"}
+YAML_NAME = "data_infon.yml"
+META_COLUMNS = ("file_id", "set", "split", "town", "region", "weather", "time_of_day", "ego_speed",
+                "index", "seed", "exposure_gain", "image_size", "visibility_m")
+_META_TYPES = {"index": int, "seed": int, "image_size": int, "ego_speed": float, "exposure_gain": float,
+               "visibility_m": float}
+
+
+def yaml_folder(set_name: str, split: str) -> str:
+    """Set A: Tr1 / Va2 / Te2; set B: Tr2 / Va1 / Te1 (the digit is the town)."""
+    spec = split_spec(set_name, split)
+    return f"{SPLIT_PREFIX[split]}{spec.town[-1]}"
+
+
+def file_id(town: str, index: int) -> str:
+    return f"{int(town[-1])}{index:06d}.png"
+
+
+# ---- writing ------------------------------------------------------------------------------
+def _atomic(path: Path, write) -> None:
+    """Write through a temporary name in the same folder, then rename: no half files."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _imwrite(path: Path, image: np.ndarray) -> None:
+    def w(tmp: Path) -> None:
+        ok, buf = cv2.imencode(".png", image)
+        if not ok:
+            raise OSError(f"could not encode PNG for {path} (shape {image.shape})")
+        tmp.write_bytes(buf.tobytes())
+    _atomic(path, w)
+
+
+def _npsave(path: Path, array: np.ndarray) -> None:
+    def w(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.save(f, array)
+    _atomic(path, w)
+
+
+def write_sample(root: str | Path, sample: Sample) -> str:
+    """Store one sample in the layout; returns its file id. Metadata JSON is written last."""
+    root = Path(root)
+    meta = sample.meta
+    split, S = meta["split"], sample.rgb.shape[1]
+    fid = file_id(meta["town"], meta["index"])
+    stem = fid[:-4]
+    base = root / SPLIT_DIR[split]
+    for v, view in enumerate(VIEWS):
+        s = VIEW_SUFFIX[view]
+        _imwrite(base / f"rgb_{s}" / fid, cv2.cvtColor(sample.rgb[v], cv2.COLOR_RGB2BGR))
+        dvs = np.zeros((S, S, 3), np.uint8)
+        dvs[..., 0], dvs[..., 2] = sample.dvs[v, 0], sample.dvs[v, 1]  # BGR: blue +, red −
+        _imwrite(base / f"dvs_{s}" / fid, dvs)
+        _imwrite(base / f"depth_{s}" / fid, sample.depth_gray[v])
+        _npsave(base / f"segmentation_{s}_min" / f"{stem}_{S}.npy", sample.mask[v].astype(np.uint8))
+        _npsave(base / f"events_{s}" / f"{stem}.npy", np.asarray(sample.events[v], EVENT_DTYPE))
+    record = {k: meta.get(k) for k in META_COLUMNS if k in meta} | {"file_id": fid, "image_size": S}
+    _atomic(base / "meta" / f"{stem}.json", lambda p: p.write_text(json.dumps(record)))
+    return fid
+
+
+def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None, seed: int = 0,
+                  image_size: int = 128, workers: int | None = None, splits=SPLITS,
+                  progress: bool = True) -> dict[str, int]:
+    """Generate and store set `set_name`; resumable: samples already stored are skipped.
+
+    Returns the number of samples generated now, per split.
+    """
+    if set_name not in SETS:
+        raise ValueError(f"write_dataset: unknown set {set_name!r}, expected one of {SETS}")
+    root = Path(root)
+    sizes = dict(DEFAULT_SIZES if sizes is None else sizes)
+    made = {}
+    for split in splits:
+        n = int(sizes[split])
+        spec = split_spec(set_name, split)
+        meta_dir = root / SPLIT_DIR[split] / "meta"
+        ids = [file_id(spec.town, i) for i in range(n)]
+        todo = [i for i, fid in enumerate(ids) if not (meta_dir / f"{fid[:-4]}.json").exists()]
+        for sample in generate_split(set_name, split, todo, seed=seed, image_size=image_size,
+                                     workers=workers, progress=progress):
+            write_sample(root, sample)
+        made[split] = len(todo)
+        records = []
+        for fid in ids:
+            rec = json.loads((meta_dir / f"{fid[:-4]}.json").read_text())
+            if rec.get("seed") != seed or rec.get("image_size") != image_size:
+                raise ValueError(f"write_dataset: {meta_dir / (fid[:-4] + '.json')} was written with seed "
+                                 f"{rec.get('seed')} / image size {rec.get('image_size')}, "
+                                 f"now asked for {seed} / {image_size}; use another root")
+            records.append(rec)
+        folder = root / yaml_folder(set_name, split)
+        info = {SPLIT_KEY[split]: ids, "n_total": n, "n_seg_class": len(CLASSES),
+                "seg_classes": list(CLASSES), "seg_colors": [list(PALETTE[c]) for c in CLASSES],
+                "set": set_name, "town": spec.town, "region": spec.region,
+                "image_size": image_size, "seed": seed}
+        _atomic(folder / YAML_NAME, lambda p: p.write_text(yaml.safe_dump(info, sort_keys=False)))
+
+        def write_csv(p: Path) -> None:
+            with open(p, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=META_COLUMNS)
+                w.writeheader()
+                for rec in records:
+                    w.writerow({k: rec.get(k) for k in META_COLUMNS})
+        _atomic(folder / "metadata.csv", write_csv)
+    return made
+
+
+# ---- reading ------------------------------------------------------------------------------
+def _imread(path: Path, flags: int) -> np.ndarray:
+    if not path.is_file():
+        raise FileNotFoundError(f"missing image file: {path}")
+    image = cv2.imread(str(path), flags)
+    if image is None:
+        raise ValueError(f"could not decode image file (corrupt or not an image): {path}")
+    return image
+
+
+def _npload(path: Path) -> np.ndarray:
+    if not path.is_file():
+        raise FileNotFoundError(f"missing array file: {path}")
+    try:
+        return np.load(path, allow_pickle=False)
+    except Exception as exc:  # numpy raises several types for a damaged file
+        raise ValueError(f"could not read array file (corrupt): {path}: {exc}") from exc
+
+
+def _chw(image: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)).astype(np.float32) / np.float32(255))
+
+
+class AuthorsLayoutDataset(Dataset):
+    """Samples of one town-split folder of the authors' layout, as the sample dict + meta.
+
+    `folder`: a YAML folder name ("Tr1", "Va2", ...) or a (set_name, split) pair.
+    `rasterize_events`: rebuild dvs from the raw `events_<s>` files instead of the PNGs.
+    `channel_order`: "rgb" (default) or "bgr" (what the authors' OpenCV loader feeds).
+    """
+
+    def __init__(self, root: str | Path, folder: str | tuple[str, str], *, rasterize_events: bool = False,
+                 channel_order: str = "rgb"):
+        self.root = Path(root)
+        if isinstance(folder, (tuple, list)):
+            folder = yaml_folder(*folder)
+        prefix = folder[:2]
+        split = {v: k for k, v in SPLIT_PREFIX.items()}.get(prefix)
+        if split is None:
+            raise ValueError(f"AuthorsLayoutDataset: folder {folder!r} must start with Tr, Va or Te")
+        if channel_order not in ("rgb", "bgr"):
+            raise ValueError(f"AuthorsLayoutDataset: channel_order must be 'rgb' or 'bgr', got {channel_order!r}")
+        self.folder, self.split = folder, split
+        self.rasterize_events, self.channel_order = rasterize_events, channel_order
+        ypath = self.root / folder / YAML_NAME
+        if not ypath.is_file():
+            raise FileNotFoundError(f"missing dataset YAML: {ypath}")
+        try:
+            info = yaml.safe_load(ypath.read_text())
+        except yaml.YAMLError as exc:
+            raise ValueError(f"could not parse dataset YAML {ypath}: {exc}") from exc
+        if not isinstance(info, dict) or SPLIT_KEY[split] not in info:
+            raise ValueError(f"dataset YAML {ypath} lacks the key {SPLIT_KEY[split]!r}")
+        self.info = info
+        self.ids = [str(i) for i in info[SPLIT_KEY[split]]]
+        self.image_size = int(info.get("image_size", 128))  # the authors' masks are _128
+        self.base = self.root / SPLIT_DIR[split]
+        self.meta = {}
+        mpath = self.root / folder / "metadata.csv"
+        if mpath.is_file():
+            with open(mpath, newline="") as f:
+                self.meta = {row["file_id"]: row for row in csv.DictReader(f)}
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def _meta(self, i: int, fid: str) -> dict:
+        row = self.meta.get(fid)
+        town = f"town0{self.folder[2:]}" if self.folder[2:].isdigit() else "unknown"
+        if row is None:  # e.g. the authors' release, which has no metadata table
+            return {"index": i, "file_id": fid, "town": town, "region": "unknown",
+                    "weather": "unknown", "time_of_day": "unknown"}
+        # CSV gives strings; empty cells (no visibility outside fog) are dropped.
+        return {k: _META_TYPES.get(k, str)(v) for k, v in row.items() if v not in ("", None)}
+
+    def __getitem__(self, i: int) -> dict:
+        if not 0 <= i < len(self.ids):
+            raise IndexError(f"AuthorsLayoutDataset({self.folder}): index {i} out of range {len(self.ids)}")
+        fid = self.ids[i]
+        stem = fid.rsplit(".", 1)[0]
+        rgb, dvs, depth, seg = [], [], [], []
+        for view in VIEWS:
+            s = VIEW_SUFFIX[view]
+            im = _imread(self.base / f"rgb_{s}" / fid, cv2.IMREAD_COLOR)
+            rgb.append(_chw(im if self.channel_order == "bgr" else cv2.cvtColor(im, cv2.COLOR_BGR2RGB)))
+            if self.rasterize_events:
+                ev = _npload(self.base / f"events_{s}" / f"{stem}.npy")
+                h, w = rgb[-1].shape[1:]
+                dvs.append(torch.from_numpy(rasterize(ev, h, w).astype(np.float32) / np.float32(255)))
+            else:
+                d = _imread(self.base / f"dvs_{s}" / fid, cv2.IMREAD_COLOR)
+                dvs.append(_chw(d[..., [0, 2]]))  # blue = positive, red = negative
+            g = _imread(self.base / f"depth_{s}" / fid, cv2.IMREAD_UNCHANGED)
+            depth.append(_chw((g if g.ndim == 2 else g[..., 0])[..., None]))
+            mpath = self.base / f"segmentation_{s}_min" / f"{stem}_{self.image_size}.npy"
+            m = _npload(mpath)
+            if m.ndim != 3 or m.shape[0] != len(CLASSES):
+                raise ValueError(f"mask {mpath}: expected shape ({len(CLASSES)}, H, W), got {m.shape}")
+            seg.append(torch.from_numpy(m.astype(np.float32)))
+        return {"rgb": torch.stack(rgb), "dvs": torch.stack(dvs), "depth": torch.stack(depth),
+                "seg": torch.stack(seg), "meta": self._meta(i, fid)}
+
+
+class SyntheticDataset(Dataset):
+    """Samples generated on first access (and cached), same items as AuthorsLayoutDataset."""
+
+    def __init__(self, set_name: str, split: str, size: int, *, seed: int = 0, image_size: int = 128,
+                 cache: bool = True):
+        split_spec(set_name, split)  # validates the names
+        self.set_name, self.split, self.size = set_name, split, int(size)
+        self.seed, self.image_size, self.cache = seed, image_size, cache
+        self._items: dict[int, dict] = {}
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __getitem__(self, i: int) -> dict:
+        if not 0 <= i < self.size:
+            raise IndexError(f"SyntheticDataset({self.set_name}, {self.split}): index {i} out of range {self.size}")
+        if i in self._items:
+            return self._items[i]
+        item = generate_sample(self.set_name, self.split, i, seed=self.seed,
+                               image_size=self.image_size).to_tensors()
+        if self.cache:
+            self._items[i] = item
+        return item
+
+
+def collate(batch: list[dict]) -> dict:
+    """Stack the tensors to (B, V, C, H, W); meta becomes a dict of lists."""
+    if not batch:
+        raise ValueError("collate: empty batch")
+    out = {k: torch.stack([b[k] for b in batch]) for k in batch[0] if k != "meta"}
+    keys = list(dict.fromkeys(k for b in batch for k in b.get("meta", {})))
+    out["meta"] = {k: [b.get("meta", {}).get(k) for b in batch] for k in keys}
+    return out

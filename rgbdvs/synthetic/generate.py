@@ -1,0 +1,320 @@
+"""Samples of sets A and B: random street scenes in the two towns, rendered twice.
+
+Sample i of (set, split) is drawn from its own `SeedSequence([seed, set, split, i])`, so
+any sample can be generated alone. Frame 1 is at t = 0, frame 2 (the "current" frame the
+RGB image, mask and depth come from) at t = DT_S; the DVS sees the change between them.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rgbdvs.constants import VIEWS
+from rgbdvs.encoding import PALETTE, depth_to_log_gray, palette_to_mask
+from rgbdvs.events import DVSEmulator, rasterize
+from rgbdvs.synthetic.camera import CameraModel, CameraRig
+from rgbdvs.synthetic.lighting import make_lighting
+from rgbdvs.synthetic.render import render_frame
+from rgbdvs.synthetic.scene import (CLASS_ID, CLASS_NAMES, EXTRA_PALETTE, TEXTURE_VEHICLE,
+                                    TIMES_OF_DAY, WEATHERS, BoxArray, Scene)
+from rgbdvs.synthetic.towns import Town, get_town
+
+DT_S = 0.05  # frame interval: 20 Hz
+DT_NS = int(round(DT_S * 1e9))
+SETS = ("A", "B")
+SPLITS = ("train", "val", "test")
+DEFAULT_SIZES = {"train": 4000, "val": 1000, "test": 1000}
+STATIC_RADIUS_M = 120.0  # buildings further than this are left out before casting
+SMALL_RADIUS_M = 70.0  # poles and trees further than this too
+
+
+@dataclass(frozen=True)
+class SetSpec:
+    set_name: str
+    split: str
+    town: str
+    region: str  # "all", "west" (x < size/2) or "east"
+
+
+def split_spec(set_name: str, split: str) -> SetSpec:
+    """Set A trains on town01 and validates/tests on town02's west/east halves; B swaps."""
+    if set_name not in SETS:
+        raise ValueError(f"split_spec: unknown set {set_name!r}, expected one of {SETS}")
+    if split not in SPLITS:
+        raise ValueError(f"split_spec: unknown split {split!r}, expected one of {SPLITS}")
+    train_town, other = ("town01", "town02") if set_name == "A" else ("town02", "town01")
+    if split == "train":
+        return SetSpec(set_name, split, train_town, "all")
+    return SetSpec(set_name, split, other, "west" if split == "val" else "east")
+
+
+def _region_x(town: Town, region: str) -> tuple[float, float]:
+    size = town.cfg.size_m
+    return {"all": (0.0, size), "west": (0.0, size / 2), "east": (size / 2, size)}[region]
+
+
+# ---- scene sampling ----------------------------------------------------------------------
+def _paint(rng: np.random.Generator) -> np.ndarray:
+    base = [(0.05, 0.05, 0.05), (0.7, 0.7, 0.7), (0.4, 0.4, 0.42), (0.5, 0.05, 0.04),
+            (0.05, 0.12, 0.45), (0.3, 0.3, 0.1), (0.6, 0.5, 0.1), (0.1, 0.3, 0.15)]
+    return np.array(base[rng.integers(len(base))]) * rng.uniform(0.8, 1.2)
+
+
+def _vehicle_rows(rng, x, y, yaw, speed) -> list[tuple]:
+    """Boxes (cx, cy, z0, L, W, H, yaw, cls, albedo, texture) of one vehicle, by kind."""
+    kind = rng.choice(["car", "truck", "bus", "bike", "motorcycle"], p=[0.6, 0.12, 0.08, 0.1, 0.1])
+    paint, glass = _paint(rng), (0.05, 0.06, 0.08)
+    c, s = np.cos(yaw), np.sin(yaw)
+
+    def at(dx):  # a point dx metres ahead of the vehicle centre
+        return x + dx * c, y + dx * s
+
+    if kind == "car":
+        L, W = rng.uniform(3.9, 4.9), rng.uniform(1.75, 1.95)
+        return [(x, y, 0.25, L, W, rng.uniform(0.75, 0.95), yaw, "vehicle", paint, TEXTURE_VEHICLE),
+                (*at(-0.2), 1.1, L * 0.5, W - 0.12, rng.uniform(0.5, 0.65), yaw, "vehicle", glass, 0)]
+    if kind == "truck":
+        L = rng.uniform(6.5, 9.0)
+        return [(*at(L / 2 - 1.1), 0.4, 2.2, 2.35, 2.2, yaw, "truck", paint, TEXTURE_VEHICLE),
+                (*at(-1.1), 0.6, L - 2.3, 2.45, rng.uniform(2.6, 3.2), yaw, "truck",
+                 np.array((0.6, 0.6, 0.6)) * rng.uniform(0.6, 1.2), 0)]
+    if kind == "bus":
+        return [(x, y, 0.3, rng.uniform(10, 12), 2.5, 2.9, yaw, "bus", paint, TEXTURE_VEHICLE)]
+    L = 1.7 if kind == "bike" else 2.1
+    rider = _paint(rng)
+    return [(x, y, 0.2, L, 0.5 if kind == "bike" else 0.7, 0.75, yaw, "vehicle", paint, TEXTURE_VEHICLE),
+            (*at(-0.2), 0.9, 0.5, 0.45, 0.75, yaw, "vehicle", rider, 0)]
+
+
+def _pedestrian_rows(rng, x, y, yaw) -> list[tuple]:
+    h = rng.uniform(1.5, 1.9)
+    clothes = _paint(rng)
+    skin = np.array((0.55, 0.4, 0.3)) * rng.uniform(0.4, 1.2)
+    return [(x, y, 0.0, 0.3, 0.48, h - 0.24, yaw, "pedestrian", clothes, 0),
+            (x, y, h - 0.24, 0.22, 0.2, 0.24, yaw, "pedestrian", skin, 0)]
+
+
+def _rows_to_boxes(rows: list[tuple], velocities: list[tuple[float, float]]) -> BoxArray:
+    if not rows:
+        return BoxArray.empty()
+    a = np.array([r[:7] for r in rows], dtype=np.float64)
+    n = len(rows)
+    return BoxArray(center=np.stack([a[:, 0], a[:, 1], a[:, 2] + a[:, 5] / 2], 1), half=a[:, 3:6] / 2,
+                    yaw=a[:, 6], cls=np.array([CLASS_ID[r[7]] for r in rows], np.int16),
+                    albedo=np.array([r[8] for r in rows], np.float32),
+                    velocity=np.array(velocities, np.float64).reshape(n, 2),
+                    texture=np.array([r[9] for r in rows], np.int8), emission=np.zeros((n, 3), np.float32))
+
+
+def _road_pose(rng, town: Town, x_lo: float, x_hi: float, near: np.ndarray | None = None,
+               radius: float = 45.0):
+    """A point on a road centre line (within the region, or near `near`) and the road's axis yaw."""
+    size = town.cfg.size_m
+    for _ in range(50):
+        if rng.random() < 0.5:  # north–south road
+            cand = town.xs[(town.xs > x_lo + 5) & (town.xs < x_hi - 5)]
+            if near is not None:
+                cand = cand[np.abs(cand - near[0]) < radius]
+            if len(cand) == 0:
+                continue
+            x = rng.choice(cand)
+            lo, hi = (30.0, size - 30.0) if near is None else (near[1] - radius, near[1] + radius)
+            return np.array([x, rng.uniform(lo, hi)]), np.pi / 2
+        cand = town.ys if near is None else town.ys[np.abs(town.ys - near[1]) < radius]
+        if len(cand) == 0:
+            continue
+        y = rng.choice(cand)
+        lo, hi = (x_lo + 15, x_hi - 15) if near is None else (max(x_lo, near[0] - radius), min(x_hi, near[0] + radius))
+        if hi > lo:
+            return np.array([rng.uniform(lo, hi), y]), 0.0
+    raise RuntimeError(f"_road_pose: no road found in x ∈ [{x_lo}, {x_hi}] of {town.cfg.name}")
+
+
+def sample_scene(set_name: str, split: str, index: int, *, seed: int = 0) -> tuple[Scene, dict]:
+    """The random scene of sample `index` of (set, split) and its metadata."""
+    spec = split_spec(set_name, split)
+    if index < 0:
+        raise ValueError(f"sample_scene: index must be ≥ 0, got {index}")
+    ss = np.random.SeedSequence([seed, SETS.index(set_name), SPLITS.index(split), index])
+    rng = np.random.default_rng(ss)
+    town = get_town(spec.town)
+    x_lo, x_hi = _region_x(town, spec.region)
+    weather = WEATHERS[rng.integers(len(WEATHERS))]
+    time_of_day = TIMES_OF_DAY[rng.integers(len(TIMES_OF_DAY))]
+    # Ego: right-hand traffic, on its lane, either way along the road; a quarter stand still.
+    centre, axis_yaw = _road_pose(rng, town, x_lo, x_hi)
+    ego_yaw = axis_yaw + (np.pi if rng.random() < 0.5 else 0.0)
+    right = np.array([np.sin(ego_yaw), -np.cos(ego_yaw)])
+    ego_xy = centre + right * town.half_road / 2
+    ego_speed = 0.0 if rng.random() < 0.25 else float(rng.uniform(3.0, 13.0))
+
+    rows, vels = [], []
+    taken = [ego_xy]
+
+    def free(p, gap):  # centre distances; the ego keeps ≥ 10 m clear so a bus cannot overlap it
+        return np.hypot(*(p - taken[0])) > max(gap, 10.0 if gap > 5 else gap) and \
+            all(np.hypot(*(p - q)) > gap for q in taken[1:])
+
+    n_veh = int(rng.integers(5, 15))
+    for k in range(n_veh):
+        if k == 0 and rng.random() < 0.6:  # a car in the oncoming lane beside the ego
+            c, ay = centre + np.array([np.cos(ego_yaw), np.sin(ego_yaw)]) * rng.uniform(-6, 6), axis_yaw
+        else:
+            c, ay = _road_pose(rng, town, x_lo, x_hi, near=ego_xy)
+        yaw = ay + (np.pi if rng.random() < 0.5 else 0.0)
+        r = np.array([np.sin(yaw), -np.cos(yaw)])
+        parked = rng.random() < 0.25
+        p = c + r * ((town.half_road - 1.2) if parked else town.half_road / 2)
+        if not free(p, 7.0):
+            continue
+        speed = 0.0 if parked or rng.random() < 0.2 else rng.uniform(2.0, 12.0)
+        new = _vehicle_rows(rng, p[0], p[1], yaw, speed)
+        rows += new
+        vels += [(speed * np.cos(yaw), speed * np.sin(yaw))] * len(new)
+        taken.append(p)
+
+    n_ped = int(rng.integers(4, 14))
+    for _ in range(n_ped):
+        c, ay = _road_pose(rng, town, x_lo, x_hi, near=ego_xy, radius=35.0)
+        side = 1 if rng.random() < 0.5 else -1
+        across = np.array([np.sin(ay), -np.cos(ay)]) * side
+        mode = rng.choice(["walk", "stand", "cross"], p=[0.7, 0.15, 0.15])
+        if mode == "cross":
+            p, yaw = c + across * rng.uniform(-town.half_road, town.half_road), ay + side * np.pi / 2 + np.pi
+        else:
+            p = c + across * rng.uniform(town.half_road + 0.6, town.curb - 0.4)
+            yaw = ay + (np.pi if rng.random() < 0.5 else 0.0)
+        if not free(p, 2.5):
+            continue
+        speed = 0.0 if mode == "stand" else rng.uniform(0.8, 1.8)
+        new = _pedestrian_rows(rng, p[0], p[1], yaw)
+        rows += new
+        vels += [(speed * np.cos(yaw), speed * np.sin(yaw))] * len(new)
+        taken.append(p)
+
+    static = town.near(ego_xy, STATIC_RADIUS_M)
+    small = static.cls != CLASS_ID["building"]
+    far = np.hypot(static.center[:, 0] - ego_xy[0], static.center[:, 1] - ego_xy[1]) > SMALL_RADIUS_M
+    static = static.take(np.flatnonzero(~(small & far)))
+    boxes = BoxArray.concat([static, _rows_to_boxes(rows, vels)])
+    scene = Scene(boxes=boxes, ground=town, ego_xy=tuple(ego_xy), ego_yaw=float(ego_yaw),
+                  ego_speed=ego_speed, weather=weather, time_of_day=time_of_day, lamps=town.lamps,
+                  sun_azimuth=float(rng.uniform(-0.5, 0.5) + {"morning": 0.0, "noon": -np.pi / 2,
+                                                               "evening": np.pi, "night": 0.0}[time_of_day]),
+                  texture_seed=int(rng.integers(2 ** 31)))
+    meta = {"index": int(index), "set": set_name, "split": split, "town": spec.town,
+            "region": spec.region, "weather": weather, "time_of_day": time_of_day,
+            "ego_speed": round(ego_speed, 4), "seed": int(seed)}
+    return scene, meta
+
+
+# ---- rendering a sample -----------------------------------------------------------------
+_PALETTE_LUT = np.zeros((len(CLASS_NAMES), 3), np.uint8)
+for _i, _name in enumerate(CLASS_NAMES):
+    _PALETTE_LUT[_i] = PALETTE[_name] if _name in PALETTE else EXTRA_PALETTE[_name]
+
+
+def class_to_palette(cls: np.ndarray) -> np.ndarray:
+    """(…) int class ids → (…, 3) uint8 CARLA CityScapes colours."""
+    return _PALETTE_LUT[cls]
+
+
+@dataclass
+class Sample:
+    rgb: np.ndarray  # (V, H, W, 3) uint8
+    events: list  # V structured arrays of events.EVENT_DTYPE
+    dvs: np.ndarray  # (V, 2, H, W) uint8, 255 where an event of that polarity occurred
+    seg_palette: np.ndarray  # (V, H, W, 3) uint8
+    mask: np.ndarray  # (V, 6, H, W) uint8 0/1
+    depth_gray: np.ndarray  # (V, H, W) uint8 CARLA log depth
+    depth_m: np.ndarray  # (V, H, W) float32 planar depth, 1000 for sky
+    meta: dict = field(default_factory=dict)
+    linear: np.ndarray | None = None  # (2, V, H, W, 3) frames' exposed linear light, if kept
+
+    def to_tensors(self) -> dict:
+        """The DEVELOPERS.md sample dict: float32 (V, C, H, W) tensors in [0, 1] + meta."""
+        import torch
+
+        return {
+            "rgb": torch.from_numpy(self.rgb.transpose(0, 3, 1, 2).astype(np.float32) / np.float32(255)),
+            "dvs": torch.from_numpy(self.dvs.astype(np.float32) / np.float32(255)),
+            "depth": torch.from_numpy(self.depth_gray[:, None].astype(np.float32) / np.float32(255)),
+            "seg": torch.from_numpy(self.mask.astype(np.float32)),
+            "meta": dict(self.meta),
+        }
+
+
+def render_sample(scene: Scene, meta: dict, *, image_size: int = 128, noise_seed=0,
+                  camera: CameraModel | None = None, keep_linear: bool = False) -> Sample:
+    """Render frames 1 and 2 of a scene; RGB/mask/depth from frame 2, DVS from 1 → 2."""
+    rig = CameraRig(image_size=image_size)
+    camera = camera or CameraModel()
+    rng = np.random.default_rng(noise_seed)
+    light = make_lighting(scene.weather, scene.time_of_day, sun_azimuth=scene.sun_azimuth,
+                          visibility_m=meta.get("visibility_m"))
+    f1 = render_frame(scene, 0.0, rig, lighting=light, rng=rng)
+    f2 = render_frame(scene, DT_S, rig, lighting=light, rng=rng)
+    # One exposure for both frames, so that exposure changes make no events.
+    gain = camera.gain(f2.linear)
+    rgb = camera.capture(f2.linear, gain, rng)
+    events, dvs = [], np.zeros((len(VIEWS), 2, image_size, image_size), np.uint8)
+    for v in range(len(VIEWS)):
+        em = DVSEmulator()
+        em.reset(f1.linear[v] * gain, 0)
+        ev = em.step(f2.linear[v] * gain, DT_NS)
+        events.append(ev)
+        dvs[v] = rasterize(ev, image_size, image_size)
+    palette = class_to_palette(f2.cls)
+    mask = np.stack([palette_to_mask(p) for p in palette])
+    meta = dict(meta, exposure_gain=round(gain, 4))
+    return Sample(rgb=rgb, events=events, dvs=dvs, seg_palette=palette, mask=mask,
+                  depth_gray=depth_to_log_gray(f2.depth_m), depth_m=f2.depth_m, meta=meta,
+                  linear=np.stack([f1.linear * gain, f2.linear * gain]) if keep_linear else None)
+
+
+def generate_sample(set_name: str, split: str, index: int, *, seed: int = 0,
+                    image_size: int = 128) -> Sample:
+    """Sample `index` of (set, split), generated alone from its own seed."""
+    scene, meta = sample_scene(set_name, split, index, seed=seed)
+    if scene.weather == "foggy":  # visibility is part of the scene draw, recorded in meta
+        meta["visibility_m"] = round(float(np.random.default_rng(scene.texture_seed).uniform(30, 80)), 2)
+    noise = np.random.SeedSequence([seed, SETS.index(set_name), SPLITS.index(split), index, 1])
+    return render_sample(scene, meta, image_size=image_size, noise_seed=noise)
+
+
+def _worker(args):
+    set_name, split, index, seed, image_size = args
+    return generate_sample(set_name, split, index, seed=seed, image_size=image_size)
+
+
+def generate_split(set_name: str, split: str, indices, *, seed: int = 0, image_size: int = 128,
+                   workers: int | None = None, progress: bool = True, chunksize: int = 4):
+    """Yield the samples of `indices` in order, generated by a Pool of `workers` processes
+    (None: all cores, 0 or 1: this process). Prints samples/s at the end."""
+    from tqdm import tqdm
+
+    indices = list(indices)
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    jobs = [(set_name, split, int(i), seed, image_size) for i in indices]
+    start = time.perf_counter()
+    bar = tqdm(total=len(jobs), desc=f"set {set_name} {split}", disable=not progress, unit="sample")
+    if workers <= 1:
+        for job in jobs:
+            yield _worker(job)
+            bar.update()
+    else:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn" if os.name == "nt" else "fork").Pool(workers) as pool:
+            for s in pool.imap(_worker, jobs, chunksize=chunksize):
+                yield s
+                bar.update()
+    bar.close()
+    dt = time.perf_counter() - start
+    if progress and jobs:
+        print(f"set {set_name} {split}: {len(jobs)} samples in {dt:.1f} s = {len(jobs) / dt:.2f} samples/s "
+              f"({workers} worker{'s' if workers != 1 else ''})")

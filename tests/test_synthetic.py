@@ -1,0 +1,140 @@
+"""The scene generator: determinism, geometry, multi-view consistency, DVS and night."""
+
+
+import numpy as np
+import pytest
+
+from rgbdvs.constants import CLASSES, VIEWS
+from rgbdvs.synthetic import (Box, CameraRig, Scene, UniformGround, generate_sample, generate_split,
+                              render_frame, render_sample, sample_scene, split_spec)
+from rgbdvs.synthetic.scene import CLASS_ID, TEXTURE_VEHICLE
+
+S = 48  # small images keep the suite fast
+
+
+def _same(a, b):
+    return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in
+               ("rgb", "dvs", "seg_palette", "mask", "depth_gray", "depth_m")) and \
+        all(np.array_equal(x, y) for x, y in zip(a.events, b.events)) and a.meta == b.meta
+
+
+def test_same_seed_same_sample_and_index_alone():
+    run = list(generate_split("A", "val", range(3), seed=3, image_size=S, workers=0, progress=False))
+    alone = generate_sample("A", "val", 2, seed=3, image_size=S)
+    assert _same(run[2], alone)
+    assert _same(generate_sample("A", "val", 2, seed=3, image_size=S), alone)
+    other = generate_sample("A", "val", 2, seed=4, image_size=S)
+    assert not np.array_equal(other.rgb, alone.rgb)
+    assert not np.array_equal(run[1].rgb, run[2].rgb)
+
+
+def test_sample_shapes_and_meta():
+    s = generate_sample("B", "test", 0, image_size=S)
+    V = len(VIEWS)
+    assert s.rgb.shape == (V, S, S, 3) and s.rgb.dtype == np.uint8
+    assert s.dvs.shape == (V, 2, S, S) and set(np.unique(s.dvs)) <= {0, 255}
+    assert s.mask.shape == (V, len(CLASSES), S, S) and s.mask.max() <= 1
+    assert s.mask.sum(1).max() <= 1  # one class per pixel
+    assert s.depth_gray.shape == (V, S, S) and s.depth_m.dtype == np.float32
+    assert len(s.events) == V
+    assert s.meta["town"] == "town01" and s.meta["region"] == "east" and s.meta["set"] == "B"
+    t = s.to_tensors()
+    assert t["rgb"].shape == (V, 3, S, S) and t["seg"].shape == (V, 6, S, S)
+    assert t["depth"].shape == (V, 1, S, S) and float(t["dvs"].max()) <= 1.0
+
+
+def test_split_specs_separate_towns_and_regions():
+    assert split_spec("A", "train").town == "town01"
+    assert {split_spec("A", s).region for s in ("val", "test")} == {"west", "east"}
+    assert split_spec("A", "val").town == split_spec("A", "test").town == "town02"
+    assert split_spec("B", "train").town == "town02" and split_spec("B", "test").town == "town01"
+    for split, side in (("val", 1), ("test", -1)):  # ego stays in its half of town02
+        for i in range(5):
+            scene, _ = sample_scene("A", split, i)
+            assert side * (300.0 - scene.ego_xy[0]) > 0
+    with pytest.raises(ValueError, match="unknown set"):
+        split_spec("C", "train")
+
+
+def test_flat_ground_depth_matches_hand_computation():
+    rig = CameraRig(image_size=S)
+    f = render_frame(Scene(), 0.0, rig)
+    th = np.radians(rig.pitch_deg)
+    for row in (S // 2, S // 2 + 5, S - 1):
+        y = (row + 0.5 - S / 2) / rig.focal_px  # normalised image coordinate, down
+        alpha = np.arctan(y)  # the ray's angle below the optical axis
+        euclid_in_plane = rig.height_m / np.sin(th + alpha)  # range of the ray in the camera's vertical plane
+        planar = euclid_in_plane * np.cos(alpha)  # CARLA depth: along the optical axis
+        np.testing.assert_allclose(f.depth_m[:, row, S // 2], planar, rtol=1e-4)
+    assert (f.depth_m[:, 0] == 1000.0).all()  # the top row sees the sky (25° above horizon)
+    assert (f.cls[:, 0] == CLASS_ID["sky"]).all() and (f.cls[:, -1] == CLASS_ID["road"]).all()
+
+
+def test_wall_ahead_gives_its_planar_depth():
+    rig = CameraRig(image_size=S)
+    D = 3.0  # the optical axis drops 3·tan 20° ≈ 1.1 m by then: it meets the wall, not the ground
+    f = render_frame(Scene(boxes=[Box(center=(D + 0.5, 0.0), size=(1.0, 20.0, 10.0), cls="vehicle")]), 0.0, rig)
+    th = np.radians(rig.pitch_deg)
+    c = S // 2
+    for row, col in ((c - 1, c - 1), (c, c)):
+        x, y = ((np.array([col, row]) + 0.5 - S / 2) / rig.focal_px)
+        dx = np.cos(th) - y * np.sin(th)  # world x component of the ray (forward component 1)
+        np.testing.assert_allclose(f.depth_m[0, row, col], D / dx, rtol=1e-5)
+    assert f.cls[0, c, c] == CLASS_ID["vehicle"]
+
+
+def test_four_views_show_one_scene():
+    car = Box(center=(0.0, 4.0), size=(4.5, 1.8, 1.5), cls="vehicle")  # beside the ego, on its left
+    s = render_sample(Scene(boxes=[car]), {}, image_size=S)
+    veh = s.mask[:, CLASSES.index("vehicle")]
+    assert veh[VIEWS.index("left")].sum() > 50
+    assert veh[VIEWS.index("front")].sum() == 0 and veh[VIEWS.index("back")].sum() == 0
+    assert veh[VIEWS.index("right")].sum() == 0
+    # Turned to face the car (yaw +90°), the front camera sees what the left one saw.
+    turned = render_sample(Scene(boxes=[car], ego_yaw=np.pi / 2), {}, image_size=S)
+    np.testing.assert_array_equal(turned.mask[0], s.mask[VIEWS.index("left")])
+
+
+def _street(time_of_day="noon", ego_speed=8.0, car_speed=6.0):
+    ground = UniformGround("road", (0.12, 0.12, 0.12))
+    boxes = [Box(center=(15.0, 6.0), size=(30.0, 2.0, 8.0), cls="building", albedo=(0.5, 0.3, 0.2)),
+             Box(center=(15.0, -6.5), size=(30.0, 2.0, 8.0), cls="building", albedo=(0.3, 0.3, 0.35)),
+             Box(center=(9.0, -2.0), size=(4.5, 1.8, 0.9), z0=0.25, cls="vehicle", albedo=(0.6, 0.05, 0.05),
+                 velocity=(car_speed, 0.0), texture=TEXTURE_VEHICLE),
+             Box(center=(7.0, 3.5), size=(0.3, 0.5, 1.7), cls="pedestrian", albedo=(0.1, 0.1, 0.3),
+                 velocity=(0.0, -1.2)),
+             Box(center=(12.0, 4.5), size=(0.2, 0.2, 6.0), cls="pole", albedo=(0.3, 0.3, 0.3))]
+    return Scene(boxes=boxes, ground=ground, ego_speed=ego_speed, time_of_day=time_of_day,
+                 ego_headlights=False)
+
+
+def test_static_scene_gives_no_events_and_motion_does():
+    still = _street(ego_speed=0.0, car_speed=0.0)
+    still.boxes.velocity[:] = 0  # the pedestrian stops too
+    s = render_sample(still, {}, image_size=S)
+    assert sum(len(e) for e in s.events) == 0 and s.dvs.max() == 0
+    only_walker = render_sample(_street(ego_speed=0.0, car_speed=0.0), {}, image_size=S)
+    walker = only_walker.dvs.max((0, 1)) > 0
+    assert 0 < walker.sum() < 0.01 * walker.size  # a few pixels at the pedestrian only
+    moving = render_sample(_street(), {}, image_size=S)
+    assert sum(len(e) for e in moving.events) > 100 and moving.dvs.max() == 255
+
+
+def test_night_kills_rgb_contrast_but_not_dvs():
+    def lum(rgb):
+        return rgb[..., 0] * 0.2989 + rgb[..., 1] * 0.587 + rgb[..., 2] * 0.114
+
+    day = render_sample(_street("noon"), {}, image_size=64, noise_seed=1)
+    night = render_sample(_street("night"), {}, image_size=64, noise_seed=1)
+    ratio = lum(day.rgb.astype(float)).std() / lum(night.rgb.astype(float)).std()
+    assert ratio > 5, ratio
+    a, b = day.dvs.max(1) > 0, night.dvs.max(1) > 0
+    iou = (a & b).sum() / (a | b).sum()
+    assert iou > 0.5, iou
+
+
+def test_bad_names_raise():
+    with pytest.raises(ValueError, match="weather"):
+        Scene(weather="snowy")
+    with pytest.raises(ValueError, match="cls"):
+        Scene(boxes=[Box(center=(0, 0), size=(1, 1, 1), cls="tree")])
