@@ -68,12 +68,17 @@ def _merge_channels(x: torch.Tensor) -> torch.Tensor:
 
 
 def _cat_last(*parts: torch.Tensor) -> torch.Tensor:
-    """``torch.cat(parts, dim=-1)`` for broadcast (expanded) inputs, into one fresh buffer.
+    """``torch.cat(parts, dim=-1)`` for broadcast (expanded) inputs.
 
-    Copying into slices of a preallocated tensor is several times faster on CPU than
+    At inference, copying into slices of a preallocated tensor is several times faster on CPU than
     ``torch.cat`` of expanded tensors along their innermost axis. (Splitting the conv
     instead, conv(cat[a, b]) = conv(a) + conv(b), avoids the copies but measured no faster.)
     """
+    if torch.is_grad_enabled() and any(p.requires_grad for p in parts):
+        # In training the slice copies' backward (CopySlices) costs more than cat's: measured
+        # 26.9 vs 23.3 samples/s for A1 at batch 16, 64 px, 2 threads.
+        shape = parts[0].shape[:-1]
+        return torch.cat([p.expand(*shape, p.shape[-1]) for p in parts], dim=-1)
     sizes = [p.shape[-1] for p in parts]
     out = parts[0].new_empty(*parts[0].shape[:-1], sum(sizes))
     start = 0
