@@ -1,0 +1,53 @@
+"""Command line: ``python -m rgbdvs reproduce --scale ci``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from rgbdvs.scales import ENV_VAR, SCALES
+
+
+def _names(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def parser() -> argparse.ArgumentParser:
+    from rgbdvs.reproduce import MODELS, SETS, STAGES
+
+    p = argparse.ArgumentParser(prog="python -m rgbdvs", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("reproduce", help="data, training, evaluation, Table 1, Figures 3 and 4")
+    r.add_argument("--scale", choices=list(SCALES), default=None,
+                   help=f"experiment scale (default: ${ENV_VAR}, else ci)")
+    r.add_argument("--seeds", type=int, nargs="+", default=None, help="A0/A1 seeds (default: the scale's)")
+    r.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
+    r.add_argument("--out", default=None, help="results folder (default: results/)")
+    r.add_argument("--runs", default=None, help="checkpoints and data folder (default: runs/)")
+    r.add_argument("--only", type=_names, default=list(MODELS), help=f"models, comma-separated (default: {','.join(MODELS)})")
+    r.add_argument("--sets", type=_names, default=list(SETS), help="sets, comma-separated (default: A,B)")
+    r.add_argument("--stages", type=_names, default=None,
+                   help=f"stages, comma-separated, with what they need (default: all of {','.join(STAGES)})")
+    r.add_argument("--force", nargs="?", const="all", default=None, metavar="STAGES",
+                   help="ignore the stage cache: all stages, or the comma-separated ones (e.g. figure3,figure4) "
+                        "after changing their code")
+    r.add_argument("--quiet", action="store_true", help="no progress bars or per-epoch lines (stage lines stay)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = parser().parse_args(argv)
+    if args.command == "reproduce":
+        from rgbdvs import reproduce
+
+        paths = {k: v for k, v in (("out", args.out), ("runs", args.runs)) if v is not None}
+        force = True if args.force == "all" else _names(args.force) if args.force else False
+        reproduce.run(args.scale, seeds=args.seeds, models=args.only, sets=args.sets, stages=args.stages,
+                      device=args.device, force=force, progress=not args.quiet,
+                      command=["python", "-m", "rgbdvs", *argv], **paths)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

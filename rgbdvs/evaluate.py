@@ -1,0 +1,186 @@
+"""Test-set evaluation (Table 1) and inference speed.
+
+Table 1 reports, per model and test set, the mean over the 1000 test samples of TM, MAE and
+IoU, each "±" the variance over the per-sample results, and FPS at batch size 1. Here every
+sample is scored alone (batch size 1, as the authors' predict.py does), and the results are
+also broken down per class and per condition (time of day, weather) from each sample's meta.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from torch.utils.data import DataLoader, Dataset
+from tqdm.auto import tqdm
+
+from rgbdvs.constants import CLASSES
+from rgbdvs.metrics import per_sample_metrics, total_metric
+from rgbdvs.train import collate, model_inputs, to_device
+
+METRICS = ("mae", "iou", "tm")
+CONDITIONS = ("time_of_day", "weather")
+THRESHOLD = 0.5  # as rgbdvs.metrics: a pixel is "on" where its value is > 0.5
+
+
+@dataclass
+class Evaluation:
+    per_sample: pd.DataFrame  # one row per test sample: meta, mae, iou, tm, iou_<class>
+    per_class: pd.DataFrame  # one row per class: pooled IoU and the mean of per-sample IoUs
+    by_condition: pd.DataFrame  # mean/var of the metrics per time of day and per weather
+    summary: dict[str, float]  # mean and variance of mae, iou, tm over samples; n
+
+    def save(self, directory: str | Path, *, prefix: str = "") -> dict[str, Path]:
+        """Write the three tables as CSV (and the summary as a one-row CSV); return the paths."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        paths = {name: directory / f"{prefix}{name}.csv" for name in ("per_sample", "per_class", "by_condition", "summary")}
+        self.per_sample.to_csv(paths["per_sample"], index=False)
+        self.per_class.to_csv(paths["per_class"], index=False)
+        self.by_condition.to_csv(paths["by_condition"], index=False)
+        pd.DataFrame([self.summary]).to_csv(paths["summary"], index=False)
+        return paths
+
+
+def summarize(per_sample: pd.DataFrame) -> dict[str, float]:
+    """Mean and (population) variance over the per-sample results, as Table 1's "±"."""
+    out: dict[str, float] = {"n": int(len(per_sample))}
+    for m in METRICS:
+        out[m] = float(per_sample[m].mean())
+        out[f"{m}_var"] = float(per_sample[m].var(ddof=0))
+    return out
+
+
+def by_condition(per_sample: pd.DataFrame) -> pd.DataFrame:
+    """Mean and variance of each metric per value of each condition column present."""
+    frames = []
+    for cond in CONDITIONS:
+        if cond not in per_sample:
+            continue
+        g = per_sample.groupby(cond, sort=True)[list(METRICS)]
+        stats = g.mean().add_prefix("").join(g.var(ddof=0).add_suffix("_var")).join(g.size().rename("n"))
+        frames.append(stats.reset_index().rename(columns={cond: "value"}).assign(condition=cond))
+    if not frames:
+        return pd.DataFrame(columns=["condition", "value", *METRICS, "n"])
+    out = pd.concat(frames, ignore_index=True)
+    return out[["condition", "value", *METRICS, *(f"{m}_var" for m in METRICS), "n"]]
+
+
+@torch.inference_mode()
+def evaluate(
+    model: torch.nn.Module,
+    dataset: Dataset,
+    *,
+    device: str | torch.device = "cpu",
+    limit: int | None = None,
+    progress: bool = True,
+) -> Evaluation:
+    """Score every sample of ``dataset`` (the first ``limit`` when given) alone, at batch size 1."""
+    device = torch.device(device)
+    model = model.to(device).eval()
+    n = len(dataset) if limit is None else min(limit, len(dataset))
+    loader = DataLoader(torch.utils.data.Subset(dataset, range(n)), batch_size=1, shuffle=False, collate_fn=collate)
+    rows: list[dict[str, Any]] = []
+    inter = torch.zeros(len(CLASSES), dtype=torch.float64)
+    union = torch.zeros(len(CLASSES), dtype=torch.float64)
+    for batch in tqdm(loader, desc="evaluate", leave=False, disable=not progress):
+        batch = to_device(batch, device)
+        outputs = model(model_inputs(batch))
+        scores = per_sample_metrics(outputs, batch)
+        p, y = outputs["seg"][0] > THRESHOLD, batch["seg"][0] > THRESHOLD  # (V, 6, H, W)
+        i_c = (p & y).sum(dim=(0, 2, 3)).double().cpu()
+        u_c = (p | y).sum(dim=(0, 2, 3)).double().cpu()
+        inter += i_c
+        union += u_c
+        row = {k: v[0] for k, v in batch.get("meta", {}).items()}
+        row.update({m: float(scores[m][0]) for m in METRICS})
+        # Per-class IoU of this sample; NaN where the class is in neither prediction nor target.
+        row.update({f"iou_{c}": float(i_c[j] / u_c[j]) if u_c[j] > 0 else float("nan") for j, c in enumerate(CLASSES)})
+        rows.append(row)
+    per_sample = pd.DataFrame(rows)
+    per_class = pd.DataFrame({
+        "class": list(CLASSES),
+        "iou_pooled": [float(inter[j] / union[j]) if union[j] > 0 else float("nan") for j in range(len(CLASSES))],
+        "iou_sample_mean": [float(np.nanmean(per_sample[f"iou_{c}"])) if per_sample[f"iou_{c}"].notna().any()
+                            else float("nan") for c in CLASSES],
+        "samples_present": [int(per_sample[f"iou_{c}"].notna().sum()) for c in CLASSES],
+    })
+    summary = summarize(per_sample)
+    # TM is linear in the per-sample values, so the identity holds for the means too.
+    assert abs(summary["tm"] - total_metric(summary["mae"], summary["iou"])) < 1e-9
+    return Evaluation(per_sample=per_sample, per_class=per_class, by_condition=by_condition(per_sample), summary=summary)
+
+
+# --- speed ----------------------------------------------------------------------------------
+
+
+@dataclass
+class FPSResult:
+    fps: float  # 1 / median seconds per 4-view forward pass at batch size 1
+    median_s: float
+    repeats: int
+    warmup: int
+    device: str  # CPU model string or GPU name
+    threads: int
+    synchronized: bool  # CUDA timings wait for the GPU (the authors' predict.py did not)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def cpu_description() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def device_description(device: str | torch.device) -> str:
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.get_device_name(device)
+    return f"{cpu_description()} ({os.cpu_count()} logical CPUs)"
+
+
+@torch.inference_mode()
+def measure_fps(
+    model: torch.nn.Module,
+    sample: dict[str, Any],
+    *,
+    device: str | torch.device = "cpu",
+    warmup: int = 10,
+    repeats: int = 50,
+) -> FPSResult:
+    """Frames (4-view samples) per second at batch size 1: median of ``repeats`` timed forward
+    passes after ``warmup`` untimed ones, eval mode, inference mode."""
+    if repeats < 1:
+        raise ValueError(f"measure_fps: repeats must be ≥ 1, got {repeats}")
+    device = torch.device(device)
+    model = model.to(device).eval()
+    inputs = to_device(model_inputs(collate([sample])), device)
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+    for _ in range(warmup):
+        model(inputs)
+    sync()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        model(inputs)
+        sync()
+        times.append(time.perf_counter() - start)
+    median = statistics.median(times)
+    return FPSResult(fps=1.0 / median, median_s=median, repeats=repeats, warmup=warmup,
+                     device=device_description(device), threads=torch.get_num_threads(),
+                     synchronized=device.type == "cuda")

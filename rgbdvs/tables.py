@@ -1,0 +1,110 @@
+"""Table 1, regenerated in the paper's layout with the paper's values beside ours.
+
+Input: one row per (dataset, model, seed) with the test means ``tm``, ``mae``, ``iou``, their
+per-sample variances ``tm_var``, ``mae_var``, ``iou_var`` and ``fps`` (see ``evaluate``).
+With several seeds a cell is the mean across seeds of each seed's test mean, with the
+standard deviation across seeds beside it; "±" is the mean per-sample variance, as the
+paper's "±" is the variance over per-sample results.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import pandas as pd
+
+DATASETS = ("test_A", "test_B")
+MODELS = ("A0", "A1", "W-Net")
+# Our metric name → the paper's column name in paper_table1.csv.
+COLUMNS = {"tm": "tm", "mae": "depth_mae", "iou": "seg_iou"}
+IDENTITY_TOLERANCE = 1e-9
+
+
+def paper_table1() -> pd.DataFrame:
+    """The paper's Table 1 (``rgbdvs/resources/paper_table1.csv``); "±" columns kept as text."""
+    with resources.files("rgbdvs").joinpath("resources/paper_table1.csv").open() as f:
+        return pd.read_csv(f, dtype={"tm_pm": str, "depth_mae_pm": str, "seg_iou_pm": str})
+
+
+def check_identity(table: pd.DataFrame, *, tolerance: float = IDENTITY_TOLERANCE) -> None:
+    """TM = MAE + 1 − IoU in every row. TM is linear in per-sample values, so it holds exactly
+    for means over samples and over seeds; raise if it does not."""
+    gap = (table["tm"] - (table["depth_mae"] + 1 - table["seg_iou"])).abs()
+    if (gap > tolerance).any():
+        bad = table.loc[gap > tolerance, ["dataset", "model", "tm", "depth_mae", "seg_iou"]]
+        raise AssertionError(f"TM ≠ MAE + 1 − IoU in rows:\n{bad}")
+
+
+def table1(results: pd.DataFrame) -> pd.DataFrame:
+    """Aggregate per-seed results into Table 1 rows (paper order), our values and the paper's."""
+    missing = {"dataset", "model", "seed", *COLUMNS, *(f"{m}_var" for m in COLUMNS), "fps"} - set(results)
+    if missing:
+        raise ValueError(f"table1: results lack columns {sorted(missing)}")
+    rows = []
+    for (dataset, model), group in results.groupby(["dataset", "model"], sort=False):
+        row = {"dataset": dataset, "model": model, "n_seeds": int(group["seed"].nunique())}
+        for ours, theirs in COLUMNS.items():
+            row[theirs] = float(group[ours].mean())
+            row[f"{theirs}_seed_std"] = float(group[ours].std(ddof=1)) if len(group) > 1 else float("nan")
+            row[f"{theirs}_var"] = float(group[f"{ours}_var"].mean())
+        row["fps"] = float(group["fps"].mean())
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    order = {(d, m): i for i, (d, m) in enumerate((d, m) for d in DATASETS for m in MODELS)}
+    table = table.iloc[sorted(range(len(table)), key=lambda i: order.get((table.dataset[i], table.model[i]), len(order)))]
+    paper = paper_table1().rename(columns=lambda c: c if c in ("dataset", "model") else f"paper_{c}")
+    table = table.merge(paper, on=["dataset", "model"], how="left").reset_index(drop=True)
+    check_identity(table)
+    return table
+
+
+def _pm(var: float) -> str:
+    return "<0.001" if var < 0.0005 else f"{var:.3f}"
+
+
+def _cell(row: pd.Series, col: str) -> str:
+    text = f"{row[col]:.3f} ± {_pm(row[f'{col}_var'])}"
+    if row["n_seeds"] > 1:
+        text += f" (sd {row[f'{col}_seed_std']:.3f})"
+    return text
+
+
+def _paper_cell(row: pd.Series, col: str) -> str:
+    if pd.isna(row.get(f"paper_{col}")):
+        return "–"
+    return f"{row[f'paper_{col}']:.3f} ± {row[f'paper_{col}_pm']}"
+
+
+def to_markdown(table: pd.DataFrame, *, title: str = "Table 1: model performance on the test sets") -> str:
+    """The paper's layout: Dataset, Model, TM, MAE, IoU (each "mean ± variance"), FPS; ours and paper's."""
+    header = ["Dataset", "Model", "TM (ours)", "TM (paper)", "Depth MAE (ours)", "Depth MAE (paper)",
+              "Segm. IoU (ours)", "Segm. IoU (paper)", "FPS (ours)", "FPS (paper)"]
+    lines = [f"**{title}**", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    previous = None
+    for _, row in table.iterrows():
+        name = row["dataset"].replace("test_", "Test ")
+        cells = [name if name != previous else "", row["model"]]
+        previous = name
+        for col in COLUMNS.values():
+            cells += [_cell(row, col), _paper_cell(row, col)]
+        paper_fps = row.get("paper_fps")
+        cells += [f"{row['fps']:.0f}" if row["fps"] >= 10 else f"{row['fps']:.2g}",
+                  "–" if pd.isna(paper_fps) else f"{paper_fps:.0f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    seeds = sorted(set(table["n_seeds"]))
+    lines += ["", "± is the variance over per-sample test results (mean over seeds); "
+              f"sd is the standard deviation of the test mean across seeds (seeds per row: {', '.join(map(str, seeds))}). "
+              "Our FPS is measured on this run's device (see provenance.json), the paper's on an RTX 3090."]
+    return "\n".join(lines) + "\n"
+
+
+def write_table1(results: pd.DataFrame, directory: str | Path) -> dict[str, Path]:
+    """Write ``table1.csv`` and ``table1.md`` into ``directory``; return their paths."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    table = table1(results)
+    paths = {"csv": directory / "table1.csv", "md": directory / "table1.md"}
+    table.to_csv(paths["csv"], index=False)
+    paths["md"].write_text(to_markdown(table))
+    return paths

@@ -1,0 +1,115 @@
+"""The reproduce pipeline on stand-ins: outputs, stage cache, provenance, CLI parsing."""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+
+import pandas as pd
+import pytest
+from test_train import RandomSamples, TinyNet
+
+from rgbdvs import reproduce
+from rgbdvs.__main__ import parser
+from rgbdvs.scales import SCALES, Scale, get_scale
+from rgbdvs.train import CUSTOM_MODELS
+
+SEEDS = {(s, split): i for i, (s, split) in enumerate((s, p) for s in "AB" for p in ("train", "val", "test"))}
+TINY = Scale(name="tiny", image_size=8, sizes={"train": 6, "val": 4, "test": 4}, max_epochs=2, seeds=(0,),
+             wnet_width=0.1, wnet_max_epochs=1, batch_size=3, fps_warmup=1, fps_repeats=2)
+
+
+@pytest.fixture
+def stand_ins(monkeypatch):
+    """Fake rgbdvs.data (counts the sets it writes) and tiny models under the real names."""
+    written = []
+
+    def write_dataset(root, set_name, *, sizes, seed, image_size, workers, progress):
+        root.mkdir(parents=True)
+        (root / "sizes.json").write_text(json.dumps({"sizes": sizes, "image_size": image_size}))
+        written.append(set_name)
+
+    class AuthorsLayoutDataset(RandomSamples):
+        def __init__(self, root, folder):
+            set_name, split = folder
+            info = json.loads((root / "sizes.json").read_text())
+            super().__init__(info["sizes"][split], size=info["image_size"], seed=SEEDS[set_name, split])
+
+    fake = types.ModuleType("rgbdvs.data")
+    fake.write_dataset, fake.AuthorsLayoutDataset = write_dataset, AuthorsLayoutDataset
+    monkeypatch.setitem(sys.modules, "rgbdvs.data", fake)
+    monkeypatch.setitem(CUSTOM_MODELS, "A0", lambda: TinyNet(use_dvs=False))
+    monkeypatch.setitem(CUSTOM_MODELS, "A1", lambda: TinyNet())
+    monkeypatch.setitem(CUSTOM_MODELS, "W-Net", lambda width: TinyNet(hidden=2))
+    return written
+
+
+def _run(tmp_path, scale=TINY, **kwargs):
+    return reproduce.run(scale, out=tmp_path / "results", runs=tmp_path / "runs", device="cpu",
+                         progress=False, verbose=False, command=["test"], **kwargs)
+
+
+def test_pipeline_outputs_cache_and_provenance(tmp_path, stand_ins, monkeypatch):
+    first = _run(tmp_path)
+    out = tmp_path / "results" / "tiny"
+    for name in ("table1.csv", "table1.md", "test_results.csv", "figure3.png", "figure4.png",
+                 "figure4_samples.json", "provenance.json", "logs/A_A1_seed0.csv", "eval/B_W-Net_seed0_per_sample.csv"):
+        assert (out / name).exists(), name
+    assert stand_ins == ["A", "B"]
+    assert not any(r.cached for r in first.stages)
+
+    table = pd.read_csv(out / "table1.csv")
+    assert len(table) == 6
+    assert ((table.tm - (table.depth_mae + 1 - table.seg_iou)).abs() < 1e-9).all()
+
+    prov = json.loads((out / "provenance.json").read_text())
+    for key in ("command", "scale", "seeds", "git", "environment", "stages", "total_seconds", "train_configs"):
+        assert key in prov, key
+    assert prov["scale"]["name"] == "tiny" and prov["command"] == ["test"]
+    assert {"commit", "dirty"} <= set(prov["git"])
+    assert {"torch", "numpy", "pandas"} <= set(prov["environment"]["packages"])
+    assert prov["environment"]["cpu"] and prov["environment"]["torch_threads"] >= 1
+    assert all({"name", "hash", "cached", "seconds"} <= set(s) for s in prov["stages"])
+
+    # Same configuration: every stage is cached, nothing is regenerated.
+    again = _run(tmp_path)
+    assert all(r.cached for r in again.stages) and stand_ins == ["A", "B"]
+    # Forcing one stage (after a code change the hash cannot see) reruns only that one.
+    forced = _run(tmp_path, force=["figure3"])
+    assert [r.name for r in forced.stages if not r.cached] == ["figure3"]
+    # Edited sources do not invalidate the cache (hours of training) but are flagged.
+    monkeypatch.setattr(reproduce, "code_fingerprint", lambda stage: {"models/edited.py": "new"})
+    flagged = _run(tmp_path)
+    assert all(r.cached and "models/edited.py" in r.code_changed for r in flagged.stages)
+
+    # A longer schedule retrains A0/A1 (not W-Net, not the data) and redoes what reads them.
+    longer = _run(tmp_path, Scale(**{**TINY.to_dict(), "max_epochs": 3, "seeds": (0,), "wnet_seeds": (0,)}))
+    rerun = {r.name for r in longer.stages if not r.cached}
+    assert {"train/A/A0/seed0", "train/B/A1/seed0", "evaluate/A_A1_seed0", "table1", "figure3", "figure4"} <= rerun
+    assert not {"data/A", "data/B", "train/A/W-Net/seed0", "evaluate/A_W-Net_seed0"} & rerun
+    assert len(pd.read_csv(out / "logs" / "A_A1_seed0.csv")) == 3
+
+
+def test_load_results_reads_back_a_scale(tmp_path, stand_ins, monkeypatch):
+    monkeypatch.setitem(SCALES, "tiny", TINY)
+    _run(tmp_path, "tiny", models=("A0", "A1"), sets=("A",), stages=("figure3",))
+    results = reproduce.load_results("tiny", out=tmp_path / "results")
+    assert set(results.logs) == {("A", "A0", 0), ("A", "A1", 0)}
+    assert results.table1 is None and results.provenance["models"] == ["A0", "A1"]
+    assert (tmp_path / "results" / "tiny" / "figure3.png").exists()
+
+
+def test_scales_registry_and_env_var(monkeypatch):
+    assert set(SCALES) == {"ci", "medium", "paper"}
+    assert get_scale("paper").image_size == 128 and get_scale("paper").max_epochs is None
+    monkeypatch.setenv("RGBDVS_SCALE", "medium")
+    assert get_scale().name == "medium"
+    with pytest.raises(KeyError, match="ci, medium, paper"):
+        get_scale("huge")
+
+
+def test_cli_parses_the_documented_options():
+    args = parser().parse_args(["reproduce", "--scale", "ci", "--seeds", "0", "1", "--only", "A0,A1", "--sets", "B",
+                                "--device", "cpu"])
+    assert (args.scale, args.seeds, args.only, args.sets, args.device) == ("ci", [0, 1], ["A0", "A1"], ["B"], "cpu")

@@ -1,0 +1,199 @@
+"""Training: the paper's schedule on scripted TM sequences, bitwise resume, NaN guard.
+
+Tiny stand-ins (``TinyNet``, ``RandomSamples``) keep this fast; other test files import them
+from here.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+import torch
+from torch import nn
+from torch.utils.data import Dataset
+
+from rgbdvs.train import CUSTOM_MODELS, Schedule, TrainConfig, read_log, train
+
+TIME_OF_DAY = ("morning", "noon", "evening", "night")
+WEATHER = ("sunny", "rainy", "foggy", "cloudy")
+
+
+class TinyNet(nn.Module):
+    """Per-view 1×1 convs: rgb (+dvs) → depth (ReLU), seg (sigmoid); dropout so RNG state matters."""
+
+    def __init__(self, use_dvs: bool = True, hidden: int = 4, nan: bool = False) -> None:
+        super().__init__()
+        self.use_dvs, self.nan = use_dvs, nan
+        self.body = nn.Sequential(nn.Conv2d(5 if use_dvs else 3, hidden, 1), nn.ReLU(), nn.Dropout(0.2))
+        self.depth = nn.Conv2d(hidden, 1, 1)
+        self.seg = nn.Conv2d(hidden, 6, 1)
+
+    def forward(self, inputs):
+        x = torch.cat([inputs["rgb"], inputs["dvs"]], dim=2) if self.use_dvs else inputs["rgb"]
+        b, v = x.shape[:2]
+        h = self.body(x.flatten(0, 1))  # (B·V, hidden, H, W)
+        depth = torch.relu(self.depth(h))
+        if self.nan:
+            depth = depth * float("nan")
+        return {"depth": depth.unflatten(0, (b, v)), "seg": torch.sigmoid(self.seg(h)).unflatten(0, (b, v))}
+
+
+CUSTOM_MODELS["tiny"] = TinyNet
+
+
+class RandomSamples(Dataset):
+    """``n`` random samples in the sample format (V=4), reproducible from ``seed``."""
+
+    def __init__(self, n: int = 12, *, size: int = 8, seed: int = 0) -> None:
+        g = torch.Generator().manual_seed(seed)
+        self.items = []
+        for i in range(n):
+            self.items.append({
+                "rgb": torch.rand(4, 3, size, size, generator=g),
+                "dvs": (torch.rand(4, 2, size, size, generator=g) > 0.8).float(),
+                "depth": torch.rand(4, 1, size, size, generator=g),
+                "seg": (torch.rand(4, 6, size, size, generator=g) > 0.6).float(),
+                "meta": {"index": i, "town": "town02", "region": 1,
+                         "weather": WEATHER[i % 4], "time_of_day": TIME_OF_DAY[(i // 4) % 4]},
+            })
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int):
+        return self.items[i]
+
+
+def tiny_config(**overrides) -> TrainConfig:
+    settings = dict(model="tiny", batch_size=4, max_epochs=3, progress=False, seed=0)
+    settings.update(overrides)
+    return TrainConfig(**settings)
+
+
+def run_schedule(tms, config: TrainConfig):
+    """Feed a scripted validation-TM sequence to the training schedule; lr used per epoch."""
+    optimizer = torch.optim.SGD([nn.Parameter(torch.zeros(1))], lr=config.lr, momentum=config.momentum)
+    schedule = Schedule(optimizer, config)
+    lrs, epoch = [], 0
+    while not schedule.stop_reason(epoch) and epoch < len(tms):
+        epoch += 1
+        lrs.append(schedule.lr)
+        schedule.step(tms[epoch - 1], epoch)
+    return lrs, schedule.stop_reason(epoch)
+
+
+def test_lr_halves_on_the_sixth_epoch_without_improvement_and_early_stop_after_35():
+    # Best at epoch 1 (TM 1.0); epochs 2-7 are 6 without improvement (> patience 5), so the lr
+    # halves after epoch 7 and epoch 8 runs at 0.05; again after 13 → 0.025 from epoch 14.
+    # Epoch 14 improves (0.5) and resets the counters; then halvings after 20, 26, 32, 38, 44.
+    # 35 epochs without improvement after epoch 14 → the last epoch is 49.
+    tms = [1.0] * 13 + [0.5] * 100
+    lrs, reason = run_schedule(tms, TrainConfig())
+    expected = ([0.1] * 7 + [0.05] * 6 + [0.025] * 7 + [0.0125] * 6 + [0.00625] * 6 + [0.003125] * 6
+                + [0.0015625] * 6 + [0.00078125] * 5)
+    assert reason == "early_stop"
+    assert len(lrs) == 49
+    assert lrs == pytest.approx(expected, rel=1e-12)
+
+
+def test_lr_never_goes_below_min_lr():
+    # Halving every 6 epochs: 0.1·0.5^13 ≈ 1.22e-5 from epoch 80; the 14th cut would give
+    # 6.1e-6, so it is clamped to min_lr 1e-5 from epoch 86 on.
+    lrs, _ = run_schedule([1.0] * 120, TrainConfig(early_stop_patience=1000))
+    assert lrs[79] == pytest.approx(0.1 * 0.5**13)
+    assert lrs[85] == pytest.approx(1e-5) and lrs[84] == pytest.approx(0.1 * 0.5**13)
+    assert min(lrs) == pytest.approx(1e-5) and lrs[-1] == pytest.approx(1e-5)
+
+
+def test_small_improvements_below_torch_threshold_still_count_for_early_stopping():
+    # A 1e-6 relative drop is "no improvement" for ReduceLROnPlateau (threshold 1e-4) but a new
+    # best for early stopping and checkpoint selection, which compare strictly.
+    tms = [1.0 - 1e-6 * e for e in range(60)]
+    lrs, reason = run_schedule(tms, TrainConfig())
+    assert reason == "" and len(lrs) == 60
+    assert lrs[7] == pytest.approx(0.05)
+
+
+def test_max_epochs_caps_training():
+    lrs, reason = run_schedule([1.0 / (e + 1) for e in range(10)], TrainConfig(max_epochs=4))
+    assert reason == "max_epochs" and len(lrs) == 4
+
+
+def _weights(path):
+    return torch.load(path, weights_only=False)["model"]
+
+
+def test_interrupted_run_resumes_to_bitwise_identical_weights_and_log(tmp_path):
+    train_set, val_set = RandomSamples(10, seed=1), RandomSamples(4, seed=2)
+    full = train(tiny_config(max_epochs=4), train_set, val_set, tmp_path / "full")
+
+    # Interrupt by a cap, then by an exception from the epoch callback; continue to 4 epochs.
+    part = tmp_path / "part"
+    train(tiny_config(max_epochs=1), train_set, val_set, part)
+
+    def crash(row):
+        if row["epoch"] == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny_config(max_epochs=4), train_set, val_set, part, on_epoch_end=crash)
+    resumed = train(tiny_config(max_epochs=4), train_set, val_set, part)
+
+    assert resumed.epochs == full.epochs == 4 and resumed.stop_reason == "max_epochs"
+    for name in ("last.pt", "best.pt"):
+        a, b = _weights(tmp_path / "full" / name), _weights(part / name)
+        assert a.keys() == b.keys()
+        for key in a:
+            assert torch.equal(a[key], b[key]), f"{name}: {key} differs after resuming"
+    pd.testing.assert_frame_equal(full.log.drop(columns="seconds"), resumed.log.drop(columns="seconds"))
+    pd.testing.assert_frame_equal(read_log(part / "log.csv").drop(columns="seconds"),
+                                  read_log(tmp_path / "full" / "log.csv").drop(columns="seconds"))
+
+
+def test_log_has_every_column_and_best_flags_follow_val_tm(tmp_path):
+    result = train(tiny_config(max_epochs=3), RandomSamples(8), RandomSamples(4, seed=3), tmp_path)
+    log = read_log(tmp_path / "log.csv")
+    for phase in ("train", "val"):
+        for key in ("seg", "depth", "total", "mae", "iou", "tm"):
+            assert f"{phase}_{key}" in log
+    assert {"epoch", "lr", "seconds", "best", "epochs_since_best"} <= set(log)
+    assert log["epoch"].tolist() == [1, 2, 3]
+    assert result.best_epoch == int(log.loc[log["val_tm"].idxmin(), "epoch"])
+    assert torch.load(tmp_path / "best.pt", weights_only=False)["epoch"] == result.best_epoch
+    # TM = MAE + 1 − IoU in every logged row.
+    assert ((log["val_tm"] - (log["val_mae"] + 1 - log["val_iou"])).abs() < 1e-12).all()
+
+
+def test_resume_with_another_configuration_is_refused(tmp_path):
+    train(tiny_config(max_epochs=1), RandomSamples(4), RandomSamples(4), tmp_path)
+    with pytest.raises(ValueError, match="lr"):
+        train(tiny_config(max_epochs=2, lr=0.01), RandomSamples(4), RandomSamples(4), tmp_path)
+
+
+def test_nan_loss_stops_with_a_clear_error(tmp_path):
+    config = tiny_config(model_options={"nan": True})
+    with pytest.raises(RuntimeError, match=r"non-finite depth loss.*epoch 1, batch 0"):
+        train(config, RandomSamples(4), RandomSamples(4), tmp_path)
+
+
+def test_wnet_configuration_is_the_w_net_papers():
+    config = TrainConfig.for_wnet(model_options={"width": 0.25})
+    assert (config.optimizer, config.lr, config.batch_size, config.loss, config.plateau) == ("adam", 1e-4, 2, "wnet", False)
+    assert config.early_stop_patience == 35 and config.model == "W-Net"
+
+
+def test_wnet_loss_gives_each_view_exactly_its_own_gradient():
+    # Summing (not averaging) the views' losses: the gradient reaching view k equals the gradient
+    # of view k's loss computed alone, so each of the 4 independent W-Nets trains as if alone.
+    from rgbdvs.train import wnet_loss
+
+    g = torch.Generator().manual_seed(0)
+    outputs = {"depth": torch.rand(2, 4, 1, 4, 4, generator=g).requires_grad_(),
+               "seg": torch.rand(2, 4, 6, 4, 4, generator=g).clamp(0.01, 0.99).requires_grad_()}
+    batch = {"depth": torch.rand(2, 4, 1, 4, 4, generator=g), "seg": (torch.rand(2, 4, 6, 4, 4, generator=g) > 0.5).float()}
+    wnet_loss(outputs, batch)["total"].backward()
+    for k in range(4):
+        alone = {key: v.detach()[:, k:k + 1].clone().requires_grad_() for key, v in outputs.items()}
+        wnet_loss(alone, {key: v[:, k:k + 1] for key, v in batch.items()})["total"].backward()
+        for key in outputs:
+            torch.testing.assert_close(outputs[key].grad[:, k:k + 1], alone[key].grad, rtol=1e-6, atol=1e-9)
