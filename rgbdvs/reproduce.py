@@ -288,10 +288,14 @@ def run(
         def make(root=root, set_name=set_name):
             from rgbdvs.data import write_dataset
 
-            if root.exists():
-                shutil.rmtree(root)  # a stale or half-written set of another configuration
+            marker = root / "reproduce_key.json"
+            if root.exists() and (not marker.is_file() or json.loads(marker.read_text()) != key):
+                shutil.rmtree(root)  # a set of another configuration
+            root.mkdir(parents=True, exist_ok=True)
+            marker.write_text(json.dumps(key, sort_keys=True))
+            # write_dataset skips samples already on disk, so an interrupted set resumes.
             write_dataset(root, set_name, sizes=dict(scale.sizes), seed=scale.data_seed,
-                          image_size=scale.image_size, workers=max(scale.workers, 1), progress=progress)
+                          image_size=scale.image_size, workers=scale.data_workers, progress=progress)
 
         # The stamp is written only after write_dataset returns, so a half-written set reruns.
         data_hash[set_name] = cache.run(f"data/{set_name}", key, [root], make)

@@ -29,7 +29,8 @@ class Scale:
     eval_samples: int | None = None  # test samples evaluated (None = the whole test split)
     fps_warmup: int = 5
     fps_repeats: int = 30
-    workers: int = 0  # DataLoader workers and data-generation processes
+    workers: int = 0  # DataLoader workers (0: load in the training process; best on 2 cores)
+    data_workers: int | None = None  # data-generation processes (None: all cores)
     data_seed: int = 0
 
     def __post_init__(self) -> None:
@@ -55,17 +56,17 @@ SCALES: dict[str, Scale] = {
         fps_warmup=2,
         fps_repeats=5,
     ),
-    # Hours on CPU: enough epochs and seeds to see the A0/A1 ordering and its spread.
+    # About two hours on 2 CPU cores (measured: REPORT.md): enough epochs and seeds to see
+    # the A0/A1 ordering and its spread across seeds.
     "medium": Scale(
         name="medium",
         image_size=64,
         sizes={"train": 800, "val": 200, "test": 200},
-        max_epochs=25,
+        max_epochs=12,
         seeds=(0, 1, 2),
-        wnet_width=0.25,
-        wnet_max_epochs=10,
+        wnet_width=0.125,
+        wnet_max_epochs=6,
         fps_repeats=50,
-        workers=2,
     ),
     # The paper's setting, for a GPU.
     "paper": Scale(

@@ -26,7 +26,7 @@ def stand_ins(monkeypatch):
     written = []
 
     def write_dataset(root, set_name, *, sizes, seed, image_size, workers, progress):
-        root.mkdir(parents=True)
+        root.mkdir(parents=True, exist_ok=True)  # reproduce creates it for its key file
         (root / "sizes.json").write_text(json.dumps({"sizes": sizes, "image_size": image_size}))
         written.append(set_name)
 
