@@ -46,7 +46,7 @@ SETS = ("A", "B")
 PACKAGES = ("torch", "numpy", "pandas", "matplotlib", "PyYAML", "tqdm", "opencv-python-headless")
 # Figure 4 of the paper: a night sample of test set B and a cloudy-day sample of test set A.
 FIGURE4_SAMPLES = (("B", {"time_of_day": "night"}, "test B, night"),
-                   ("A", {"weather": "cloudy", "time_of_day": ("morning", "noon", "evening")}, "test A, cloudy day"))
+                   ("A", {"weather": "cloudy", "time_of_day": ("morning", "noon")}, "test A, cloudy day"))
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = Path(__file__).resolve().parent
 # The package sources each stage's outputs depend on. Not part of the cache key (editing a
