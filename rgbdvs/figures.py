@@ -21,7 +21,7 @@ from rgbdvs.constants import VIEW_LETTER, VIEWS
 from rgbdvs.encoding import mask_to_palette
 from rgbdvs.train import collate, model_inputs, to_device
 
-DPI = 120
+DPI = 100
 FIG3_PANELS = (("val_tm", "Validation total metric (TM)"), ("val_iou", "Validation segm. IoU"),
                ("val_mae", "Validation depth MAE"))
 MODEL_COLOURS = {"A0": "tab:blue", "A1": "tab:orange", "W-Net": "tab:green"}
@@ -168,6 +168,44 @@ def figure4(
                 if col == 0:
                     ax.set_ylabel(row_names[r], fontsize=8)
     fig.suptitle("Figure 4: inference on test samples (F front, L left, R right, B back; GT ground truth)", fontsize=9)
+    fig.tight_layout()
+    _save(fig, path)
+    return fig
+
+
+# --- the synthetic data across conditions -----------------------------------------------------
+
+
+def conditions_grid(set_name: str = "A", split: str = "test", index: int = 1, *, seed: int = 0,
+                    image_size: int = 128, view: str = "front", path: str | Path | None = None):
+    """One scene rendered under every weather × time of day: RGB above DVS, one view.
+
+    Only the conditions change (geometry, motion and sensor noise seed stay), so the grid
+    shows what weather and light do to each sensor.
+    """
+    import dataclasses
+
+    from rgbdvs.synthetic import render_sample, sample_scene
+    from rgbdvs.synthetic.scene import TIMES_OF_DAY, WEATHERS
+
+    scene, meta = sample_scene(set_name, split, index, seed=seed)
+    v = VIEWS.index(view)
+    fig = Figure(figsize=(1.6 * 2 * len(WEATHERS), 1.6 * len(TIMES_OF_DAY)))
+    axes = fig.subplots(len(TIMES_OF_DAY), 2 * len(WEATHERS), squeeze=False)
+    for r, time_of_day in enumerate(TIMES_OF_DAY):
+        for c, weather in enumerate(WEATHERS):
+            conditions = dict(meta, visibility_m=60.0) if weather == "foggy" else meta
+            sample = render_sample(dataclasses.replace(scene, weather=weather, time_of_day=time_of_day),
+                                   conditions, image_size=image_size, noise_seed=0)
+            for k, (image, kind) in enumerate(((sample.rgb[v], "RGB"), (dvs_image(sample.dvs[v]), "DVS"))):
+                ax = axes[r, 2 * c + k]
+                ax.imshow(image)
+                ax.set_xticks([]); ax.set_yticks([])
+                if r == 0:
+                    ax.set_title(f"{weather} {kind}", fontsize=8)
+                if c == 0 and k == 0:
+                    ax.set_ylabel(time_of_day, fontsize=8)
+    fig.suptitle(f"Set {set_name} {split} #{index}, {view} view, under every weather and time of day", fontsize=9)
     fig.tight_layout()
     _save(fig, path)
     return fig

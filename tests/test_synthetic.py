@@ -138,3 +138,13 @@ def test_bad_names_raise():
         Scene(weather="snowy")
     with pytest.raises(ValueError, match="cls"):
         Scene(boxes=[Box(center=(0, 0), size=(1, 1, 1), cls="tree")])
+
+
+def test_conditions_grid_renders_one_scene_under_all_sixteen_conditions():
+    from rgbdvs.figures import conditions_grid
+
+    fig = conditions_grid(image_size=32)
+    images = [ax.images[0].get_array() for ax in fig.axes]
+    assert len(images) == 4 * 4 * 2  # times × weathers × (RGB, DVS)
+    rgb_noon, rgb_night = np.asarray(images[8], float), np.asarray(images[24], float)  # sunny, rows noon / night
+    assert rgb_night.mean() < rgb_noon.mean()
