@@ -24,6 +24,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     r.add_argument("--out", default=None, help="results folder (default: results/)")
     r.add_argument("--runs", default=None, help="checkpoints and data folder (default: runs/)")
+    r.add_argument("--data", default=None, metavar="ROOT",
+                   help="train and test on an existing set in the authors' layout (e.g. their CARLA release) "
+                        "instead of generating synthetic data")
     r.add_argument("--only", type=_names, default=list(MODELS), help=f"models, comma-separated (default: {','.join(MODELS)})")
     r.add_argument("--sets", type=_names, default=list(SETS), help="sets, comma-separated (default: A,B)")
     r.add_argument("--stages", type=_names, default=None,
@@ -41,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "reproduce":
         from rgbdvs import reproduce
 
-        paths = {k: v for k, v in (("out", args.out), ("runs", args.runs)) if v is not None}
+        paths = {k: v for k, v in (("out", args.out), ("runs", args.runs), ("data_root", args.data)) if v is not None}
         force = True if args.force == "all" else _names(args.force) if args.force else False
         reproduce.run(args.scale, seeds=args.seeds, models=args.only, sets=args.sets, stages=args.stages,
                       device=args.device, force=force, progress=not args.quiet,

@@ -178,6 +178,7 @@ class Plan:
     device: str
     runs: Path  # runs/<scale>
     out: Path  # results/<scale>
+    data_root: Path | None = None  # an existing set in the authors' layout (e.g. their release)
 
     def train_config(self, model: str, seed: int) -> TrainConfig:
         s = self.scale
@@ -220,7 +221,8 @@ class _Data:
         self._open: dict[tuple[str, str], Any] = {}
 
     def root(self, set_name: str) -> Path:
-        return self.plan.runs / "data" / set_name
+        # The authors' release holds both sets in one root (Tr1/Va2/Te2 = A, Tr2/Va1/Te1 = B).
+        return self.plan.data_root or self.plan.runs / "data" / set_name
 
     def get(self, set_name: str, split: str):
         from rgbdvs.data import AuthorsLayoutDataset
@@ -240,6 +242,7 @@ def run(
     device: str | None = None,
     out: str | Path = ROOT / "results",
     runs: str | Path = ROOT / "runs",
+    data_root: str | Path | None = None,
     force: bool | Sequence[str] = False,
     progress: bool = True,
     verbose: bool = True,
@@ -270,7 +273,8 @@ def run(
                 wnet_seeds=(tuple(seeds)[:1] if seeds else scale.wnet_seeds),
                 models=tuple(m for m in MODELS if m in models), sets=tuple(s for s in SETS if s in sets),
                 device=device or ("cuda" if torch.cuda.is_available() else "cpu"),
-                runs=Path(runs) / scale.name, out=Path(out) / scale.name)
+                runs=Path(runs) / scale.name, out=Path(out) / scale.name,
+                data_root=Path(data_root).resolve() if data_root else None)
     plan.out.mkdir(parents=True, exist_ok=True)
     cache = StageCache(plan.runs / "stages", force=force, verbose=verbose)
     data = _Data(plan)
@@ -284,6 +288,16 @@ def run(
     for set_name in plan.sets:
         root = data.root(set_name)
         key = {"set": set_name, "sizes": scale.sizes, "seed": scale.data_seed, "image_size": scale.image_size}
+
+        if plan.data_root:  # use the given set as it is: open every split once to check it
+            key = {"set": set_name, "data_root": str(plan.data_root)}
+
+            def make(set_name=set_name):
+                for split in ("train", "val", "test"):
+                    data.get(set_name, split)
+
+            data_hash[set_name] = cache.run(f"data/{set_name}", key, [plan.data_root], make)
+            continue
 
         def make(root=root, set_name=set_name):
             from rgbdvs.data import write_dataset
@@ -445,6 +459,7 @@ def write_provenance(plan: Plan, records: list[StageRecord], *, seconds: float, 
         "scale": plan.scale.to_dict(),
         "seeds": list(plan.seeds), "wnet_seeds": list(plan.wnet_seeds),
         "models": list(plan.models), "sets": list(plan.sets), "device": plan.device,
+        "data": str(plan.data_root) if plan.data_root else "synthetic (rgbdvs.synthetic)",
         "train_configs": {_tag(*r): plan.train_config(r[1], r[2]).to_dict() for r in plan.run_list()},
         "git": git_state(),
         "environment": environment(),

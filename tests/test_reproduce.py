@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import sys
 import types
 
@@ -113,3 +114,16 @@ def test_cli_parses_the_documented_options():
     args = parser().parse_args(["reproduce", "--scale", "ci", "--seeds", "0", "1", "--only", "A0,A1", "--sets", "B",
                                 "--device", "cpu"])
     assert (args.scale, args.seeds, args.only, args.sets, args.device) == ("ci", [0, 1], ["A0", "A1"], ["B"], "cpu")
+
+
+def test_an_existing_authors_layout_set_is_used_as_it_is(tmp_path):
+    """--data: data_stub (both sets in one root, as in the authors' release) is trained on, not regenerated."""
+    from rgbdvs import reproduce as rp
+
+    stub = Path(__file__).resolve().parents[1] / "data_stub"
+    result = rp.run(TINY, models=("A0",), sets=("A", "B"), stages=["train"], data_root=stub,
+                    out=tmp_path / "results", runs=tmp_path / "runs", progress=False, verbose=False)
+    assert result.paths["data"] == {"A": stub, "B": stub}
+    assert not (tmp_path / "runs" / TINY.name / "data").exists()
+    logs = list((tmp_path / "runs").rglob("log.csv"))
+    assert len(logs) == 2  # A0 on set A and on set B
