@@ -23,7 +23,8 @@ CONVENTIONS = ("paper", "code")
 DEPTH_WEIGHT = {"paper": 1.5, "code": 1.0}
 
 
-def _check_pair(pred: torch.Tensor, target: torch.Tensor, *, name: str) -> None:
+def check_pair(pred: torch.Tensor, target: torch.Tensor, *, name: str) -> None:
+    """Both tensors (B, V, C, H, W) and of one shape; shared with rgbdvs.metrics."""
     if pred.ndim != 5:
         raise ValueError(f"{name}: expected (B, V, C, H, W) tensors, got pred shape {tuple(pred.shape)}")
     if pred.shape != target.shape:
@@ -42,7 +43,7 @@ def bce_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
     torch clamps log to ≥ −100, so a confident wrong 0/1 prediction gives 100, not inf.
     """
-    _check_pair(pred, target, name="bce_loss")
+    check_pair(pred, target, name="bce_loss")
     return _view_mean(F.binary_cross_entropy(pred, target.to(pred.dtype), reduction="none"))
 
 
@@ -50,7 +51,7 @@ def dice_loss(pred: torch.Tensor, target: torch.Tensor, eps: float = 1e-7) -> to
     """Eq. 3, the authors' soft Dice: per view 1 − (2Σp·y + eps)/(Σp + Σy + eps), sums over the
     whole batch tensor of that view (batch, classes, pixels together); mean over views.
     """
-    _check_pair(pred, target, name="dice_loss")
+    check_pair(pred, target, name="dice_loss")
     target = target.to(pred.dtype)
     dims = (0, 2, 3, 4)
     inter = (pred * target).sum(dim=dims)
@@ -68,7 +69,7 @@ def huber_loss(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0.5) -> 
 
     Equals ``torch.nn.HuberLoss(delta=alpha)`` and ``0.5 · smooth_l1(beta=alpha)`` for α = 0.5.
     """
-    _check_pair(pred, target, name="huber_loss")
+    check_pair(pred, target, name="huber_loss")
     if alpha <= 0:
         raise ValueError(f"huber_loss: alpha must be > 0, got {alpha}")
     d = (pred - target.to(pred.dtype)).abs()
@@ -78,7 +79,7 @@ def huber_loss(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0.5) -> 
 
 def smooth_l1_depth_loss(pred: torch.Tensor, target: torch.Tensor, beta: float = 0.5) -> torch.Tensor:
     """The authors' depth loss, ``smooth_l1_loss(beta)`` per view, mean over views (= 2 × Eq. 5 at β = 0.5)."""
-    _check_pair(pred, target, name="smooth_l1_depth_loss")
+    check_pair(pred, target, name="smooth_l1_depth_loss")
     return _view_mean(F.smooth_l1_loss(pred, target.to(pred.dtype), reduction="none", beta=beta))
 
 

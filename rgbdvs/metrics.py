@@ -17,16 +17,9 @@ import math
 
 import torch
 
+from rgbdvs.losses import check_pair
+
 REDUCTIONS = ("batch_mean", "exact")
-
-
-def _check_pair(pred: torch.Tensor, target: torch.Tensor, *, name: str) -> None:
-    if pred.ndim != 5:
-        raise ValueError(f"{name}: expected (B, V, C, H, W) tensors, got pred shape {tuple(pred.shape)}")
-    if pred.shape != target.shape:
-        raise ValueError(
-            f"{name}: pred shape {tuple(pred.shape)} differs from target shape {tuple(target.shape)}"
-        )
 
 
 def _iou_counts(
@@ -49,7 +42,7 @@ def iou(pred: torch.Tensor, target: torch.Tensor, threshold: float = 0.5) -> tor
 
     Returns a float64 scalar. A view with an empty union counts as 1.0.
     """
-    _check_pair(pred, target, name="iou")
+    check_pair(pred, target, name="iou")
     inter, union = _iou_counts(pred, target, threshold=threshold, dims=(0, 2, 3, 4))
     return _ratio_empty_is_one(inter, union).mean()
 
@@ -57,7 +50,7 @@ def iou(pred: torch.Tensor, target: torch.Tensor, threshold: float = 0.5) -> tor
 def per_class_iou(pred: torch.Tensor, target: torch.Tensor, threshold: float = 0.5) -> torch.Tensor:
     """(C,) float64 IoU per class over every batch element, view and pixel; NaN where a class
     appears in neither prediction nor target (no evidence either way)."""
-    _check_pair(pred, target, name="per_class_iou")
+    check_pair(pred, target, name="per_class_iou")
     inter, union = _iou_counts(pred, target, threshold=threshold, dims=(0, 1, 3, 4))
     inter, union = inter.double(), union.double()
     return torch.where(union > 0, inter / union.clamp(min=1), torch.full_like(union, math.nan))
@@ -65,7 +58,7 @@ def per_class_iou(pred: torch.Tensor, target: torch.Tensor, threshold: float = 0
 
 def mae(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Eq. 9: mean |p − y| over each view's elements, then the mean over views (float64 scalar)."""
-    _check_pair(pred, target, name="mae")
+    check_pair(pred, target, name="mae")
     return (pred.double() - target.double()).abs().mean(dim=(0, 2, 3, 4)).mean()
 
 
@@ -81,8 +74,8 @@ def _tasks(
     for key in ("depth", "seg"):
         if key not in outputs or key not in batch:
             raise ValueError(f"{name}: key {key!r} missing; outputs have {sorted(outputs)}, batch has {sorted(batch)}")
-    _check_pair(outputs["depth"], batch["depth"], name=f"{name} depth")
-    _check_pair(outputs["seg"], batch["seg"], name=f"{name} seg")
+    check_pair(outputs["depth"], batch["depth"], name=f"{name} depth")
+    check_pair(outputs["seg"], batch["seg"], name=f"{name} seg")
     return outputs["depth"].detach(), batch["depth"].detach(), outputs["seg"].detach(), batch["seg"].detach()
 
 
