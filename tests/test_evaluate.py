@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from test_train import RandomSamples, TinyNet, tiny_config
+from standins import RandomSamples, TinyNet, tiny_config
 
 from rgbdvs.evaluate import evaluate, measure_fps, summarize
 from rgbdvs.figures import figure3, figure4, pick_sample

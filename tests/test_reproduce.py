@@ -9,7 +9,7 @@ import types
 
 import pandas as pd
 import pytest
-from test_train import RandomSamples, TinyNet
+from standins import RandomSamples, TinyNet
 
 from rgbdvs import reproduce
 from rgbdvs.__main__ import parser
