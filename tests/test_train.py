@@ -13,6 +13,7 @@ from torch import nn
 
 from rgbdvs.train import Schedule, TrainConfig, read_log, train
 
+
 def run_schedule(tms, config: TrainConfig):
     """Feed a scripted validation-TM sequence to the training schedule; lr used per epoch."""
     optimizer = torch.optim.SGD([nn.Parameter(torch.zeros(1))], lr=config.lr, momentum=config.momentum)
