@@ -16,6 +16,8 @@ from rgbdvs.reproduce import Results
 # The paper's largest A1-vs-W-Net TM gap (test B: 0.220 vs 0.186); "comparable" means no larger.
 COMPARABLE_TM = 0.035
 THIN_CLASSES = ("pole", "vehicle")
+# Below this IoU a model does not segment a class at all, and comparing two such models says nothing.
+MIN_CLASS_IOU = 0.01
 DAY = ("morning", "noon", "evening")
 
 
@@ -83,11 +85,13 @@ def check_claims(results: Results) -> pd.DataFrame:
 
         iou0, iou1 = class_iou(results, set_name, "A0"), class_iou(results, set_name, "A1")
         better = [c for c in THIN_CLASSES if iou1[c] > iou0[c]]
+        untestable = all(max(iou0[c], iou1[c]) < MIN_CLASS_IOU for c in THIN_CLASSES)
         rows.append(dict(
             claim=f"A1 segments poles and vehicles better than A0 ({dataset})",
             paper="qualitative (Fig. 4)",
             ours=", ".join(f"{c} IoU A0 {iou0[c]:.3f} / A1 {iou1[c]:.3f}" for c in THIN_CLASSES),
-            verdict="held" if len(better) == len(THIN_CLASSES) else
+            verdict="not testable: neither model segments these classes" if untestable else
+                    "held" if len(better) == len(THIN_CLASSES) else
                     ("partly held" if better else "did not hold")))
 
         rows.append(dict(

@@ -54,6 +54,12 @@ def test_claims_fail_when_the_numbers_say_so():
     assert verdicts["A1's advantage over A0 is larger at night"] == "did not hold"
 
 
+def test_classes_no_model_segments_make_the_thin_object_claim_untestable():
+    results = _results(tm={"A0": 0.30, "A1": 0.25, "W-Net": 0.27}, fps={"A0": 1, "A1": 1, "W-Net": 1},
+                       pole=(0.0, 0.001))
+    assert _verdicts(results)["A1 segments poles and vehicles better than A0"].startswith("not testable")
+
+
 def test_a_gap_smaller_than_the_seed_spread_is_flagged():
     results = _results(tm={"A0": 0.30, "A1": 0.29, "W-Net": 0.29}, fps={"A0": 1, "A1": 1, "W-Net": 1},
                        seed_std=0.02)
