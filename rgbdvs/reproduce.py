@@ -140,7 +140,9 @@ class StageCache:
                 old = saved.get("code")
                 changed = (["(not recorded)"] if old is None else
                            sorted(f for f in set(code) | set(old) if code.get(f) != old.get(f)))
-                self.records.append(StageRecord(name, digest, True, 0.0, saved.get("produced_by", {}), changed))
+                # seconds: what the stage cost when it ran, so provenance keeps the compute time.
+                self.records.append(StageRecord(name, digest, True, float(saved.get("seconds", 0.0)),
+                                                saved.get("produced_by", {}), changed))
                 note = f"; sources changed since it ran: {', '.join(changed)} (force={kind!r} reruns it)" if changed else ""
                 self.say(f"{name}: cached ({digest}){note}")
                 return digest
@@ -464,7 +466,8 @@ def write_provenance(plan: Plan, records: list[StageRecord], *, seconds: float, 
         "git": git_state(),
         "environment": environment(),
         "stages": [vars(r) for r in records],
-        "total_seconds": seconds,
+        "total_seconds": seconds,  # this invocation's wall time
+        "stage_seconds": sum(r.seconds for r in records),  # every stage's own run, cached ones included
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     path.write_text(json.dumps(provenance, indent=1, default=str))
