@@ -23,7 +23,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
 
 from rgbdvs.constants import CLASSES
-from rgbdvs.metrics import per_sample_metrics, total_metric
+from rgbdvs.metrics import iou_counts, per_sample_metrics, total_metric
 from rgbdvs.train import collate, model_inputs, to_device
 
 METRICS = ("mae", "iou", "tm")
@@ -95,9 +95,8 @@ def evaluate(
         batch = to_device(batch, device)
         outputs = model(model_inputs(batch))
         scores = per_sample_metrics(outputs, batch)
-        p, y = outputs["seg"][0] > THRESHOLD, batch["seg"][0] > THRESHOLD  # (V, 6, H, W)
-        i_c = (p & y).sum(dim=(0, 2, 3)).double().cpu()
-        u_c = (p | y).sum(dim=(0, 2, 3)).double().cpu()
+        i_c, u_c = (c.double().cpu() for c in  # per class, (6,)
+                    iou_counts(outputs["seg"], batch["seg"], threshold=THRESHOLD, dims=(0, 1, 3, 4)))
         inter += i_c
         union += u_c
         row = {k: v[0] for k, v in batch.get("meta", {}).items()}

@@ -22,10 +22,13 @@ from rgbdvs.losses import check_pair
 REDUCTIONS = ("batch_mean", "exact")
 
 
-def _iou_counts(
+def iou_counts(
     pred: torch.Tensor, target: torch.Tensor, *, threshold: float, dims: tuple[int, ...]
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Intersection and union counts (int64) of the thresholded maps, summed over `dims`."""
+    """Intersection and union counts (int64) of the thresholded maps, summed over `dims`.
+
+    The one place the > threshold rule lives; rgbdvs.evaluate uses it for per-class counts.
+    """
     p = pred > threshold
     y = target > threshold
     return (p & y).sum(dim=dims), (p | y).sum(dim=dims)
@@ -43,7 +46,7 @@ def iou(pred: torch.Tensor, target: torch.Tensor, threshold: float = 0.5) -> tor
     Returns a float64 scalar. A view with an empty union counts as 1.0.
     """
     check_pair(pred, target, name="iou")
-    inter, union = _iou_counts(pred, target, threshold=threshold, dims=(0, 2, 3, 4))
+    inter, union = iou_counts(pred, target, threshold=threshold, dims=(0, 2, 3, 4))
     return _ratio_empty_is_one(inter, union).mean()
 
 
@@ -51,7 +54,7 @@ def per_class_iou(pred: torch.Tensor, target: torch.Tensor, threshold: float = 0
     """(C,) float64 IoU per class over every batch element, view and pixel; NaN where a class
     appears in neither prediction nor target (no evidence either way)."""
     check_pair(pred, target, name="per_class_iou")
-    inter, union = _iou_counts(pred, target, threshold=threshold, dims=(0, 1, 3, 4))
+    inter, union = iou_counts(pred, target, threshold=threshold, dims=(0, 1, 3, 4))
     inter, union = inter.double(), union.double()
     return torch.where(union > 0, inter / union.clamp(min=1), torch.full_like(union, math.nan))
 
@@ -86,7 +89,7 @@ def per_sample_metrics(
     Table 1's mean ± variance is taken over these."""
     dp, dy, sp, sy = _tasks(outputs, batch, name="per_sample_metrics")
     m = (dp.double() - dy.double()).abs().mean(dim=(2, 3, 4)).mean(dim=1)
-    inter, union = _iou_counts(sp, sy, threshold=threshold, dims=(2, 3, 4))  # (B, V)
+    inter, union = iou_counts(sp, sy, threshold=threshold, dims=(2, 3, 4))  # (B, V)
     i = _ratio_empty_is_one(inter, union).mean(dim=1)
     return {"mae": m, "iou": i, "tm": total_metric(m, i)}
 
@@ -136,7 +139,7 @@ class MetricAccumulator:
             for key, value in (("mae", m), ("iou", i)):
                 self._sums[key] = self._sums.get(key, 0.0) + value
         else:
-            inter, union = _iou_counts(sp, sy, threshold=self.threshold, dims=(0, 2, 3, 4))
+            inter, union = iou_counts(sp, sy, threshold=self.threshold, dims=(0, 2, 3, 4))
             abs_sum = (dp.double() - dy.double()).abs().sum(dim=(0, 2, 3, 4)).cpu()
             count = torch.full((v,), dp[:, 0].numel(), dtype=torch.int64)
             if self._inter is None:
