@@ -1,4 +1,4 @@
-"""The authors' on-disk layout (DEVELOPERS.md): writer, torch Dataset, in-memory Dataset.
+"""The authors' on-disk layout (DEVELOPERS.md): writer and torch Dataset.
 
 Layout written by `write_dataset` (one root holds both sets, as the authors' release):
 ```
@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -31,10 +31,13 @@ import yaml
 from torch.utils.data import Dataset
 
 from rgbdvs.constants import CLASSES, VIEW_SUFFIX, VIEWS
-from rgbdvs.encoding import PALETTE
+from rgbdvs.encoding import PALETTE, image_to_tensor, uint8_to_unit
 from rgbdvs.events import EVENT_DTYPE, rasterize
-from rgbdvs.synthetic.generate import (DEFAULT_SIZES, SETS, SPLITS, Sample, generate_sample,
-                                       generate_split, split_spec)
+from rgbdvs.fileio import atomic_write
+from rgbdvs.splits import DEFAULT_SIZES, SPLITS, check_set, split_spec
+
+if TYPE_CHECKING:  # the renderer is imported only by the writer, when it generates
+    from rgbdvs.synthetic.generate import Sample
 
 SPLIT_DIR = {"train": "TrSet", "val": "VaSet", "test": "TeSet"}
 SPLIT_PREFIX = {"train": "Tr", "val": "Va", "test": "Te"}
@@ -57,32 +60,20 @@ def file_id(town: str, index: int) -> str:
 
 
 # ---- writing ------------------------------------------------------------------------------
-def _atomic(path: Path, write) -> None:
-    """Write through a temporary name in the same folder, then rename: no half files."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def _imwrite(path: Path, image: np.ndarray) -> None:
     def w(tmp: Path) -> None:
         ok, buf = cv2.imencode(".png", image)
         if not ok:
             raise OSError(f"could not encode PNG for {path} (shape {image.shape})")
         tmp.write_bytes(buf.tobytes())
-    _atomic(path, w)
+    atomic_write(path, w)
 
 
 def _npsave(path: Path, array: np.ndarray) -> None:
     def w(tmp: Path) -> None:
         with open(tmp, "wb") as f:
             np.save(f, array)
-    _atomic(path, w)
+    atomic_write(path, w)
 
 
 def write_sample(root: str | Path, sample: Sample) -> str:
@@ -103,7 +94,7 @@ def write_sample(root: str | Path, sample: Sample) -> str:
         _npsave(base / f"segmentation_{s}_min" / f"{stem}_{S}.npy", sample.mask[v].astype(np.uint8))
         _npsave(base / f"events_{s}" / f"{stem}.npy", np.asarray(sample.events[v], EVENT_DTYPE))
     record = {k: meta.get(k) for k in META_COLUMNS if k in meta} | {"file_id": fid, "image_size": S}
-    _atomic(base / "meta" / f"{stem}.json", lambda p: p.write_text(json.dumps(record)))
+    atomic_write(base / "meta" / f"{stem}.json", lambda p: p.write_text(json.dumps(record)))
     return fid
 
 
@@ -114,8 +105,9 @@ def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None,
 
     Returns the number of samples generated now, per split.
     """
-    if set_name not in SETS:
-        raise ValueError(f"write_dataset: unknown set {set_name!r}, expected one of {SETS}")
+    from rgbdvs.synthetic.generate import generate_split
+
+    check_set(set_name, where="write_dataset")
     root = Path(root)
     sizes = dict(DEFAULT_SIZES if sizes is None else sizes)
     made = {}
@@ -142,7 +134,7 @@ def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None,
                 "seg_classes": list(CLASSES), "seg_colors": [list(PALETTE[c]) for c in CLASSES],
                 "set": set_name, "town": spec.town, "region": spec.region,
                 "image_size": image_size, "seed": seed}
-        _atomic(folder / YAML_NAME, lambda p: p.write_text(yaml.safe_dump(info, sort_keys=False)))
+        atomic_write(folder / YAML_NAME, lambda p: p.write_text(yaml.safe_dump(info, sort_keys=False)))
 
         def write_csv(p: Path) -> None:
             with open(p, "w", newline="") as f:
@@ -150,7 +142,7 @@ def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None,
                 w.writeheader()
                 for rec in records:
                     w.writerow({k: rec.get(k) for k in META_COLUMNS})
-        _atomic(folder / "metadata.csv", write_csv)
+        atomic_write(folder / "metadata.csv", write_csv)
     return made
 
 
@@ -173,8 +165,8 @@ def _npload(path: Path) -> np.ndarray:
         raise ValueError(f"could not read array file (corrupt): {path}: {exc}") from exc
 
 
-def _chw(image: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)).astype(np.float32) / np.float32(255))
+def _tensor(image: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(image_to_tensor(image))
 
 
 class AuthorsLayoutDataset(Dataset):
@@ -238,16 +230,16 @@ class AuthorsLayoutDataset(Dataset):
         for view in VIEWS:
             s = VIEW_SUFFIX[view]
             im = _imread(self.base / f"rgb_{s}" / fid, cv2.IMREAD_COLOR)
-            rgb.append(_chw(im if self.channel_order == "bgr" else cv2.cvtColor(im, cv2.COLOR_BGR2RGB)))
+            rgb.append(_tensor(im if self.channel_order == "bgr" else cv2.cvtColor(im, cv2.COLOR_BGR2RGB)))
             if self.rasterize_events:
                 ev = _npload(self.base / f"events_{s}" / f"{stem}.npy")
                 h, w = rgb[-1].shape[1:]
-                dvs.append(torch.from_numpy(rasterize(ev, h, w).astype(np.float32) / np.float32(255)))
+                dvs.append(torch.from_numpy(uint8_to_unit(rasterize(ev, h, w))))
             else:
                 d = _imread(self.base / f"dvs_{s}" / fid, cv2.IMREAD_COLOR)
-                dvs.append(_chw(d[..., [0, 2]]))  # blue = positive, red = negative
+                dvs.append(_tensor(d[..., [0, 2]]))  # blue = positive, red = negative
             g = _imread(self.base / f"depth_{s}" / fid, cv2.IMREAD_UNCHANGED)
-            depth.append(_chw((g if g.ndim == 2 else g[..., 0])[..., None]))
+            depth.append(_tensor(g if g.ndim == 2 else g[..., 0]))
             mpath = self.base / f"segmentation_{s}_min" / f"{stem}_{self.image_size}.npy"
             m = _npload(mpath)
             if m.ndim != 3 or m.shape[0] != len(CLASSES):
@@ -255,38 +247,3 @@ class AuthorsLayoutDataset(Dataset):
             seg.append(torch.from_numpy(m.astype(np.float32)))
         return {"rgb": torch.stack(rgb), "dvs": torch.stack(dvs), "depth": torch.stack(depth),
                 "seg": torch.stack(seg), "meta": self._meta(i, fid)}
-
-
-class SyntheticDataset(Dataset):
-    """Samples generated on first access (and cached), same items as AuthorsLayoutDataset."""
-
-    def __init__(self, set_name: str, split: str, size: int, *, seed: int = 0, image_size: int = 128,
-                 cache: bool = True):
-        split_spec(set_name, split)  # validates the names
-        self.set_name, self.split, self.size = set_name, split, int(size)
-        self.seed, self.image_size, self.cache = seed, image_size, cache
-        self._items: dict[int, dict] = {}
-
-    def __len__(self) -> int:
-        return self.size
-
-    def __getitem__(self, i: int) -> dict:
-        if not 0 <= i < self.size:
-            raise IndexError(f"SyntheticDataset({self.set_name}, {self.split}): index {i} out of range {self.size}")
-        if i in self._items:
-            return self._items[i]
-        item = generate_sample(self.set_name, self.split, i, seed=self.seed,
-                               image_size=self.image_size).to_tensors()
-        if self.cache:
-            self._items[i] = item
-        return item
-
-
-def collate(batch: list[dict]) -> dict:
-    """Stack the tensors to (B, V, C, H, W); meta becomes a dict of lists."""
-    if not batch:
-        raise ValueError("collate: empty batch")
-    out = {k: torch.stack([b[k] for b in batch]) for k in batch[0] if k != "meta"}
-    keys = list(dict.fromkeys(k for b in batch for k in b.get("meta", {})))
-    out["meta"] = {k: [b.get("meta", {}).get(k) for b in batch] for k in keys}
-    return out

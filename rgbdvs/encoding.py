@@ -150,6 +150,14 @@ def unit_to_depth(unit: np.ndarray) -> np.ndarray:
     return MAX_DEPTH_M * np.exp((np.clip(u, 0.0, 1.0) - 1.0) * LOG_DEPTH_SCALE)
 
 
+def uint8_to_unit(array: np.ndarray) -> np.ndarray:
+    """uint8 values → float32 in [0, 1] (/255, as the paper does), any shape."""
+    array = np.asarray(array)
+    if array.dtype != np.uint8:
+        raise ValueError(f"uint8_to_unit: expected dtype uint8, got {array.dtype} (shape {array.shape})")
+    return array.astype(np.float32) / np.float32(255.0)
+
+
 def image_to_tensor(image: np.ndarray) -> np.ndarray:
     """(H, W, C) or (H, W) uint8 image → (C, H, W) float32 in [0, 1] (/255, as the paper does).
 
@@ -162,7 +170,7 @@ def image_to_tensor(image: np.ndarray) -> np.ndarray:
         image = image[:, :, None]
     if image.ndim != 3:
         raise ValueError(f"image_to_tensor: expected an (H, W, C) or (H, W) image, got shape {image.shape}")
-    return np.ascontiguousarray(image.transpose(2, 0, 1), dtype=np.float32) / np.float32(255.0)
+    return uint8_to_unit(np.ascontiguousarray(image.transpose(2, 0, 1)))
 
 
 def tensor_to_image(tensor: np.ndarray) -> np.ndarray:

@@ -7,7 +7,8 @@ import pytest
 import torch
 import yaml
 
-from rgbdvs.data import (AuthorsLayoutDataset, SyntheticDataset, collate, file_id, write_dataset,
+from rgbdvs.batching import collate
+from rgbdvs.data import (AuthorsLayoutDataset, file_id, write_dataset,
                          yaml_folder)
 from rgbdvs.synthetic import generate_sample
 
@@ -85,15 +86,13 @@ def test_missing_and_corrupt_files_name_the_path(written, tmp_path):
         AuthorsLayoutDataset(root, "Tr2")
 
 
-def test_synthetic_dataset_and_collate():
-    ds = SyntheticDataset("B", "val", 2, seed=1, image_size=S)
-    a = ds[0]
-    assert ds[0] is a  # cached
-    batch = collate([ds[0], ds[1]])
+def test_generated_samples_collate_into_a_batch():
+    samples = [generate_sample("B", "val", i, seed=1, image_size=S).to_tensors() for i in range(2)]
+    batch = collate(samples)
     assert batch["rgb"].shape == (2, 4, 3, S, S) and batch["seg"].shape == (2, 4, 6, S, S)
     assert batch["meta"]["index"] == [0, 1] and batch["meta"]["town"] == ["town01", "town01"]
-    with pytest.raises(IndexError):
-        ds[2]
+    with pytest.raises(ValueError, match="empty batch"):
+        collate([])
 
 
 def test_data_stub_reads():

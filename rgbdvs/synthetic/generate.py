@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rgbdvs.constants import VIEWS
-from rgbdvs.encoding import PALETTE, depth_to_log_gray, palette_to_mask
+from rgbdvs.encoding import PALETTE, depth_to_log_gray, image_to_tensor, palette_to_mask, uint8_to_unit
 from rgbdvs.events import DVSEmulator, rasterize
+from rgbdvs.splits import DEFAULT_SIZES, SETS, SPLITS, SetSpec, split_spec  # noqa: F401 (re-exported)
 from rgbdvs.synthetic.camera import CameraModel, CameraRig
 from rgbdvs.synthetic.lighting import make_lighting
 from rgbdvs.synthetic.render import render_frame
@@ -25,31 +26,8 @@ from rgbdvs.synthetic.towns import Town, get_town
 
 DT_S = 0.05  # frame interval: 20 Hz
 DT_NS = int(round(DT_S * 1e9))
-SETS = ("A", "B")
-SPLITS = ("train", "val", "test")
-DEFAULT_SIZES = {"train": 4000, "val": 1000, "test": 1000}
 STATIC_RADIUS_M = 120.0  # buildings further than this are left out before casting
 SMALL_RADIUS_M = 70.0  # poles and trees further than this too
-
-
-@dataclass(frozen=True)
-class SetSpec:
-    set_name: str
-    split: str
-    town: str
-    region: str  # "all", "west" (x < size/2) or "east"
-
-
-def split_spec(set_name: str, split: str) -> SetSpec:
-    """Set A trains on town01 and validates/tests on town02's west/east halves; B swaps."""
-    if set_name not in SETS:
-        raise ValueError(f"split_spec: unknown set {set_name!r}, expected one of {SETS}")
-    if split not in SPLITS:
-        raise ValueError(f"split_spec: unknown split {split!r}, expected one of {SPLITS}")
-    train_town, other = ("town01", "town02") if set_name == "A" else ("town02", "town01")
-    if split == "train":
-        return SetSpec(set_name, split, train_town, "all")
-    return SetSpec(set_name, split, other, "west" if split == "val" else "east")
 
 
 def _region_x(town: Town, region: str) -> tuple[float, float]:
@@ -240,9 +218,9 @@ class Sample:
         import torch
 
         return {
-            "rgb": torch.from_numpy(self.rgb.transpose(0, 3, 1, 2).astype(np.float32) / np.float32(255)),
-            "dvs": torch.from_numpy(self.dvs.astype(np.float32) / np.float32(255)),
-            "depth": torch.from_numpy(self.depth_gray[:, None].astype(np.float32) / np.float32(255)),
+            "rgb": torch.from_numpy(np.stack([image_to_tensor(view) for view in self.rgb])),
+            "dvs": torch.from_numpy(uint8_to_unit(self.dvs)),
+            "depth": torch.from_numpy(uint8_to_unit(self.depth_gray[:, None])),
             "seg": torch.from_numpy(self.mask.astype(np.float32)),
             "meta": dict(self.meta),
         }

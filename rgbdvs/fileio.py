@@ -1,0 +1,44 @@
+"""Atomic file writes: a reader (or a later run) sees the old file or the new one, never half.
+
+``atomic_write(path, write_fn)`` calls ``write_fn(tmp)`` on a temporary name in the same folder,
+unique per process and call (``.{name}.{pid}.{random}.tmp``, so two concurrent writers never
+share one), fsyncs it, and renames it over ``path`` with ``os.replace``.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from pathlib import Path
+from typing import Callable
+
+
+def temp_path(path: Path) -> Path:
+    """A temporary sibling of ``path`` that no other process or call uses."""
+    return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+
+
+def atomic_write(path: str | Path, write_fn: Callable[[Path], object]) -> Path:
+    """Write ``path`` through ``write_fn(tmp)``, then fsync and rename; return ``path``.
+
+    The temporary file is removed if ``write_fn`` raises; ``path`` is then left as it was.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_path(path)
+    try:
+        write_fn(tmp)
+        if not tmp.is_file():
+            raise FileNotFoundError(f"atomic_write: the writer for {path} did not create {tmp}")
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())  # the bytes are on disk before the name points at them
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """``Path.write_text``, atomically."""
+    return atomic_write(path, lambda tmp: tmp.write_text(text))
