@@ -14,4 +14,7 @@ TASK_CHANNELS = {"depth": 1, "seg": 6}
 
 CLASSES = ("pole", "road", "road_line", "sidewalk", "pedestrian", "vehicle")
 
-IMAGE_SIZE = 128
+# The models Table 1 compares, in its row order (rgbdvs.models.MODEL_REGISTRY builds them).
+PAPER_MODELS = ("A0", "A1", "W-Net")
+# The test metrics of Table 1 (rgbdvs.metrics, Eqs. 8-10), in its column order.
+METRICS = ("mae", "iou", "tm")

@@ -22,11 +22,10 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
 
-from rgbdvs.constants import CLASSES
+from rgbdvs.constants import CLASSES, METRICS
 from rgbdvs.metrics import iou_counts, per_sample_metrics, total_metric
-from rgbdvs.train import collate, model_inputs, to_device
+from rgbdvs.batching import collate, model_inputs, to_device
 
-METRICS = ("mae", "iou", "tm")
 CONDITIONS = ("time_of_day", "weather")
 THRESHOLD = 0.5  # as rgbdvs.metrics: a pixel is "on" where its value is > 0.5
 

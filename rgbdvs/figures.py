@@ -19,7 +19,7 @@ from matplotlib.ticker import MaxNLocator
 
 from rgbdvs.constants import VIEW_LETTER, VIEWS
 from rgbdvs.encoding import mask_to_palette
-from rgbdvs.train import collate, model_inputs, to_device
+from rgbdvs.batching import collate, model_inputs, to_device
 
 DPI = 100
 FIG3_PANELS = (("val_tm", "Validation total metric (TM)"), ("val_iou", "Validation segm. IoU"),

@@ -7,13 +7,17 @@ Every term is computed per view and then averaged over the V views, as the paper
 - ``"code"`` (the authors' implementation): the depth term is ``smooth_l1(beta=0.5)``,
   which equals 2 × Eq. 5, and total = (BCE + Dice) + depth, without the 1.5;
   i.e. seg + 2 · Huber(Eq. 5).
+- ``"wnet"`` (the W-Net baseline): BCE + Dice on U-Net 1, MSE on U-Net 2, summed over views.
+
+Training picks its loss by name through ``get_loss(name)`` (``LOSSES``: "paper", "code", "wnet").
 
 Weight decay (Eq. 7) is the optimizer's job, not a loss term here.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from functools import partial
+from typing import Callable
 
 import torch
 import torch.nn.functional as F
@@ -120,22 +124,32 @@ def multitask_loss(
     return {"bce": bce, "dice": dice, "seg": seg, "depth": depth, "total": total}
 
 
-@dataclass(frozen=True)
-class LossConfig:
-    """The loss settings of one run; call it like ``multitask_loss`` without the settings."""
+def wnet_loss(outputs: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """W-Net: BCE + Dice on U-Net 1, MSE on U-Net 2, per view. "seg" and "depth" are view
+    means like our models'; "total" is the *sum* over views of each view's seg + depth loss,
+    so that each of the 4 independent networks gets exactly the gradient of its own loss."""
+    for key in ("depth", "seg"):
+        if key not in outputs or key not in batch:
+            raise ValueError(f"wnet_loss: key {key!r} missing; outputs have {sorted(outputs)}, batch has {sorted(batch)}")
+    check_pair(outputs["depth"], batch["depth"], name="wnet_loss")
+    views = outputs["seg"].shape[1]
+    seg = bce_dice_loss(outputs["seg"], batch["seg"])
+    depth = _view_mean(F.mse_loss(outputs["depth"], batch["depth"].to(outputs["depth"].dtype), reduction="none"))
+    return {"seg": seg, "depth": depth, "total": views * (seg + depth)}
 
-    convention: str = "paper"
-    alpha: float = 0.5  # Huber threshold α of Eq. 5 (β of the authors' smooth_l1)
-    eps: float = 1e-7  # Dice smoothing of the authors' code
 
-    def __post_init__(self) -> None:
-        _check_convention(self.convention)
-        if self.alpha <= 0:
-            raise ValueError(f"LossConfig: alpha must be > 0, got {self.alpha}")
+LossFn = Callable[[dict[str, torch.Tensor], dict[str, torch.Tensor]], dict[str, torch.Tensor]]
+# name → loss(outputs, batch) returning at least "seg", "depth" and "total".
+LOSSES: dict[str, LossFn] = {
+    "paper": partial(multitask_loss, convention="paper"),
+    "code": partial(multitask_loss, convention="code"),
+    "wnet": wnet_loss,
+}
 
-    @property
-    def depth_weight(self) -> float:
-        return DEPTH_WEIGHT[self.convention]
 
-    def __call__(self, outputs: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        return multitask_loss(outputs, batch, **asdict(self))
+def get_loss(name: str) -> LossFn:
+    """The training loss registered as ``name``; unknown names raise a KeyError listing the valid ones."""
+    try:
+        return LOSSES[name]
+    except KeyError:
+        raise KeyError(f"unknown loss {name!r}; valid names: {', '.join(LOSSES)}") from None

@@ -24,25 +24,24 @@ from __future__ import annotations
 
 import math
 import os
-import random
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 import pandas as pd
 import torch
-import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
 
-from rgbdvs.constants import MODALITY_CHANNELS
-from rgbdvs.losses import bce_dice_loss, multitask_loss
+from rgbdvs.batching import collate, model_inputs, to_device
+from rgbdvs.checkpoint import build_checkpoint, load_checkpoint, model_from_config, save_checkpoint
+from rgbdvs.constants import METRICS
+from rgbdvs.fileio import atomic_write
+from rgbdvs.losses import LOSSES, get_loss
+from rgbdvs.rng import epoch_generator, rng_state, seed_everything, set_rng_state
 
 LOSS_TASKS = ("seg", "depth", "total")
-METRICS = ("mae", "iou", "tm")
-LOSSES = ("paper", "code", "wnet")
 # Settings that may differ between an interrupted run and its continuation.
 RESUMABLE_CHANGES = ("max_epochs", "device", "num_workers", "progress")
 
@@ -76,7 +75,7 @@ class TrainConfig:
         if self.optimizer not in ("sgd", "adam"):
             raise ValueError(f"TrainConfig.optimizer must be 'sgd' or 'adam', got {self.optimizer!r}")
         if self.loss not in LOSSES:
-            raise ValueError(f"TrainConfig.loss must be one of {LOSSES}, got {self.loss!r}")
+            raise ValueError(f"TrainConfig.loss must be one of {tuple(LOSSES)}, got {self.loss!r}")
         if self.metric_reduction not in ("batch_mean", "exact"):
             raise ValueError(f"TrainConfig.metric_reduction must be 'batch_mean' or 'exact', got {self.metric_reduction!r}")
         if self.max_epochs is not None and self.max_epochs < 1:
@@ -193,54 +192,11 @@ class Schedule:
         self.early.load_state_dict(state["early_stopping"])
 
 
-# --- data -----------------------------------------------------------------------------------
+# --- checks and checkpoints -----------------------------------------------------------------
 
 
-def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
-    """Stack the tensors of samples into a batch; ``meta`` becomes a dict of lists (None where a
-    sample lacks a key: meta keys vary, e.g. only foggy samples have a visibility)."""
-    batch: dict[str, Any] = {k: torch.stack([torch.as_tensor(s[k]) for s in samples]) for k in samples[0] if k != "meta"}
-    keys = dict.fromkeys(k for s in samples for k in s.get("meta", {}))
-    batch["meta"] = {k: [s.get("meta", {}).get(k) for s in samples] for k in keys}
-    return batch
-
-
-def to_device(batch: dict[str, Any], device: torch.device | str) -> dict[str, Any]:
-    return {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
-
-
-def model_inputs(batch: dict[str, Any]) -> dict[str, torch.Tensor]:
-    """The modality entries of a batch: what every model takes."""
-    return {k: batch[k] for k in MODALITY_CHANNELS if k in batch}
-
-
-def epoch_generator(seed: int, epoch: int) -> torch.Generator:
-    """The shuffling RNG of one epoch, a function of (seed, epoch) only: resuming needs no loader state."""
-    g = torch.Generator()
-    g.manual_seed(int(np.random.SeedSequence([seed, epoch]).generate_state(1, dtype=np.uint64)[0] >> 1))
-    return g
-
-
-# --- losses ---------------------------------------------------------------------------------
-
-
-def wnet_loss(outputs: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """W-Net: BCE + Dice on U-Net 1, MSE on U-Net 2, per view. "seg" and "depth" are view
-    means like our models'; "total" is the *sum* over views of each view's seg + depth loss,
-    so that each of the 4 independent networks gets exactly the gradient of its own loss."""
-    views = outputs["seg"].shape[1]
-    seg = bce_dice_loss(outputs["seg"], batch["seg"])
-    depth = F.mse_loss(outputs["depth"], batch["depth"], reduction="none").mean(dim=(0, 2, 3, 4)).mean()
-    return {"seg": seg, "depth": depth, "total": views * (seg + depth)}
-
-
-def compute_losses(outputs, batch, config: TrainConfig) -> dict[str, torch.Tensor]:
-    if config.loss == "wnet":
-        return wnet_loss(outputs, batch)
-    return multitask_loss(outputs, batch, convention=config.loss)
-
-
-def _check_finite(losses: dict[str, torch.Tensor], *, epoch: int, batch_index: int, phase: str, lr: float) -> None:
+def _check_finite_losses(losses: dict[str, torch.Tensor], *, epoch: int, batch_index: int, phase: str,
+                         lr: float) -> None:
     for name in LOSS_TASKS:
         value = float(losses[name].detach())
         if not math.isfinite(value):
@@ -248,58 +204,6 @@ def _check_finite(losses: dict[str, torch.Tensor], *, epoch: int, batch_index: i
                 f"non-finite {name} loss ({value}) in {phase} at epoch {epoch}, batch {batch_index} "
                 f"(lr {lr:g}); stopping. The last good state is in last.pt of the previous epoch."
             )
-
-
-# --- checkpoints ----------------------------------------------------------------------------
-
-
-def _atomic_save(obj: Any, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)  # a crash mid-write never leaves a truncated checkpoint
-
-
-def _rng_state() -> dict[str, Any]:
-    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def _set_rng_state(state: dict[str, Any]) -> None:
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-
-
-def seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
-
-
-# Extra model names (e.g. tests' tiny stand-ins): name -> factory(**model_options) -> nn.Module.
-CUSTOM_MODELS: dict[str, Callable[..., torch.nn.Module]] = {}
-
-
-def build_from_config(config: TrainConfig, device: torch.device | str | None = None) -> torch.nn.Module:
-    """The model a config names, from ``CUSTOM_MODELS`` or else ``rgbdvs.models.build_model``."""
-    if config.model in CUSTOM_MODELS:
-        return CUSTOM_MODELS[config.model](**config.model_options).to(device or "cpu")
-    from rgbdvs.models import build_model  # imported late: the schedule needs no model code
-
-    return build_model(config.model, device=device, **config.model_options)
-
-
-def load_checkpoint_model(path: str | Path, *, device: str | torch.device = "cpu") -> torch.nn.Module:
-    """The model saved in ``best.pt``/``last.pt``, in eval mode on ``device``."""
-    ckpt = torch.load(path, map_location=device, weights_only=False)
-    config = TrainConfig(**ckpt["config"])
-    model = build_from_config(config, device=device)
-    model.load_state_dict(ckpt["model"])
-    return model.eval()
 
 
 def _config_mismatch(saved: dict[str, Any], config: TrainConfig) -> list[str]:
@@ -319,14 +223,15 @@ def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None
     phase = "train" if training else "val"
     model.train(training)
     acc = MetricAccumulator(reduction=config.metric_reduction)
+    loss_fn = get_loss(config.loss)
     lr = optimizer.param_groups[0]["lr"] if training else float("nan")
     bar = tqdm(loader, desc=f"epoch {epoch} {phase}", leave=False, disable=not config.progress)
     with torch.set_grad_enabled(training):
         for i, batch in enumerate(bar):
             batch = to_device(batch, device)
             outputs = model(model_inputs(batch))
-            losses = compute_losses(outputs, batch, config)
-            _check_finite(losses, epoch=epoch, batch_index=i, phase=phase, lr=lr)
+            losses = loss_fn(outputs, batch)
+            _check_finite_losses(losses, epoch=epoch, batch_index=i, phase=phase, lr=lr)
             if training:
                 optimizer.zero_grad(set_to_none=True)
                 losses["total"].backward()
@@ -336,6 +241,77 @@ def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None
                            losses={k: losses[k].detach() for k in LOSS_TASKS})
     result = acc.compute()
     return {k: float(result[k]) for k in (*LOSS_TASKS, *METRICS)}
+
+
+class _Run:
+    """The state one training run carries from epoch to epoch, and what it writes after each."""
+
+    def __init__(self, config: TrainConfig, run_dir: Path, device: torch.device) -> None:
+        self.config, self.run_dir = config, run_dir
+        self.last_path, self.best_path, self.log_path = run_dir / "last.pt", run_dir / "best.pt", run_dir / "log.csv"
+        seed_everything(config.seed)
+        self.model = model_from_config(config.to_dict(), device=device)
+        self.optimizer = make_optimizer(self.model.parameters(), config)
+        self.schedule = Schedule(self.optimizer, config)
+        self.rows: list[dict[str, Any]] = []
+
+    def resume(self, device: torch.device) -> None:
+        """Continue from ``last.pt`` when there is one (its config must match)."""
+        if not self.last_path.exists():
+            return
+        ckpt = load_checkpoint(self.last_path, map_location=device)
+        mismatch = _config_mismatch(ckpt["config"], self.config)
+        if mismatch:
+            raise ValueError(f"{self.last_path} was written by a different configuration; "
+                             f"remove {self.run_dir} or use another run_dir. Differences: {'; '.join(mismatch)}")
+        self.model.load_state_dict(ckpt["model"])
+        self.optimizer.load_state_dict(ckpt["optimizer"])
+        self.schedule.load_state_dict(ckpt["schedule"])
+        self.rows = ckpt["log"]
+        set_rng_state(ckpt["rng"])
+        if self.config.progress:
+            tqdm.write(f"resuming {self.run_dir} after epoch {len(self.rows)}")
+
+    def end_epoch(self, row: dict[str, Any], *, improved: bool) -> None:
+        """Record an epoch: best.pt when it improved, then last.pt and the log, each atomically."""
+        self.rows.append(row)
+        config, epoch, val_tm = self.config.to_dict(), row["epoch"], row["val_tm"]
+        if improved:
+            save_checkpoint(build_checkpoint(self.model, config, epoch=epoch, val_tm=val_tm), self.best_path)
+        save_checkpoint(build_checkpoint(self.model, config, epoch=epoch, val_tm=val_tm,
+                                         optimizer=self.optimizer.state_dict(), schedule=self.schedule.state_dict(),
+                                         log=self.rows, rng=rng_state()), self.last_path)
+        _write_log(self.rows, self.log_path)
+
+
+def _deterministic(config: TrainConfig, device: torch.device) -> None:
+    if config.deterministic:
+        if device.type == "cuda":  # cuBLAS is deterministic only with a fixed workspace
+            os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+        torch.use_deterministic_algorithms(True, warn_only=True)
+        torch.backends.cudnn.benchmark = False
+
+
+def _train_epoch(run: _Run, train_set: Dataset, val_loader: DataLoader, epoch: int, device: torch.device,
+                 loader_kwargs: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+    """Train one epoch, validate, step the schedule; return the log row and whether it improved."""
+    config, start, lr = run.config, time.perf_counter(), run.schedule.lr
+    loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True,
+                        generator=epoch_generator(config.seed, epoch), **loader_kwargs)
+    train_stats = _run_epoch(run.model, loader, config, epoch=epoch, optimizer=run.optimizer, device=device)
+    with torch.no_grad():
+        val_stats = _run_epoch(run.model, val_loader, config, epoch=epoch, device=device)
+    improved = run.schedule.step(val_stats["tm"], epoch)
+    row = {"epoch": epoch, "lr": lr,
+           **{f"train_{k}": v for k, v in train_stats.items()},
+           **{f"val_{k}": v for k, v in val_stats.items()},
+           "seconds": time.perf_counter() - start,
+           "best": improved, "epochs_since_best": run.schedule.early.epochs_since_best}
+    if config.progress:
+        tqdm.write(f"epoch {epoch:3d}  lr {lr:.2e}  train TM {train_stats['tm']:.4f}  "
+                   f"val TM {val_stats['tm']:.4f} (MAE {val_stats['mae']:.4f}, IoU {val_stats['iou']:.4f})"
+                   f"{'  *best*' if improved else ''}")
+    return row, improved
 
 
 def train(
@@ -354,85 +330,36 @@ def train(
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    last_path, best_path, log_path = run_dir / "last.pt", run_dir / "best.pt", run_dir / "log.csv"
     device = torch.device(config.device)
     previous_determinism = torch.are_deterministic_algorithms_enabled()
-    if config.deterministic:
-        if device.type == "cuda":  # cuBLAS is deterministic only with a fixed workspace
-            os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
-        torch.use_deterministic_algorithms(True, warn_only=True)
-        torch.backends.cudnn.benchmark = False
-
+    _deterministic(config, device)
     try:
-        seed_everything(config.seed)
-        model = build_from_config(config, device=device)
-        optimizer = make_optimizer(model.parameters(), config)
-        schedule = Schedule(optimizer, config)
-        rows: list[dict[str, Any]] = []
-        if last_path.exists():
-            ckpt = torch.load(last_path, map_location=device, weights_only=False)
-            mismatch = _config_mismatch(ckpt["config"], config)
-            if mismatch:
-                raise ValueError(f"{last_path} was written by a different configuration; "
-                                 f"remove {run_dir} or use another run_dir. Differences: {'; '.join(mismatch)}")
-            model.load_state_dict(ckpt["model"])
-            optimizer.load_state_dict(ckpt["optimizer"])
-            schedule.load_state_dict(ckpt["schedule"])
-            rows = ckpt["log"]
-            _set_rng_state(ckpt["rng"])
-            if config.progress:
-                tqdm.write(f"resuming {run_dir} after epoch {len(rows)}")
-
+        run = _Run(config, run_dir, device)
+        run.resume(device)
         loader_kwargs = dict(collate_fn=collate, num_workers=config.num_workers, pin_memory=device.type == "cuda")
         val_loader = DataLoader(val_set, batch_size=config.val_batch_size or config.batch_size, shuffle=False,
                                 **loader_kwargs)
-        epoch = len(rows)
-        while not (stop_reason := schedule.stop_reason(epoch)):
+        epoch = len(run.rows)
+        while not (stop_reason := run.schedule.stop_reason(epoch)):
             epoch += 1
-            start = time.perf_counter()
-            lr = schedule.lr
-            loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True,
-                                generator=epoch_generator(config.seed, epoch), **loader_kwargs)
-            train_stats = _run_epoch(model, loader, config, epoch=epoch, optimizer=optimizer, device=device)
-            with torch.no_grad():
-                val_stats = _run_epoch(model, val_loader, config, epoch=epoch, device=device)
-            improved = schedule.step(val_stats["tm"], epoch)
-            row = {"epoch": epoch, "lr": lr,
-                   **{f"train_{k}": v for k, v in train_stats.items()},
-                   **{f"val_{k}": v for k, v in val_stats.items()},
-                   "seconds": time.perf_counter() - start,
-                   "best": improved, "epochs_since_best": schedule.early.epochs_since_best}
-            rows.append(row)
-            if improved:
-                _atomic_save({"model": model.state_dict(), "epoch": epoch, "val_tm": val_stats["tm"],
-                              "config": config.to_dict()}, best_path)
-            _atomic_save({
-                "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                "schedule": schedule.state_dict(), "log": rows, "rng": _rng_state(),
-                "config": config.to_dict(), "epoch": epoch,
-            }, last_path)
-            _write_log(rows, log_path)
-            if config.progress:
-                tqdm.write(f"epoch {epoch:3d}  lr {lr:.2e}  train TM {train_stats['tm']:.4f}  "
-                           f"val TM {val_stats['tm']:.4f} (MAE {val_stats['mae']:.4f}, IoU {val_stats['iou']:.4f})"
-                           f"{'  *best*' if improved else ''}")
+            row, improved = _train_epoch(run, train_set, val_loader, epoch, device, loader_kwargs)
+            run.end_epoch(row, improved=improved)
             if on_epoch_end is not None:
                 on_epoch_end(row)
     finally:
         torch.use_deterministic_algorithms(previous_determinism)
 
-    if not rows:
+    if not run.rows:
         raise RuntimeError(f"train: no epoch was run in {run_dir} (max_epochs={config.max_epochs})")
-    _write_log(rows, log_path)
-    return TrainResult(run_dir=run_dir, best_checkpoint=best_path, last_checkpoint=last_path,
-                       log=pd.DataFrame(rows), best_epoch=schedule.early.best_epoch, best_val_tm=schedule.early.best,
-                       epochs=len(rows), stop_reason=stop_reason)
+    _write_log(run.rows, run.log_path)
+    early = run.schedule.early
+    return TrainResult(run_dir=run_dir, best_checkpoint=run.best_path, last_checkpoint=run.last_path,
+                       log=pd.DataFrame(run.rows), best_epoch=early.best_epoch, best_val_tm=early.best,
+                       epochs=len(run.rows), stop_reason=stop_reason)
 
 
 def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    pd.DataFrame(rows).to_csv(tmp, index=False)
-    os.replace(tmp, path)
+    atomic_write(path, lambda tmp: pd.DataFrame(rows).to_csv(tmp, index=False))
 
 
 def read_log(path: str | Path) -> pd.DataFrame:

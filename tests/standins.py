@@ -8,7 +8,7 @@ import torch
 from torch import nn
 from torch.utils.data import Dataset
 
-from rgbdvs.train import CUSTOM_MODELS, TrainConfig
+from rgbdvs.train import TrainConfig
 
 TIME_OF_DAY = ("morning", "noon", "evening", "night")
 WEATHER = ("sunny", "rainy", "foggy", "cloudy")
@@ -33,8 +33,6 @@ class TinyNet(nn.Module):
             depth = depth * float("nan")
         return {"depth": depth.unflatten(0, (b, v)), "seg": torch.sigmoid(self.seg(h)).unflatten(0, (b, v))}
 
-
-CUSTOM_MODELS["tiny"] = TinyNet
 
 
 class RandomSamples(Dataset):

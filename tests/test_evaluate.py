@@ -12,7 +12,10 @@ from rgbdvs.evaluate import evaluate, measure_fps, summarize
 from rgbdvs.figures import figure3, figure4, pick_sample
 from rgbdvs.metrics import per_sample_metrics
 from rgbdvs.tables import paper_table1, table1, to_markdown
-from rgbdvs.train import collate, train
+from rgbdvs.batching import collate
+from rgbdvs.train import train
+
+pytestmark = pytest.mark.usefixtures("tiny_model")  # conftest: "tiny" in the model registry
 
 
 @pytest.fixture(scope="module")

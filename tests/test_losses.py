@@ -8,7 +8,8 @@ import torch.nn.functional as F
 
 from rgbdvs.losses import (
     CONVENTIONS,
-    LossConfig,
+    LOSSES,
+    get_loss,
     bce_dice_loss,
     bce_loss,
     dice_loss,
@@ -129,15 +130,27 @@ def test_multitask_code_convention_is_seg_plus_two_huber():
 
 
 @pytest.mark.parametrize("convention", CONVENTIONS)
-def test_loss_config_matches_function_and_backpropagates(convention):
+def test_registered_loss_matches_function_and_backpropagates(convention):
     outputs, batch = _outputs_and_batch(seed=1)
     outputs = {k: v.clone().requires_grad_(True) for k, v in outputs.items()}
-    cfg = LossConfig(convention=convention)
-    out = cfg(outputs, batch)
+    out = get_loss(convention)(outputs, batch)
     torch.testing.assert_close(out["total"], multitask_loss(outputs, batch, convention)["total"])
-    assert cfg.depth_weight == {"paper": 1.5, "code": 1.0}[convention]
     out["total"].backward()
     assert all(v.grad is not None and torch.isfinite(v.grad).all() for v in outputs.values())
+
+
+def test_wnet_loss_is_views_times_seg_plus_mse():
+    outputs, batch = _outputs_and_batch(seed=2)
+    out = get_loss("wnet")(outputs, batch)
+    mse = ((outputs["depth"] - batch["depth"]) ** 2).mean()  # equal-sized views: view mean = global mean
+    torch.testing.assert_close(out["depth"], mse)
+    torch.testing.assert_close(out["total"], 4 * (bce_dice_loss(outputs["seg"], batch["seg"]) + mse))
+
+
+def test_every_training_loss_is_registered_once():
+    assert set(LOSSES) == {"paper", "code", "wnet"}
+    with pytest.raises(KeyError, match="paper, code, wnet"):
+        get_loss("mine")
 
 
 def test_perfect_prediction_losses():
@@ -154,8 +167,6 @@ def test_unknown_convention_lists_valid_ones():
     outputs, batch = _outputs_and_batch()
     with pytest.raises(ValueError, match="valid: paper, code"):
         multitask_loss(outputs, batch, convention="mine")
-    with pytest.raises(ValueError, match="paper, code"):
-        LossConfig(convention="mine")
 
 
 @pytest.mark.parametrize("fn", [bce_loss, dice_loss, bce_dice_loss, huber_loss])

@@ -7,7 +7,7 @@ import torch
 from torch import nn
 
 from rgbdvs.models import (
-    MODELS,
+    MODEL_REGISTRY,
     MultiViewNet,
     MultiViewWNet,
     ReferenceMultiViewNet,
@@ -196,7 +196,7 @@ def test_a0_ignores_dvs():
 def test_build_model_unknown_name_lists_valid_names():
     with pytest.raises(KeyError) as error:
         build_model("A2")
-    for name in MODELS:
+    for name in MODEL_REGISTRY:
         assert name in str(error.value)
 
 

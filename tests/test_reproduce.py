@@ -14,7 +14,7 @@ from standins import RandomSamples, TinyNet
 from rgbdvs import reproduce
 from rgbdvs.__main__ import parser
 from rgbdvs.scales import SCALES, Scale, get_scale
-from rgbdvs.train import CUSTOM_MODELS
+from rgbdvs.models import MODEL_REGISTRY
 
 SEEDS = {(s, split): i for i, (s, split) in enumerate((s, p) for s in "AB" for p in ("train", "val", "test"))}
 TINY = Scale(name="tiny", image_size=8, sizes={"train": 6, "val": 4, "test": 4}, max_epochs=2, seeds=(0,),
@@ -40,9 +40,9 @@ def stand_ins(monkeypatch):
     fake = types.ModuleType("rgbdvs.data")
     fake.write_dataset, fake.AuthorsLayoutDataset = write_dataset, AuthorsLayoutDataset
     monkeypatch.setitem(sys.modules, "rgbdvs.data", fake)
-    monkeypatch.setitem(CUSTOM_MODELS, "A0", lambda: TinyNet(use_dvs=False))
-    monkeypatch.setitem(CUSTOM_MODELS, "A1", lambda: TinyNet())
-    monkeypatch.setitem(CUSTOM_MODELS, "W-Net", lambda width: TinyNet(hidden=2))
+    monkeypatch.setitem(MODEL_REGISTRY, "A0", lambda: TinyNet(use_dvs=False))
+    monkeypatch.setitem(MODEL_REGISTRY, "A1", lambda: TinyNet())
+    monkeypatch.setitem(MODEL_REGISTRY, "W-Net", lambda width: TinyNet(hidden=2))
     return written
 
 

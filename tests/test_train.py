@@ -13,6 +13,8 @@ from torch import nn
 
 from rgbdvs.train import Schedule, TrainConfig, read_log, train
 
+pytestmark = pytest.mark.usefixtures("tiny_model")  # conftest: "tiny" in the model registry
+
 
 def run_schedule(tms, config: TrainConfig):
     """Feed a scripted validation-TM sequence to the training schedule; lr used per epoch."""
@@ -129,7 +131,7 @@ def test_wnet_configuration_is_the_w_net_papers():
 def test_wnet_loss_gives_each_view_exactly_its_own_gradient():
     # Summing (not averaging) the views' losses: the gradient reaching view k equals the gradient
     # of view k's loss computed alone, so each of the 4 independent W-Nets trains as if alone.
-    from rgbdvs.train import wnet_loss
+    from rgbdvs.losses import wnet_loss
 
     g = torch.Generator().manual_seed(0)
     outputs = {"depth": torch.rand(2, 4, 1, 4, 4, generator=g).requires_grad_(),

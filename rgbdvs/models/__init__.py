@@ -2,6 +2,9 @@
 
 >>> model = build_model("A1")                      # RGB + DVS, float32, CPU
 >>> model = build_model("W-Net", width=0.125)      # 4 reduced W-Nets, one per view
+
+``MODEL_REGISTRY`` is the one registry of model names; tests add stand-ins to it with
+``monkeypatch.setitem(MODEL_REGISTRY, "tiny", TinyNet)``.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from rgbdvs.models.reference import ReferenceMultiViewNet, load_from_fast
 from rgbdvs.models.wnet import MultiViewWNet, WNet
 
 __all__ = [
-    "MODELS",
+    "MODEL_REGISTRY",
     "build_model",
     "MultiViewNet",
     "ReferenceMultiViewNet",
@@ -30,7 +33,7 @@ __all__ = [
 ]
 
 # name → constructor; keyword options of build_model go to the constructor.
-MODELS: dict[str, Callable[..., nn.Module]] = {
+MODEL_REGISTRY: dict[str, Callable[..., nn.Module]] = {
     "A0": partial(MultiViewNet, modalities=("rgb",)),
     "A1": partial(MultiViewNet, modalities=("rgb", "dvs")),
     "W-Net": MultiViewWNet,
@@ -40,13 +43,13 @@ MODELS: dict[str, Callable[..., nn.Module]] = {
 def build_model(
     name: str, *, device: torch.device | str | None = None, dtype: torch.dtype = torch.float32, **options: Any
 ) -> nn.Module:
-    """Build a registered model (``MODELS``) on ``device`` in ``dtype``.
+    """Build a registered model (``MODEL_REGISTRY``) on ``device`` in ``dtype``.
 
     ``options`` go to the model's constructor (e.g. ``dropout=0.0`` for A0/A1,
     ``width=0.125`` for W-Net). Unknown names raise a KeyError listing the valid ones.
     """
     try:
-        constructor = MODELS[name]
+        constructor = MODEL_REGISTRY[name]
     except KeyError:
-        raise KeyError(f"unknown model {name!r}; valid names: {', '.join(MODELS)}") from None
+        raise KeyError(f"unknown model {name!r}; valid names: {', '.join(MODEL_REGISTRY)}") from None
     return constructor(**options).to(device=device, dtype=dtype)

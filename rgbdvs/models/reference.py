@@ -114,11 +114,6 @@ class ReferenceMultiViewNet(nn.Module):
             outputs[task] = torch.stack(per_view, dim=1)  # (B, V, C_task, H, W)
         return outputs
 
-    def load_state_from(self, fast: MultiViewNet) -> "ReferenceMultiViewNet":
-        """Copy ``fast``'s weights and BatchNorm statistics into this model; returns self."""
-        load_from_fast(self, fast)
-        return self
-
 
 def _paired_modules(
     reference: ReferenceMultiViewNet, fast: MultiViewNet
