@@ -13,7 +13,9 @@ def _names(text: str) -> list[str]:
 
 
 def parser() -> argparse.ArgumentParser:
-    from rgbdvs.reproduce import MODELS, SETS, STAGES
+    from rgbdvs.constants import PAPER_MODELS as MODELS
+    from rgbdvs.reproduce import STAGES
+    from rgbdvs.splits import SETS
 
     p = argparse.ArgumentParser(prog="python -m rgbdvs", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import pandas as pd
 
-from rgbdvs.reproduce import Results
+from rgbdvs.runs import Results
+from rgbdvs.splits import SETS, dataset_label
 
 # The paper's largest A1-vs-W-Net TM gap (test B: 0.220 vs 0.186); "comparable" means no larger.
 COMPARABLE_TM = 0.035
@@ -37,9 +38,7 @@ def _row(table: pd.DataFrame, dataset: str, model: str) -> pd.Series:
 
 
 def _per_seed(results: Results, set_name: str, model: str, kind: str) -> list[pd.DataFrame]:
-    prefix = f"{set_name}_{model}_seed"
-    return [frame for stem, frame in sorted(results.eval.items())
-            if stem.startswith(prefix) and stem.endswith(f"_{kind}")]
+    return list(results.eval_tables(kind, set_name=set_name, model=model).values())
 
 
 def night_gap(results: Results, set_name: str) -> dict[str, float]:
@@ -64,7 +63,8 @@ def check_claims(results: Results) -> pd.DataFrame:
     """One row per claim of the paper: claim, paper, ours, verdict."""
     table = results.table1
     rows = []
-    for dataset, set_name in (("test_A", "A"), ("test_B", "B")):
+    for set_name in SETS:
+        dataset = dataset_label(set_name)
         a0, a1, wnet = (_row(table, dataset, m) for m in ("A0", "A1", "W-Net"))
         paper = table[table["dataset"] == dataset].set_index("model")["paper_tm"]
         spread = max(float(a0["tm_seed_std"] or 0), float(a1["tm_seed_std"] or 0)) if a1["n_seeds"] > 1 else None

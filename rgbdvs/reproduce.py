@@ -14,82 +14,306 @@ whose package sources changed since it ran is flagged in the progress line and i
 provenance.json. Training runs live in a folder named by their hash, so an interrupted run
 resumes from its last epoch when called again with the same settings. A run restricted to some
 models or sets (``--only``, ``--sets``) rewrites Table 1 and the figures with just those.
+
+Layout: the pipeline is ``STAGES_LIST``, one ``Stage`` record per stage (its name, the stages it
+needs, its source modules, and per unit its key, outputs, run and publish functions), and
+``run`` loops over it. Adding a stage is one record and its module-level functions. Provenance
+lives in ``rgbdvs.provenance``, run tags and reading results back in ``rgbdvs.runs``.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import os
-import platform
 import shutil
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-import pandas as pd
 import torch
 
-import rgbdvs
+from rgbdvs import provenance
+from rgbdvs.constants import PAPER_MODELS
+from rgbdvs.fileio import write_text
+from rgbdvs.runs import ROOT, RunTag, collect_test_results, group_logs, load_results  # noqa: F401 (load_results: old home)
 from rgbdvs.scales import Scale, get_scale
+from rgbdvs.splits import SETS
 from rgbdvs.train import TrainConfig
 
-STAGES = ("data", "train", "evaluate", "table1", "figure3", "figure4")
-NEEDS = {"data": (), "train": ("data",), "evaluate": ("train",), "table1": ("evaluate",),
-         "figure3": ("train",), "figure4": ("train",)}
-MODELS = ("A0", "A1", "W-Net")
-SETS = ("A", "B")
-PACKAGES = ("torch", "numpy", "pandas", "matplotlib", "PyYAML", "tqdm", "opencv-python-headless")
 # Figure 4 of the paper: a night sample of test set B and a cloudy-day sample of test set A.
 FIGURE4_SAMPLES = (("B", {"time_of_day": "night"}, "test B, night"),
                    ("A", {"weather": "cloudy", "time_of_day": ("morning", "noon")}, "test A, cloudy day"))
-ROOT = Path(__file__).resolve().parents[1]
-PACKAGE = Path(__file__).resolve().parent
-# The package sources each stage's outputs depend on. Not part of the cache key (editing a
-# model would otherwise force hours of retraining): a cached stage whose sources changed since
-# it ran is reported, and `force` reruns it.
-_DATA_CODE = ("constants.py", "encoding.py", "events.py", "data.py", "synthetic")
-_TRAIN_CODE = _DATA_CODE + ("models", "losses.py", "metrics.py", "train.py")
-STAGE_CODE = {"data": _DATA_CODE, "train": _TRAIN_CODE, "evaluate": _TRAIN_CODE + ("evaluate.py",),
-              "table1": ("tables.py",), "figure3": ("figures.py",), "figure4": _TRAIN_CODE + ("figures.py",)}
+FIGURE3_MODELS = ("A0", "A1")
+# The package sources each stage's outputs depend on (STAGE.code). Not part of the cache key
+# (editing a model would otherwise force hours of retraining): a cached stage whose sources
+# changed since it ran is reported, and `force` reruns it.
+_DATA_CODE = ("constants.py", "splits.py", "encoding.py", "events.py", "data.py", "synthetic")
+_TRAIN_CODE = _DATA_CODE + ("models", "losses.py", "metrics.py", "batching.py", "checkpoint.py", "rng.py", "train.py")
 
 
 def _hash(obj: Any) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def git_state() -> dict[str, Any]:
-    """Commit and dirty flag of the checkout the package runs from (None outside git)."""
-    def git(*args: str) -> str | None:
-        try:
-            return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True,
-                                  timeout=20).stdout.strip()
-        except (OSError, subprocess.SubprocessError):
-            return None
-
-    commit = git("rev-parse", "HEAD")
-    status = git("status", "--porcelain", "--untracked-files=no")
-    return {"commit": commit, "dirty": bool(status) if status is not None else None}
+# --- the plan -------------------------------------------------------------------------------
 
 
-def environment() -> dict[str, Any]:
-    from rgbdvs.evaluate import cpu_description
+@dataclass
+class Plan:
+    """Everything one reproduction depends on, resolved from the scale and the overrides."""
 
-    versions = {"python": platform.python_version(), "rgbdvs": rgbdvs.__version__}
-    for name in PACKAGES:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = None
-    return {
-        "packages": versions, "platform": platform.platform(), "cpu": cpu_description(),
-        "logical_cpus": os.cpu_count(), "torch_threads": torch.get_num_threads(),
-        "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
-    }
+    scale: Scale
+    seeds: tuple[int, ...]
+    wnet_seeds: tuple[int, ...]
+    models: tuple[str, ...]
+    sets: tuple[str, ...]
+    device: str
+    runs: Path  # runs/<scale>
+    out: Path  # results/<scale>
+    data_root: Path | None = None  # an existing set in the authors' layout (e.g. their release)
+    progress: bool = True
+
+    def train_config(self, model: str, seed: int) -> TrainConfig:
+        s = self.scale
+        common = dict(seed=seed, device=self.device, num_workers=s.workers)
+        if model == "W-Net":
+            return TrainConfig.for_wnet(model_options={"width": s.wnet_width}, batch_size=s.wnet_batch_size,
+                                        max_epochs=s.wnet_max_epochs, **common)
+        return TrainConfig(model=model, batch_size=s.batch_size, max_epochs=s.max_epochs, **common)
+
+    def runs_of(self, model: str) -> tuple[int, ...]:
+        return self.wnet_seeds if model == "W-Net" else self.seeds
+
+    def run_list(self) -> list[RunTag]:
+        return [RunTag(st, m, seed) for st in self.sets for m in self.models for seed in self.runs_of(m)]
+
+
+class Context:
+    """What the stages share in one invocation: the plan, the opened datasets, the stage hashes."""
+
+    def __init__(self, plan: Plan) -> None:
+        self.plan = plan
+        self.hashes: dict[str, str] = {}  # unit label ("train/A/A1/seed0") → its stage hash
+        self._open: dict[tuple[str, str], Any] = {}
+
+    def data_root(self, set_name: str) -> Path:
+        # The authors' release holds both sets in one root (Tr1/Va2/Te2 = A, Tr2/Va1/Te1 = B).
+        return self.plan.data_root or self.plan.runs / "data" / set_name
+
+    def dataset(self, set_name: str, split: str):
+        """The authors'-layout dataset of one split, opened once, on demand."""
+        from rgbdvs.data import AuthorsLayoutDataset
+
+        if (set_name, split) not in self._open:
+            self._open[(set_name, split)] = AuthorsLayoutDataset(self.data_root(set_name), (set_name, split))
+        return self._open[(set_name, split)]
+
+
+# --- the stages: one unit at a time (a set, a run, or the whole stage) ----------------------
+
+
+def _data_units(ctx: Context) -> list[str]:
+    return list(ctx.plan.sets)
+
+
+def _data_key(ctx: Context, set_name: str) -> dict[str, Any]:
+    if ctx.plan.data_root:
+        return {"set": set_name, "data_root": str(ctx.plan.data_root)}
+    s = ctx.plan.scale
+    return {"set": set_name, "sizes": s.sizes, "seed": s.data_seed, "image_size": s.image_size}
+
+
+def _data_outputs(ctx: Context, set_name: str) -> list[Path]:
+    return [ctx.data_root(set_name)]
+
+
+def run_data(ctx: Context, set_name: str) -> None:
+    """Generate the synthetic set in the authors' layout, or open a given one once to check it."""
+    if ctx.plan.data_root:
+        for split in ("train", "val", "test"):
+            ctx.dataset(set_name, split)
+        return
+    from rgbdvs.data import write_dataset
+
+    root, key, scale = ctx.data_root(set_name), _data_key(ctx, set_name), ctx.plan.scale
+    marker = root / "reproduce_key.json"
+    if root.exists() and (not marker.is_file() or json.loads(marker.read_text()) != key):
+        shutil.rmtree(root)  # a set of another configuration
+    root.mkdir(parents=True, exist_ok=True)
+    marker.write_text(json.dumps(key, sort_keys=True))
+    # write_dataset skips samples already on disk, so an interrupted set resumes; the stamp is
+    # written only after it returns, so a half-written set reruns.
+    write_dataset(root, set_name, sizes=dict(scale.sizes), seed=scale.data_seed,
+                  image_size=scale.image_size, workers=scale.data_workers, progress=ctx.plan.progress)
+
+
+def _train_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
+    config = ctx.plan.train_config(tag.model, tag.seed).to_dict()
+    # Settings that do not change the result stay out of the hash.
+    settings = {k: v for k, v in config.items() if k not in ("progress", "num_workers")}
+    return {"train": settings, "data": ctx.hashes[f"data/{tag.set}"]}
+
+
+def train_dir(ctx: Context, tag: RunTag) -> Path:
+    """A run's folder, named by its hash: an interrupted run with the same settings resumes there."""
+    return ctx.plan.runs / "train" / tag.set / tag.model / f"seed{tag.seed}-{_hash(_train_key(ctx, tag))[:8]}"
+
+
+def _train_outputs(ctx: Context, tag: RunTag) -> list[Path]:
+    return [train_dir(ctx, tag) / "best.pt", train_dir(ctx, tag) / "log.csv"]
+
+
+def run_train(ctx: Context, tag: RunTag) -> None:
+    from rgbdvs.train import train
+
+    config = ctx.plan.train_config(tag.model, tag.seed)
+    config.progress = ctx.plan.progress
+    train(config, ctx.dataset(tag.set, "train"), ctx.dataset(tag.set, "val"), train_dir(ctx, tag))
+
+
+def publish_train(ctx: Context, tag: RunTag) -> None:
+    shutil.copyfile(train_dir(ctx, tag) / "log.csv", _mkdir(ctx.plan.out / "logs") / f"{tag}.csv")
+
+
+def _eval_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
+    s = ctx.plan.scale
+    return {"train": ctx.hashes[_label("train", tag)], "data": ctx.hashes[f"data/{tag.set}"],
+            "limit": s.eval_samples, "fps": [s.fps_warmup, s.fps_repeats], "device": ctx.plan.device}
+
+
+def _eval_outputs(ctx: Context, tag: RunTag) -> list[Path]:
+    folder = ctx.plan.runs / "eval" / str(tag)
+    return [folder / "summary.csv", folder / "fps.json"]
+
+
+def run_evaluate(ctx: Context, tag: RunTag) -> None:
+    """Test metrics at batch size 1 and FPS of a run's best checkpoint."""
+    from rgbdvs.checkpoint import load_checkpoint, model_from_checkpoint
+    from rgbdvs.evaluate import evaluate, measure_fps
+
+    plan, test_set = ctx.plan, ctx.dataset(tag.set, "test")
+    best = load_checkpoint(train_dir(ctx, tag) / "best.pt", map_location=plan.device)
+    model = model_from_checkpoint(best, device=plan.device)
+    evaluation = evaluate(model, test_set, device=plan.device, limit=plan.scale.eval_samples, progress=plan.progress)
+    fps = measure_fps(model, test_set[0], device=plan.device, warmup=plan.scale.fps_warmup,
+                      repeats=plan.scale.fps_repeats)
+    folder = _eval_outputs(ctx, tag)[0].parent
+    evaluation.save(folder)
+    write_text(folder / "fps.json", json.dumps({**fps.to_dict(), "best_epoch": best["epoch"],
+                                                "best_val_tm": best["val_tm"]}, indent=1))
+
+
+def publish_evaluate(ctx: Context, tag: RunTag) -> None:
+    dest = _mkdir(ctx.plan.out / "eval")
+    for f in (ctx.plan.runs / "eval" / str(tag)).iterdir():
+        shutil.copyfile(f, dest / f"{tag}_{f.name}")
+
+
+def _table1_outputs(ctx: Context, _: None) -> list[Path]:
+    return [ctx.plan.out / name for name in ("table1.csv", "table1.md", "test_results.csv")]
+
+
+def run_table1(ctx: Context, _: None) -> None:
+    from rgbdvs.tables import write_table1
+
+    results = collect_test_results(ctx.plan.out / "eval", ctx.plan.run_list())
+    write_text(ctx.plan.out / "test_results.csv", results.to_csv(index=False))
+    write_table1(results, ctx.plan.out)
+
+
+def _figure3_runs(ctx: Context) -> list[RunTag]:
+    return [t for t in ctx.plan.run_list() if t.model in FIGURE3_MODELS]
+
+
+def run_figure3(ctx: Context, _: None) -> None:
+    from rgbdvs.figures import figure3
+
+    logs = {tag: ctx.plan.out / "logs" / f"{tag}.csv" for tag in _figure3_runs(ctx)}
+    figure3(group_logs(logs), path=ctx.plan.out / "figure3.png")
+
+
+def _figure4_picks(ctx: Context) -> list[tuple]:
+    return [(s, c, t) for s, c, t in FIGURE4_SAMPLES if s in ctx.plan.sets]
+
+
+def _figure4_runs(ctx: Context) -> dict[str, RunTag]:
+    """The first seed of each (set, model): the runs Figure 4 shows."""
+    plan = ctx.plan
+    return {f"{s}/{m}": RunTag(s, m, plan.runs_of(m)[0]) for s in plan.sets for m in plan.models}
+
+
+def run_figure4(ctx: Context, _: None) -> None:
+    from rgbdvs.checkpoint import model_from_checkpoint
+    from rgbdvs.figures import figure4, pick_sample
+
+    plan, picks, first = ctx.plan, _figure4_picks(ctx), _figure4_runs(ctx)
+    samples, chosen = [], {}
+    for set_name, conditions, title in picks:
+        test = ctx.dataset(set_name, "test")
+        i = pick_sample(test, describe=title, **conditions)
+        samples.append((title, test[i]))
+        chosen[title] = {"set": set_name, "index": i, "meta": test[i].get("meta")}
+    # Each sample is predicted by the models trained on its own set, as in the paper.
+    models = {m: [model_from_checkpoint(train_dir(ctx, first[f"{s}/{m}"]) / "best.pt", device=plan.device)
+                  for s, _, _ in picks] for m in plan.models}
+    figure4(models, samples, device=plan.device, path=plan.out / "figure4.png")
+    write_text(plan.out / "figure4_samples.json", json.dumps(chosen, indent=1, default=str))
+
+
+def _mkdir(path: Path) -> Path:
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _label(stage: str, tag: RunTag) -> str:
+    return f"train/{tag.set}/{tag.model}/seed{tag.seed}" if stage == "train" else f"{stage}/{tag}"
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One step of the pipeline. ``units(ctx)`` lists what it runs on (sets, runs, or [None] for the
+    whole stage); per unit, ``key`` is hashed for the cache, ``outputs`` must exist for a cache hit,
+    ``run`` makes them and ``publish`` copies them into results/ (cached or not)."""
+
+    name: str
+    needs: tuple[str, ...]
+    code: tuple[str, ...]  # package sources (files or folders) the outputs depend on
+    units: Callable[[Context], list]
+    key: Callable[[Context, Any], dict[str, Any]]
+    outputs: Callable[[Context, Any], list[Path]]
+    run: Callable[[Context, Any], None]
+    publish: Callable[[Context, Any], None] | None = None
+    label: Callable[[Any], str] = lambda unit: ""  # the unit's part of the stamp name
+
+    def unit_label(self, unit: Any) -> str:
+        return f"{self.name}/{self.label(unit)}" if self.label(unit) else self.name
+
+
+def _whole(ctx: Context) -> list[None]:
+    return [None]
+
+
+STAGES_LIST = (
+    Stage("data", (), _DATA_CODE, _data_units, _data_key, _data_outputs, run_data, label=str),
+    Stage("train", ("data",), _TRAIN_CODE, lambda ctx: ctx.plan.run_list(), _train_key, _train_outputs,
+          run_train, publish_train, label=lambda t: f"{t.set}/{t.model}/seed{t.seed}"),
+    Stage("evaluate", ("train",), _TRAIN_CODE + ("evaluate.py",), lambda ctx: ctx.plan.run_list(), _eval_key,
+          _eval_outputs, run_evaluate, publish_evaluate, label=str),
+    Stage("table1", ("evaluate",), ("runs.py", "tables.py"), _whole,
+          lambda ctx, _: {"eval": {str(t): ctx.hashes[_label("evaluate", t)] for t in ctx.plan.run_list()}},
+          _table1_outputs, run_table1),
+    Stage("figure3", ("train",), ("runs.py", "figures.py"), lambda ctx: [None] if _figure3_runs(ctx) else [],
+          lambda ctx, _: {"train": {str(t): ctx.hashes[_label("train", t)] for t in _figure3_runs(ctx)}},
+          lambda ctx, _: [ctx.plan.out / "figure3.png"], run_figure3),
+    Stage("figure4", ("train",), _TRAIN_CODE + ("figures.py",), _whole,
+          lambda ctx, _: {"train": {k: ctx.hashes[_label("train", t)] for k, t in _figure4_runs(ctx).items()},
+                          "picks": _figure4_picks(ctx)},
+          lambda ctx, _: [ctx.plan.out / "figure4.png"], run_figure4),
+)
+STAGE = {stage.name: stage for stage in STAGES_LIST}
+STAGES = tuple(STAGE)
 
 
 # --- stage cache ----------------------------------------------------------------------------
@@ -97,13 +321,7 @@ def environment() -> dict[str, Any]:
 
 def code_fingerprint(stage: str) -> dict[str, str]:
     """sha256 (16 hex) of every package source file ``stage`` depends on, keyed by path."""
-    out = {}
-    for entry in STAGE_CODE[stage]:
-        path = PACKAGE / entry
-        for f in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
-            if f.exists():
-                out[str(f.relative_to(PACKAGE))] = hashlib.sha256(f.read_bytes()).hexdigest()[:16]
-    return out
+    return provenance.code_fingerprint(STAGE[stage].code)
 
 
 @dataclass
@@ -125,37 +343,42 @@ class StageCache:
         self.stamp_dir, self.verbose = Path(stamp_dir), verbose
         self.records: list[StageRecord] = []
 
-    def _stamp(self, name: str) -> Path:
+    def stamp_path(self, name: str) -> Path:
         return self.stamp_dir / (name.replace("/", "__") + ".json")
+
+    def cached_record(self, name: str, digest: str, outputs: Sequence[Path]) -> StageRecord | None:
+        """The record of a valid earlier run of ``name`` under ``digest``, or None to run it."""
+        kind, stamp = name.split("/")[0], self.stamp_path(name)
+        if kind in self.force or not stamp.exists() or not all(Path(p).exists() for p in outputs):
+            return None
+        saved = json.loads(stamp.read_text())
+        if saved["hash"] != digest:
+            return None
+        code, old = code_fingerprint(kind), saved.get("code")
+        changed = (["(not recorded)"] if old is None else
+                   sorted(f for f in set(code) | set(old) if code.get(f) != old.get(f)))
+        # seconds: what the stage cost when it ran, so provenance keeps the compute time.
+        return StageRecord(name, digest, True, float(saved.get("seconds", 0.0)), saved.get("produced_by", {}), changed)
 
     def run(self, name: str, key: dict[str, Any], outputs: Sequence[Path], fn: Callable[[], Any]) -> str:
         """Run ``fn`` unless cached; return the stage's hash."""
         kind = name.split("/")[0]
         digest = _hash({"stage": kind, "key": key})
-        stamp = self._stamp(name)
-        code = code_fingerprint(kind)
-        if kind not in self.force and stamp.exists() and all(Path(p).exists() for p in outputs):
-            saved = json.loads(stamp.read_text())
-            if saved["hash"] == digest:
-                old = saved.get("code")
-                changed = (["(not recorded)"] if old is None else
-                           sorted(f for f in set(code) | set(old) if code.get(f) != old.get(f)))
-                # seconds: what the stage cost when it ran, so provenance keeps the compute time.
-                self.records.append(StageRecord(name, digest, True, float(saved.get("seconds", 0.0)),
-                                                saved.get("produced_by", {}), changed))
-                note = f"; sources changed since it ran: {', '.join(changed)} (force={kind!r} reruns it)" if changed else ""
-                self.say(f"{name}: cached ({digest}){note}")
-                return digest
+        record = self.cached_record(name, digest, outputs)
+        if record is not None:
+            self.records.append(record)
+            note = (f"; sources changed since it ran: {', '.join(record.code_changed)} (force={kind!r} reruns it)"
+                    if record.code_changed else "")
+            self.say(f"{name}: cached ({digest}){note}")
+            return digest
         self.say(f"{name}: running ({digest}) ...")
         start = time.perf_counter()
         fn()
         seconds = time.perf_counter() - start
-        produced_by = git_state()
-        stamp.parent.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(json.dumps({"name": name, "hash": digest, "key": key, "seconds": seconds,
-                                     "produced_by": produced_by, "code": code,
-                                     "outputs": [str(p) for p in outputs]},
-                                    indent=1, default=str))
+        produced_by = provenance.git_state()
+        write_text(self.stamp_path(name), json.dumps(
+            {"name": name, "hash": digest, "key": key, "seconds": seconds, "produced_by": produced_by,
+             "code": code_fingerprint(kind), "outputs": [str(p) for p in outputs]}, indent=1, default=str))
         self.records.append(StageRecord(name, digest, False, seconds, produced_by))
         self.say(f"{name}: done in {seconds:.1f} s")
         return digest
@@ -165,45 +388,7 @@ class StageCache:
             print(f"[reproduce] {text}", flush=True)
 
 
-# --- the plan -------------------------------------------------------------------------------
-
-
-@dataclass
-class Plan:
-    """Everything one reproduction depends on, resolved from the scale and the overrides."""
-
-    scale: Scale
-    seeds: tuple[int, ...]
-    wnet_seeds: tuple[int, ...]
-    models: tuple[str, ...]
-    sets: tuple[str, ...]
-    device: str
-    runs: Path  # runs/<scale>
-    out: Path  # results/<scale>
-    data_root: Path | None = None  # an existing set in the authors' layout (e.g. their release)
-
-    def train_config(self, model: str, seed: int) -> TrainConfig:
-        s = self.scale
-        common = dict(seed=seed, device=self.device, num_workers=s.workers)
-        if model == "W-Net":
-            return TrainConfig.for_wnet(model_options={"width": s.wnet_width}, batch_size=s.wnet_batch_size,
-                                        max_epochs=s.wnet_max_epochs, **common)
-        return TrainConfig(model=model, batch_size=s.batch_size, max_epochs=s.max_epochs, **common)
-
-    def runs_of(self, model: str) -> tuple[int, ...]:
-        return self.wnet_seeds if model == "W-Net" else self.seeds
-
-    def run_list(self) -> list[tuple[str, str, int]]:
-        return [(st, m, seed) for st in self.sets for m in self.models for seed in self.runs_of(m)]
-
-
-def _train_key(config: TrainConfig) -> dict[str, Any]:
-    # Settings that do not change the result stay out of the hash.
-    return {k: v for k, v in config.to_dict().items() if k not in ("progress", "num_workers")}
-
-
-def _tag(set_name: str, model: str, seed: int) -> str:
-    return f"{set_name}_{model}_seed{seed}"
+# --- the pipeline ---------------------------------------------------------------------------
 
 
 @dataclass
@@ -215,30 +400,58 @@ class ReproduceResult:
     seconds: float = 0.0
 
 
-class _Data:
-    """The authors'-layout datasets of one scale, opened once, on demand."""
+def _with_needs(stages: Sequence[str] | None) -> list[str]:
+    """The requested stages and every stage they need, in pipeline order."""
+    wanted = set(stages or STAGES)
+    while True:
+        grown = wanted | {n for s in wanted for n in STAGE[s].needs}
+        if grown == wanted:
+            return [s for s in STAGES if s in wanted]
+        wanted = grown
 
-    def __init__(self, plan: Plan) -> None:
-        self.plan = plan
-        self._open: dict[tuple[str, str], Any] = {}
 
-    def root(self, set_name: str) -> Path:
-        # The authors' release holds both sets in one root (Tr1/Va2/Te2 = A, Tr2/Va1/Te1 = B).
-        return self.plan.data_root or self.plan.runs / "data" / set_name
+def make_plan(scale: str | Scale | None, *, seeds: Sequence[int] | None, models: Sequence[str],
+              sets: Sequence[str], device: str | None, out: str | Path, runs: str | Path,
+              data_root: str | Path | None, progress: bool) -> Plan:
+    """Resolve a scale and the overrides of ``run`` into a Plan; unknown names raise."""
+    scale = scale if isinstance(scale, Scale) else get_scale(scale)
+    unknown = (set(models) - set(PAPER_MODELS)) | (set(sets) - set(SETS))
+    if unknown:
+        raise ValueError(f"reproduce.run: unknown names {sorted(unknown)}; models {PAPER_MODELS}, sets {SETS}")
+    return Plan(scale=scale, seeds=tuple(seeds) if seeds else scale.seeds,
+                wnet_seeds=(tuple(seeds)[:1] if seeds else scale.wnet_seeds),
+                models=tuple(m for m in PAPER_MODELS if m in models), sets=tuple(s for s in SETS if s in sets),
+                device=device or ("cuda" if torch.cuda.is_available() else "cpu"),
+                runs=Path(runs) / scale.name, out=Path(out) / scale.name,
+                data_root=Path(data_root).resolve() if data_root else None, progress=progress)
 
-    def get(self, set_name: str, split: str):
-        from rgbdvs.data import AuthorsLayoutDataset
 
-        if (set_name, split) not in self._open:
-            self._open[(set_name, split)] = AuthorsLayoutDataset(self.root(set_name), (set_name, split))
-        return self._open[(set_name, split)]
+def _result_paths(ctx: Context, wanted: Sequence[str]) -> dict[str, Any]:
+    plan, paths = ctx.plan, {"data": {s: ctx.data_root(s) for s in ctx.plan.sets}}
+    if "train" in wanted:
+        paths.update(train={str(t): train_dir(ctx, t) for t in plan.run_list()}, logs=plan.out / "logs")
+    if "evaluate" in wanted:
+        paths["eval"] = plan.out / "eval"
+    if "table1" in wanted:
+        paths["table1"] = dict(zip(("csv", "md", "test_results"), _table1_outputs(ctx, None)))
+    for name in ("figure3", "figure4"):
+        if name in wanted and STAGE[name].units(ctx):
+            paths[name] = plan.out / f"{name}.png"
+    return paths
+
+
+def _provenance_settings(plan: Plan) -> dict[str, Any]:
+    return {"scale": plan.scale.to_dict(), "seeds": list(plan.seeds), "wnet_seeds": list(plan.wnet_seeds),
+            "models": list(plan.models), "sets": list(plan.sets), "device": plan.device,
+            "data": str(plan.data_root) if plan.data_root else "synthetic (rgbdvs.synthetic)",
+            "train_configs": {str(t): plan.train_config(t.model, t.seed).to_dict() for t in plan.run_list()}}
 
 
 def run(
     scale: str | Scale | None = None,
     *,
     seeds: Sequence[int] | None = None,
-    models: Sequence[str] = MODELS,
+    models: Sequence[str] = PAPER_MODELS,
     sets: Sequence[str] = SETS,
     stages: Sequence[str] | None = None,
     device: str | None = None,
@@ -259,252 +472,27 @@ def run(
     ``verbose``: one line per stage.
     """
     start = time.perf_counter()
-    scale = scale if isinstance(scale, Scale) else get_scale(scale)
-    forced = () if isinstance(force, bool) else tuple(force)
-    unknown = ((set(models) - set(MODELS)) | (set(sets) - set(SETS))
-               | (set(stages or ()) - set(STAGES)) | (set(forced) - set(STAGES)))
+    unknown = (set(stages or ()) | set(() if isinstance(force, bool) else force)) - set(STAGES)
     if unknown:
-        raise ValueError(f"reproduce.run: unknown names {sorted(unknown)}; models {MODELS}, sets {SETS}, stages {STAGES}")
-    wanted = set(stages or STAGES)
-    while True:  # add what the wanted stages need
-        grown = wanted | {n for s in wanted for n in NEEDS[s]}
-        if grown == wanted:
-            break
-        wanted = grown
-    plan = Plan(scale=scale, seeds=tuple(seeds) if seeds else scale.seeds,
-                wnet_seeds=(tuple(seeds)[:1] if seeds else scale.wnet_seeds),
-                models=tuple(m for m in MODELS if m in models), sets=tuple(s for s in SETS if s in sets),
-                device=device or ("cuda" if torch.cuda.is_available() else "cpu"),
-                runs=Path(runs) / scale.name, out=Path(out) / scale.name,
-                data_root=Path(data_root).resolve() if data_root else None)
-    plan.out.mkdir(parents=True, exist_ok=True)
-    cache = StageCache(plan.runs / "stages", force=force, verbose=verbose)
-    data = _Data(plan)
-    result = ReproduceResult(out=plan.out, runs=plan.runs)
-    say = cache.say
-    say(f"scale {scale.name}: sets {plan.sets}, models {plan.models}, seeds {plan.seeds} "
-        f"(W-Net {plan.wnet_seeds}), device {plan.device}; stages {[s for s in STAGES if s in wanted]}")
-
-    # data ---------------------------------------------------------------------------------
-    data_hash = {}
-    for set_name in plan.sets:
-        root = data.root(set_name)
-        key = {"set": set_name, "sizes": scale.sizes, "seed": scale.data_seed, "image_size": scale.image_size}
-
-        if plan.data_root:  # use the given set as it is: open every split once to check it
-            key = {"set": set_name, "data_root": str(plan.data_root)}
-
-            def make(set_name=set_name):
-                for split in ("train", "val", "test"):
-                    data.get(set_name, split)
-
-            data_hash[set_name] = cache.run(f"data/{set_name}", key, [plan.data_root], make)
-            continue
-
-        def make(root=root, set_name=set_name):
-            from rgbdvs.data import write_dataset
-
-            marker = root / "reproduce_key.json"
-            if root.exists() and (not marker.is_file() or json.loads(marker.read_text()) != key):
-                shutil.rmtree(root)  # a set of another configuration
-            root.mkdir(parents=True, exist_ok=True)
-            marker.write_text(json.dumps(key, sort_keys=True))
-            # write_dataset skips samples already on disk, so an interrupted set resumes.
-            write_dataset(root, set_name, sizes=dict(scale.sizes), seed=scale.data_seed,
-                          image_size=scale.image_size, workers=scale.data_workers, progress=progress)
-
-        # The stamp is written only after write_dataset returns, so a half-written set reruns.
-        data_hash[set_name] = cache.run(f"data/{set_name}", key, [root], make)
-    result.paths["data"] = {s: data.root(s) for s in plan.sets}
-
-    # train --------------------------------------------------------------------------------
-    train_hash, train_dirs = {}, {}
-    if "train" in wanted:
-        from rgbdvs.train import train
-
-        for set_name, model, seed in plan.run_list():
-            config = plan.train_config(model, seed)
-            key = {"train": _train_key(config), "data": data_hash[set_name]}
-            run_dir = plan.runs / "train" / set_name / model / f"seed{seed}-{_hash(key)[:8]}"
-            config.progress = progress
-            tag = _tag(set_name, model, seed)
-            train_dirs[tag] = run_dir
-
-            def fit(config=config, set_name=set_name, run_dir=run_dir):
-                train(config, data.get(set_name, "train"), data.get(set_name, "val"), run_dir)
-
-            train_hash[tag] = cache.run(f"train/{set_name}/{model}/seed{seed}", key,
-                                        [run_dir / "best.pt", run_dir / "log.csv"], fit)
-            logs = plan.out / "logs"
-            logs.mkdir(exist_ok=True)
-            shutil.copyfile(run_dir / "log.csv", logs / f"{tag}.csv")
-        result.paths["train"] = train_dirs
-        result.paths["logs"] = plan.out / "logs"
-
-    # evaluate -----------------------------------------------------------------------------
-    eval_hash = {}
-    if "evaluate" in wanted:
-        for set_name, model, seed in plan.run_list():
-            tag = _tag(set_name, model, seed)
-            key = {"train": train_hash[tag], "data": data_hash[set_name], "limit": scale.eval_samples,
-                   "fps": [scale.fps_warmup, scale.fps_repeats], "device": plan.device}
-            eval_dir = plan.runs / "eval" / tag
-
-            def score(tag=tag, set_name=set_name, eval_dir=eval_dir):
-                _evaluate_run(train_dirs[tag] / "best.pt", data.get(set_name, "test"), eval_dir, plan=plan,
-                              progress=progress)
-
-            eval_hash[tag] = cache.run(f"evaluate/{tag}", key, [eval_dir / "summary.csv", eval_dir / "fps.json"], score)
-            dest = plan.out / "eval"
-            dest.mkdir(exist_ok=True)
-            for f in eval_dir.iterdir():
-                shutil.copyfile(f, dest / f"{tag}_{f.name}")
-        result.paths["eval"] = plan.out / "eval"
-
-    # table 1 ------------------------------------------------------------------------------
-    if "table1" in wanted:
-        table_paths = {"csv": plan.out / "table1.csv", "md": plan.out / "table1.md",
-                       "test_results": plan.out / "test_results.csv"}
-
-        def tabulate():
-            from rgbdvs.tables import write_table1
-
-            results = collect_test_results(plan.out / "eval", plan.run_list())
-            results.to_csv(table_paths["test_results"], index=False)
-            write_table1(results, plan.out)
-
-        cache.run("table1", {"eval": eval_hash}, list(table_paths.values()), tabulate)
-        result.paths["table1"] = table_paths
-
-    # figure 3 -----------------------------------------------------------------------------
-    fig3_runs = [r for r in plan.run_list() if r[1] in ("A0", "A1")]
-    if "figure3" in wanted and fig3_runs:
-        path = plan.out / "figure3.png"
-
-        def draw3():
-            from rgbdvs.figures import figure3
-
-            logs: dict[tuple[str, str], list] = {}
-            for set_name, model, seed in fig3_runs:
-                logs.setdefault((set_name, model), []).append(plan.out / "logs" / f"{_tag(set_name, model, seed)}.csv")
-            figure3(logs, path=path)
-
-        cache.run("figure3", {"train": {_tag(*r): train_hash[_tag(*r)] for r in fig3_runs}}, [path], draw3)
-        result.paths["figure3"] = path
-
-    # figure 4 -----------------------------------------------------------------------------
-    if "figure4" in wanted:
-        path = plan.out / "figure4.png"
-        picks = [(s, c, t) for s, c, t in FIGURE4_SAMPLES if s in plan.sets]
-        first = {(s, m): _tag(s, m, plan.runs_of(m)[0]) for s in plan.sets for m in plan.models}
-
-        def draw4():
-            from rgbdvs.figures import figure4, pick_sample
-            from rgbdvs.train import load_checkpoint_model
-
-            samples, chosen = [], {}
-            for set_name, conditions, title in picks:
-                test = data.get(set_name, "test")
-                i = pick_sample(test, describe=title, **conditions)
-                samples.append((title, test[i]))
-                chosen[title] = {"set": set_name, "index": i, "meta": test[i].get("meta")}
-            # Each sample is predicted by the models trained on its own set, as in the paper.
-            models = {m: [load_checkpoint_model(train_dirs[first[(s, m)]] / "best.pt", device=plan.device)
-                          for s, _, _ in picks] for m in plan.models}
-            figure4(models, samples, device=plan.device, path=path)
-            (plan.out / "figure4_samples.json").write_text(json.dumps(chosen, indent=1, default=str))
-
-        key = {"train": {f"{s}/{m}": train_hash[tag] for (s, m), tag in first.items()}, "picks": picks}
-        cache.run("figure4", key, [path], draw4)
-        result.paths["figure4"] = path
-
-    result.stages = cache.records
-    result.seconds = time.perf_counter() - start
-    result.paths["provenance"] = write_provenance(plan, cache.records, seconds=result.seconds,
-                                                  command=command if command is not None else sys.argv)
-    say(f"finished in {result.seconds:.1f} s; results in {plan.out}")
+        raise ValueError(f"reproduce.run: unknown stages {sorted(unknown)}; stages {STAGES}")
+    plan = make_plan(scale, seeds=seeds, models=models, sets=sets, device=device, out=out, runs=runs,
+                     data_root=data_root, progress=progress)
+    wanted = _with_needs(stages)
+    _mkdir(plan.out)
+    cache, ctx = StageCache(plan.runs / "stages", force=force, verbose=verbose), Context(plan)
+    cache.say(f"scale {plan.scale.name}: sets {plan.sets}, models {plan.models}, seeds {plan.seeds} "
+              f"(W-Net {plan.wnet_seeds}), device {plan.device}; stages {wanted}")
+    for stage in (STAGE[name] for name in wanted):
+        for unit in stage.units(ctx):
+            label = stage.unit_label(unit)
+            ctx.hashes[label] = cache.run(label, stage.key(ctx, unit), stage.outputs(ctx, unit),
+                                          lambda: stage.run(ctx, unit))  # noqa: B023 (called at once)
+            if stage.publish is not None:
+                stage.publish(ctx, unit)
+    result = ReproduceResult(out=plan.out, runs=plan.runs, paths=_result_paths(ctx, wanted), stages=cache.records,
+                             seconds=time.perf_counter() - start)
+    result.paths["provenance"] = provenance.write_provenance(
+        plan.out / "provenance.json", command=command if command is not None else sys.argv,
+        stages=[vars(r) for r in cache.records], total_seconds=result.seconds, **_provenance_settings(plan))
+    cache.say(f"finished in {result.seconds:.1f} s; results in {plan.out}")
     return result
-
-
-def _evaluate_run(checkpoint: Path, test_set, eval_dir: Path, *, plan: Plan, progress: bool) -> None:
-    from rgbdvs.evaluate import evaluate, measure_fps
-    from rgbdvs.train import load_checkpoint_model
-
-    model = load_checkpoint_model(checkpoint, device=plan.device)
-    evaluation = evaluate(model, test_set, device=plan.device, limit=plan.scale.eval_samples, progress=progress)
-    fps = measure_fps(model, test_set[0], device=plan.device, warmup=plan.scale.fps_warmup,
-                      repeats=plan.scale.fps_repeats)
-    eval_dir.mkdir(parents=True, exist_ok=True)
-    evaluation.save(eval_dir)
-    best = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    (eval_dir / "fps.json").write_text(json.dumps({**fps.to_dict(), "best_epoch": best["epoch"],
-                                                   "best_val_tm": best["val_tm"]}, indent=1))
-
-
-def collect_test_results(eval_dir: Path, runs: Sequence[tuple[str, str, int]]) -> pd.DataFrame:
-    """One row per (dataset, model, seed): test means, per-sample variances, FPS, best epoch."""
-    rows = []
-    for set_name, model, seed in runs:
-        tag = _tag(set_name, model, seed)
-        summary = pd.read_csv(eval_dir / f"{tag}_summary.csv").iloc[0].to_dict()
-        fps = json.loads((eval_dir / f"{tag}_fps.json").read_text())
-        rows.append({"dataset": f"test_{set_name}", "model": model, "seed": seed, **summary,
-                     "fps": fps["fps"], "fps_device": fps["device"], "best_epoch": fps["best_epoch"],
-                     "best_val_tm": fps["best_val_tm"]})
-    return pd.DataFrame(rows)
-
-
-def write_provenance(plan: Plan, records: list[StageRecord], *, seconds: float, command: Sequence[str]) -> Path:
-    path = plan.out / "provenance.json"
-    provenance = {
-        "command": list(command),
-        "scale": plan.scale.to_dict(),
-        "seeds": list(plan.seeds), "wnet_seeds": list(plan.wnet_seeds),
-        "models": list(plan.models), "sets": list(plan.sets), "device": plan.device,
-        "data": str(plan.data_root) if plan.data_root else "synthetic (rgbdvs.synthetic)",
-        "train_configs": {_tag(*r): plan.train_config(r[1], r[2]).to_dict() for r in plan.run_list()},
-        "git": git_state(),
-        "environment": environment(),
-        "stages": [vars(r) for r in records],
-        "total_seconds": seconds,  # this invocation's wall time
-        "stage_seconds": sum(r.seconds for r in records),  # every stage's own run, cached ones included
-        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
-    path.write_text(json.dumps(provenance, indent=1, default=str))
-    return path
-
-
-# --- reading results back -------------------------------------------------------------------
-
-
-@dataclass
-class Results:
-    """What a reproduction left in ``results/<scale>/``: read-only, no training."""
-
-    scale: str
-    path: Path
-    table1: pd.DataFrame | None
-    test_results: pd.DataFrame | None
-    logs: dict[tuple[str, str, int], pd.DataFrame]
-    eval: dict[str, pd.DataFrame]  # file stem (e.g. "A_A1_seed0_per_sample") → table
-    provenance: dict[str, Any] | None
-
-
-def load_results(scale: str | None = None, *, out: str | Path = ROOT / "results") -> Results:
-    """Load ``results/<scale>/`` as written by ``run``; raise if nothing is there yet."""
-    name = get_scale(scale).name
-    path = Path(out) / name
-    if not path.exists():
-        raise FileNotFoundError(f"no results for scale {name!r} in {path}; run `python -m rgbdvs reproduce --scale {name}`")
-
-    def csv(p: Path) -> pd.DataFrame | None:
-        return pd.read_csv(p) if p.exists() else None
-
-    logs = {}
-    for p in sorted((path / "logs").glob("*.csv")):
-        set_name, model, seed = p.stem.split("_")
-        logs[(set_name, model, int(seed.removeprefix("seed")))] = pd.read_csv(p)
-    evals = {p.stem: pd.read_csv(p) for p in sorted((path / "eval").glob("*.csv"))}
-    prov = path / "provenance.json"
-    return Results(scale=name, path=path, table1=csv(path / "table1.csv"), test_results=csv(path / "test_results.csv"),
-                   logs=logs, eval=evals, provenance=json.loads(prov.read_text()) if prov.exists() else None)

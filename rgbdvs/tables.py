@@ -14,8 +14,10 @@ from pathlib import Path
 
 import pandas as pd
 
-DATASETS = ("test_A", "test_B")
-MODELS = ("A0", "A1", "W-Net")
+from rgbdvs.constants import PAPER_MODELS
+from rgbdvs.fileio import write_text
+from rgbdvs.splits import SETS, dataset_label
+
 # Our metric name → the paper's column name in paper_table1.csv.
 COLUMNS = {"tm": "tm", "mae": "depth_mae", "iou": "seg_iou"}
 IDENTITY_TOLERANCE = 1e-9
@@ -51,7 +53,7 @@ def table1(results: pd.DataFrame) -> pd.DataFrame:
         row["fps"] = float(group["fps"].mean())
         rows.append(row)
     table = pd.DataFrame(rows)
-    order = {(d, m): i for i, (d, m) in enumerate((d, m) for d in DATASETS for m in MODELS)}
+    order = {(dataset_label(s), m): i for i, (s, m) in enumerate((s, m) for s in SETS for m in PAPER_MODELS)}
     table = table.iloc[sorted(range(len(table)), key=lambda i: order.get((table.dataset[i], table.model[i]), len(order)))]
     paper = paper_table1().rename(columns=lambda c: c if c in ("dataset", "model") else f"paper_{c}")
     table = table.merge(paper, on=["dataset", "model"], how="left").reset_index(drop=True)
@@ -105,6 +107,6 @@ def write_table1(results: pd.DataFrame, directory: str | Path) -> dict[str, Path
     directory.mkdir(parents=True, exist_ok=True)
     table = table1(results)
     paths = {"csv": directory / "table1.csv", "md": directory / "table1.md"}
-    table.to_csv(paths["csv"], index=False)
-    paths["md"].write_text(to_markdown(table))
+    write_text(paths["csv"], table.to_csv(index=False))
+    write_text(paths["md"], to_markdown(table))
     return paths

@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 from rgbdvs.claims import check_claims, class_iou, night_gap
-from rgbdvs.reproduce import Results
+from rgbdvs.runs import Results
 
 CLASSES = ["pole", "road", "road_line", "sidewalk", "pedestrian", "vehicle"]
 

@@ -15,6 +15,7 @@ from rgbdvs import reproduce
 from rgbdvs.__main__ import parser
 from rgbdvs.scales import SCALES, Scale, get_scale
 from rgbdvs.models import MODEL_REGISTRY
+from rgbdvs.runs import RunTag, load_results
 
 SEEDS = {(s, split): i for i, (s, split) in enumerate((s, p) for s in "AB" for p in ("train", "val", "test"))}
 TINY = Scale(name="tiny", image_size=8, sizes={"train": 6, "val": 4, "test": 4}, max_epochs=2, seeds=(0,),
@@ -51,52 +52,76 @@ def _run(tmp_path, scale=TINY, **kwargs):
                          progress=False, verbose=False, command=["test"], **kwargs)
 
 
-def test_pipeline_outputs_cache_and_provenance(tmp_path, stand_ins, monkeypatch):
-    first = _run(tmp_path)
+@pytest.fixture
+def first_run(tmp_path, stand_ins):
+    """One full run on the stand-ins; later runs in the same tmp_path find its cache."""
+    return _run(tmp_path)
+
+
+def test_a_run_writes_every_output_and_a_valid_table(tmp_path, first_run, stand_ins):
     out = tmp_path / "results" / "tiny"
     for name in ("table1.csv", "table1.md", "test_results.csv", "figure3.png", "figure4.png",
                  "figure4_samples.json", "provenance.json", "logs/A_A1_seed0.csv", "eval/B_W-Net_seed0_per_sample.csv"):
         assert (out / name).exists(), name
     assert stand_ins == ["A", "B"]
-    assert not any(r.cached for r in first.stages)
-
+    assert not any(r.cached for r in first_run.stages)
     table = pd.read_csv(out / "table1.csv")
     assert len(table) == 6
     assert ((table.tm - (table.depth_mae + 1 - table.seg_iou)).abs() < 1e-9).all()
 
-    prov = json.loads((out / "provenance.json").read_text())
+
+def test_provenance_names_command_scale_git_environment_and_stages(tmp_path, first_run):
+    prov = json.loads((tmp_path / "results" / "tiny" / "provenance.json").read_text())
     for key in ("command", "scale", "seeds", "git", "environment", "stages", "total_seconds", "train_configs"):
         assert key in prov, key
     assert prov["scale"]["name"] == "tiny" and prov["command"] == ["test"]
     assert {"commit", "dirty"} <= set(prov["git"])
     assert {"torch", "numpy", "pandas"} <= set(prov["environment"]["packages"])
     assert prov["environment"]["cpu"] and prov["environment"]["torch_threads"] >= 1
-    assert all({"name", "hash", "cached", "seconds"} <= set(s) for s in prov["stages"])
+    assert [s["name"] for s in prov["stages"]] == [r.name for r in first_run.stages]
+    assert prov["stage_seconds"] == pytest.approx(sum(r.seconds for r in first_run.stages))
 
-    # Same configuration: every stage is cached, nothing is regenerated.
+
+def test_same_configuration_is_cached_and_regenerates_nothing(tmp_path, first_run, stand_ins):
     again = _run(tmp_path)
     assert all(r.cached for r in again.stages) and stand_ins == ["A", "B"]
-    # Forcing one stage (after a code change the hash cannot see) reruns only that one.
+    assert [r.hash for r in again.stages] == [r.hash for r in first_run.stages]
+
+
+def test_force_reruns_only_the_forced_stage(tmp_path, first_run):
+    # After a code change the hash cannot see.
     forced = _run(tmp_path, force=["figure3"])
     assert [r.name for r in forced.stages if not r.cached] == ["figure3"]
+
+
+def test_edited_sources_are_flagged_not_rerun(tmp_path, first_run, monkeypatch):
     # Edited sources do not invalidate the cache (hours of training) but are flagged.
     monkeypatch.setattr(reproduce, "code_fingerprint", lambda stage: {"models/edited.py": "new"})
     flagged = _run(tmp_path)
     assert all(r.cached and "models/edited.py" in r.code_changed for r in flagged.stages)
 
+
+def test_a_longer_schedule_retrains_only_what_depends_on_it(tmp_path, first_run):
     # A longer schedule retrains A0/A1 (not W-Net, not the data) and redoes what reads them.
     longer = _run(tmp_path, Scale(**{**TINY.to_dict(), "max_epochs": 3, "seeds": (0,), "wnet_seeds": (0,)}))
     rerun = {r.name for r in longer.stages if not r.cached}
     assert {"train/A/A0/seed0", "train/B/A1/seed0", "evaluate/A_A1_seed0", "table1", "figure3", "figure4"} <= rerun
     assert not {"data/A", "data/B", "train/A/W-Net/seed0", "evaluate/A_W-Net_seed0"} & rerun
-    assert len(pd.read_csv(out / "logs" / "A_A1_seed0.csv")) == 3
+    assert len(pd.read_csv(tmp_path / "results" / "tiny" / "logs" / "A_A1_seed0.csv")) == 3
+
+
+def test_stage_records_list_each_stage_once_in_dependency_order():
+    names = [stage.name for stage in reproduce.STAGES_LIST]
+    assert names == list(reproduce.STAGES) and len(set(names)) == len(names)
+    for i, stage in enumerate(reproduce.STAGES_LIST):
+        assert set(stage.needs) <= set(names[:i]), stage.name  # a stage only needs earlier ones
 
 
 def test_load_results_reads_back_a_scale(tmp_path, stand_ins, monkeypatch):
     monkeypatch.setitem(SCALES, "tiny", TINY)
     _run(tmp_path, "tiny", models=("A0", "A1"), sets=("A",), stages=("figure3",))
-    results = reproduce.load_results("tiny", out=tmp_path / "results")
-    assert set(results.logs) == {("A", "A0", 0), ("A", "A1", 0)}
+    results = load_results("tiny", out=tmp_path / "results")
+    assert set(results.logs) == {RunTag("A", "A0", 0), RunTag("A", "A1", 0)}
     assert results.table1 is None and results.provenance["models"] == ["A0", "A1"]
     assert (tmp_path / "results" / "tiny" / "figure3.png").exists()
 

@@ -1,0 +1,123 @@
+"""Names and files of the runs a reproduction makes: the run tag, and reading results back.
+
+A run is one (set, model, seed); its tag ``A_A1_seed0`` names its log (``logs/<tag>.csv``) and
+its evaluation files (``eval/<tag>_<kind>.csv``) under ``results/<scale>/``. ``RunTag`` builds
+and parses that string in one place; ``load_results`` reads a scale's folder back.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import pandas as pd
+
+from rgbdvs.scales import get_scale
+from rgbdvs.splits import SETS, dataset_label
+
+ROOT = Path(__file__).resolve().parents[1]
+_TAG = re.compile(r"^(?P<set>[^_]+)_(?P<model>[^_]+)_seed(?P<seed>\d+)$")
+_EVAL_STEM = re.compile(r"^(?P<tag>[^_]+_[^_]+_seed\d+)_(?P<kind>[a-z_]+)$")
+
+
+@dataclass(frozen=True, order=True)
+class RunTag:
+    """One training run: set "A"/"B", model name, seed. ``str(tag)`` is ``A_A1_seed0``."""
+
+    set: str
+    model: str
+    seed: int
+
+    def __post_init__(self) -> None:
+        if self.set not in SETS or "_" in self.model or not self.model or int(self.seed) < 0:
+            raise ValueError(f"RunTag: invalid set {self.set!r} (one of {SETS}), model {self.model!r} "
+                             f"(no '_') or seed {self.seed!r} (≥ 0)")
+
+    def __str__(self) -> str:
+        return f"{self.set}_{self.model}_seed{self.seed}"
+
+    @classmethod
+    def parse(cls, text: str) -> "RunTag":
+        """Inverse of ``str``: "A_W-Net_seed0" → RunTag("A", "W-Net", 0)."""
+        match = _TAG.match(text)
+        if match is None:
+            raise ValueError(f"RunTag.parse: {text!r} is not <set>_<model>_seed<n> (e.g. 'A_A1_seed0')")
+        return cls(match["set"], match["model"], int(match["seed"]))
+
+    @property
+    def dataset(self) -> str:
+        """Table 1's name of the test split this run is scored on ("test_A")."""
+        return dataset_label(self.set)
+
+
+def parse_eval_stem(stem: str) -> tuple[RunTag, str]:
+    """"A_A1_seed0_per_sample" → (RunTag("A", "A1", 0), "per_sample")."""
+    match = _EVAL_STEM.match(stem)
+    if match is None:
+        raise ValueError(f"parse_eval_stem: {stem!r} is not <tag>_<kind> (e.g. 'A_A1_seed0_per_sample')")
+    return RunTag.parse(match["tag"]), match["kind"]
+
+
+def group_logs(logs: Mapping[RunTag, Any], models: Iterable[str] | None = None) -> dict[tuple[str, str], list]:
+    """Logs by (set, model), each list in seed order: the input of ``figures.figure3``."""
+    wanted = None if models is None else set(models)
+    grouped: dict[tuple[str, str], list] = {}
+    for tag in sorted(logs):
+        if wanted is None or tag.model in wanted:
+            grouped.setdefault((tag.set, tag.model), []).append(logs[tag])
+    return grouped
+
+
+@dataclass
+class Results:
+    """What a reproduction left in ``results/<scale>/``: read-only, no training."""
+
+    scale: str
+    path: Path
+    table1: pd.DataFrame | None
+    test_results: pd.DataFrame | None
+    logs: dict[RunTag, pd.DataFrame]
+    eval: dict[str, pd.DataFrame]  # file stem (e.g. "A_A1_seed0_per_sample") → table
+    provenance: dict[str, Any] | None
+
+    def eval_tables(self, kind: str, *, set_name: str | None = None,
+                    model: str | None = None) -> dict[RunTag, pd.DataFrame]:
+        """The ``kind`` tables ("per_sample", "per_class", "by_condition", "summary") by run, seed order."""
+        out = {}
+        for stem, frame in self.eval.items():
+            tag, found = parse_eval_stem(stem)
+            if found == kind and set_name in (None, tag.set) and model in (None, tag.model):
+                out[tag] = frame
+        return dict(sorted(out.items()))
+
+
+def _csv(path: Path) -> pd.DataFrame | None:
+    return pd.read_csv(path) if path.exists() else None
+
+
+def load_results(scale: str | None = None, *, out: str | Path = ROOT / "results") -> Results:
+    """Load ``results/<scale>/`` as written by ``rgbdvs.reproduce.run``; raise if nothing is there yet."""
+    name = get_scale(scale).name
+    path = Path(out) / name
+    if not path.exists():
+        raise FileNotFoundError(f"no results for scale {name!r} in {path}; run `python -m rgbdvs reproduce --scale {name}`")
+    logs = {RunTag.parse(p.stem): pd.read_csv(p) for p in sorted((path / "logs").glob("*.csv"))}
+    evals = {p.stem: pd.read_csv(p) for p in sorted((path / "eval").glob("*.csv"))}
+    prov = path / "provenance.json"
+    return Results(scale=name, path=path, table1=_csv(path / "table1.csv"), test_results=_csv(path / "test_results.csv"),
+                   logs=logs, eval=evals, provenance=json.loads(prov.read_text()) if prov.exists() else None)
+
+
+def collect_test_results(eval_dir: Path, runs: Sequence[RunTag]) -> pd.DataFrame:
+    """One row per run (dataset, model, seed): test means, per-sample variances, FPS, best epoch."""
+    rows = []
+    for tag in runs:
+        summary = pd.read_csv(eval_dir / f"{tag}_summary.csv").iloc[0].to_dict()
+        fps = json.loads((eval_dir / f"{tag}_fps.json").read_text())
+        rows.append({"dataset": tag.dataset, "model": tag.model, "seed": tag.seed, **summary,
+                     "fps": fps["fps"], "fps_device": fps["device"], "best_epoch": fps["best_epoch"],
+                     "best_val_tm": fps["best_val_tm"]})
+    return pd.DataFrame(rows)

@@ -1,0 +1,47 @@
+"""rgbdvs.runs: the run tag, built and parsed in one place, and results/medium read back."""
+
+import pytest
+
+from rgbdvs.runs import RunTag, group_logs, load_results, parse_eval_stem
+from rgbdvs.splits import dataset_label, set_of_dataset
+
+
+def test_run_tag_string_is_the_file_name_used_on_disk():
+    assert str(RunTag("A", "A1", 0)) == "A_A1_seed0"
+    assert str(RunTag("B", "W-Net", 12)) == "B_W-Net_seed12"
+
+
+@pytest.mark.parametrize("tag", [RunTag("A", "A0", 0), RunTag("B", "W-Net", 3), RunTag("A", "A1", 10)])
+def test_parse_inverts_str(tag):
+    assert RunTag.parse(str(tag)) == tag
+
+
+@pytest.mark.parametrize("text", ["A_A1", "A_A1_seedx", "C_A1_seed0", "A_A_1_seed0", "A_A1_seed-1"])
+def test_parse_refuses_what_is_not_a_tag(text):
+    with pytest.raises(ValueError, match="RunTag"):
+        RunTag.parse(text)
+
+
+def test_eval_stems_split_into_tag_and_kind():
+    assert parse_eval_stem("B_W-Net_seed0_per_sample") == (RunTag("B", "W-Net", 0), "per_sample")
+    assert parse_eval_stem("A_A1_seed2_by_condition") == (RunTag("A", "A1", 2), "by_condition")
+
+
+def test_dataset_label_is_tables_name_of_a_set():
+    assert RunTag("B", "A0", 0).dataset == dataset_label("B") == "test_B"
+    assert set_of_dataset("test_A") == "A"
+    with pytest.raises(ValueError, match="test_C"):
+        set_of_dataset("test_C")
+
+
+def test_group_logs_by_set_and_model_in_seed_order():
+    logs = {RunTag("A", "A1", 1): "a1s1", RunTag("A", "A1", 0): "a1s0", RunTag("A", "W-Net", 0): "w"}
+    assert group_logs(logs, models=("A0", "A1")) == {("A", "A1"): ["a1s0", "a1s1"]}
+
+
+def test_committed_medium_results_still_load():
+    results = load_results("medium")
+    assert {tag.seed for tag in results.logs} == {0, 1, 2}
+    assert set(results.table1["dataset"]) == {"test_A", "test_B"}
+    per_sample = results.eval_tables("per_sample", set_name="A", model="A1")
+    assert [tag.seed for tag in per_sample] == [0, 1, 2]
