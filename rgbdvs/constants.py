@@ -18,3 +18,6 @@ CLASSES = ("pole", "road", "road_line", "sidewalk", "pedestrian", "vehicle")
 PAPER_MODELS = ("A0", "A1", "W-Net")
 # The test metrics of Table 1 (rgbdvs.metrics, Eqs. 8-10), in its column order.
 METRICS = ("mae", "iou", "tm")
+# A segmentation channel is "on" where its value is > this (strictly, as the authors' IoU):
+# rgbdvs.metrics, rgbdvs.evaluate and the palette images of rgbdvs.encoding share the rule.
+SEG_THRESHOLD = 0.5

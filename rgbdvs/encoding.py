@@ -1,5 +1,5 @@
 """Encodings between files and tensors: palette ↔ 6-class mask, metres ↔ CARLA log depth,
-HWC uint8 images ↔ CHW float in [0, 1].
+HWC uint8 images → CHW float in [0, 1].
 
 Pure numpy functions. Class order is `constants.CLASSES`; colours are CARLA's CityScapes
 palette in RGB order (SPEC "Data").
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rgbdvs.constants import CLASSES
+from rgbdvs.constants import CLASSES, SEG_THRESHOLD
 
 PALETTE: dict[str, tuple[int, int, int]] = {
     "pole": (153, 153, 153),
@@ -73,7 +73,8 @@ def palette_to_mask(image: np.ndarray) -> np.ndarray:
 def mask_to_palette(mask: np.ndarray) -> np.ndarray:
     """(6, H, W) mask (0/1 uint8, bool, or float probabilities) → (H, W, 3) uint8 RGB.
 
-    A channel counts as on where its value is ≥ 0.5. Pixels with no class are black
+    A channel counts as on where its value is > SEG_THRESHOLD (0.5), the rule of rgbdvs.metrics'
+    IoU, so a figure and the score agree on every pixel. Pixels with no class are black
     (0, 0, 0). Where several classes are on, the last one in CLASSES order wins (painted
     last), so vehicles and pedestrians stay visible over road.
     """
@@ -84,7 +85,7 @@ def mask_to_palette(mask: np.ndarray) -> np.ndarray:
         raise ValueError(f"mask_to_palette: expected a bool/int/float mask, got dtype {mask.dtype}")
     out = np.zeros((*mask.shape[1:], 3), dtype=np.uint8)
     for i, name in enumerate(CLASSES):
-        out[mask[i] >= 0.5] = PALETTE[name]
+        out[mask[i] > SEG_THRESHOLD] = PALETTE[name]
     return out
 
 
@@ -114,42 +115,6 @@ def depth_to_log_gray(depth_m: np.ndarray) -> np.ndarray:
     return np.floor(255.0 * _log_unit(depth_m) + 0.5).astype(np.uint8)
 
 
-def log_gray_to_depth(gray: np.ndarray) -> np.ndarray:
-    """CARLA 8-bit log gray → metres, d = 1000·exp((g/255 − 1)·5.70378); exact inverse on the grid."""
-    g = np.asarray(gray)
-    if g.dtype.kind not in "iuf":
-        raise ValueError(f"log_gray_to_depth: expected numeric gray levels, got dtype {g.dtype}")
-    if g.size and (np.isnan(g).any() or g.min() < 0 or g.max() > 255):
-        raise ValueError(
-            f"log_gray_to_depth: gray levels must lie in [0, 255], got range "
-            f"[{g.min()}, {g.max()}] (shape {g.shape})"
-        )
-    return MAX_DEPTH_M * np.exp((g.astype(np.float64) / 255.0 - 1.0) * LOG_DEPTH_SCALE)
-
-
-def depth_to_unit(depth_m: np.ndarray, *, quantize: bool = True) -> np.ndarray:
-    """Depth in metres → float32 network target in [0, 1].
-
-    quantize=True gives log_gray / 255, i.e. what the authors read from their 8-bit PNGs;
-    quantize=False keeps the continuous value 1 + ln(d/1000)/5.70378, clamped to [0, 1].
-    """
-    if quantize:
-        return (depth_to_log_gray(depth_m).astype(np.float64) / 255.0).astype(np.float32)
-    return _log_unit(_check_depth(depth_m, name="depth_to_unit")).astype(np.float32)
-
-
-def unit_to_depth(unit: np.ndarray) -> np.ndarray:
-    """[0, 1] log depth → metres, d = 1000·exp((u − 1)·5.70378).
-
-    Values outside [0, 1] are clipped first: the network's ReLU output can pass 1, and the
-    encoding saturates at both ends anyway. NaN → ValueError.
-    """
-    u = np.asarray(unit, dtype=np.float64)
-    if np.isnan(u).any():
-        raise ValueError(f"unit_to_depth: input contains NaN (shape {u.shape})")
-    return MAX_DEPTH_M * np.exp((np.clip(u, 0.0, 1.0) - 1.0) * LOG_DEPTH_SCALE)
-
-
 def uint8_to_unit(array: np.ndarray) -> np.ndarray:
     """uint8 values → float32 in [0, 1] (/255, as the paper does), any shape."""
     array = np.asarray(array)
@@ -173,17 +138,3 @@ def image_to_tensor(image: np.ndarray) -> np.ndarray:
     return uint8_to_unit(np.ascontiguousarray(image.transpose(2, 0, 1)))
 
 
-def tensor_to_image(tensor: np.ndarray) -> np.ndarray:
-    """(C, H, W) float in [0, 1] → (H, W, C) uint8; values are clipped to [0, 1] and rounded
-    half up.
-
-    Always three-dimensional: a 1-channel tensor gives (H, W, 1) (take [..., 0] for 2-D).
-    Accepts anything numpy can convert, e.g. a CPU torch tensor.
-    """
-    t = np.asarray(tensor, dtype=np.float64)
-    if t.ndim != 3:
-        raise ValueError(f"tensor_to_image: expected a (C, H, W) tensor, got shape {t.shape}")
-    if np.isnan(t).any():
-        raise ValueError(f"tensor_to_image: tensor contains NaN (shape {t.shape})")
-    g = np.floor(np.clip(t, 0.0, 1.0) * 255.0 + 0.5)  # round half up, as depth_to_log_gray
-    return g.astype(np.uint8).transpose(1, 2, 0).copy()

@@ -22,12 +22,11 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
 
-from rgbdvs.constants import CLASSES, METRICS
+from rgbdvs.constants import CLASSES, METRICS, SEG_THRESHOLD
 from rgbdvs.metrics import iou_counts, per_sample_metrics, total_metric
 from rgbdvs.batching import collate, model_inputs, to_device
 
 CONDITIONS = ("time_of_day", "weather")
-THRESHOLD = 0.5  # as rgbdvs.metrics: a pixel is "on" where its value is > 0.5
 
 
 @dataclass
@@ -95,7 +94,7 @@ def evaluate(
         outputs = model(model_inputs(batch))
         scores = per_sample_metrics(outputs, batch)
         i_c, u_c = (c.double().cpu() for c in  # per class, (6,)
-                    iou_counts(outputs["seg"], batch["seg"], threshold=THRESHOLD, dims=(0, 1, 3, 4)))
+                    iou_counts(outputs["seg"], batch["seg"], threshold=SEG_THRESHOLD, dims=(0, 1, 3, 4)))
         inter += i_c
         union += u_c
         row = {k: v[0] for k, v in batch.get("meta", {}).items()}

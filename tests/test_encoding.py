@@ -12,13 +12,10 @@ from rgbdvs.encoding import (
     MAX_DEPTH_M,
     PALETTE,
     depth_to_log_gray,
-    depth_to_unit,
     image_to_tensor,
-    log_gray_to_depth,
     mask_to_palette,
     palette_to_mask,
-    tensor_to_image,
-    unit_to_depth,
+    uint8_to_unit,
 )
 
 BUILDING = (70, 70, 70)  # a CityScapes colour of none of our 6 classes
@@ -85,13 +82,27 @@ def test_mask_to_palette_accepts_dtypes(dtype):
 
 def test_mask_to_palette_threshold_and_overlap():
     mask = np.zeros((6, 1, 3), dtype=np.float32)
-    mask[CLASSES.index("road"), 0, 0] = 0.49  # below 0.5: off
-    mask[CLASSES.index("road"), 0, 1] = 0.5  # at 0.5: on
+    mask[CLASSES.index("road"), 0, 0] = 0.5  # at 0.5: off (strictly above, as the IoU counts it)
+    mask[CLASSES.index("road"), 0, 1] = 0.51
     mask[CLASSES.index("road"), 0, 2] = 1.0
     mask[CLASSES.index("vehicle"), 0, 2] = 1.0  # road and vehicle: vehicle (last) wins
     np.testing.assert_array_equal(
         mask_to_palette(mask), _image([[(0, 0, 0), PALETTE["road"], PALETTE["vehicle"]]])
     )
+
+
+def test_palette_and_iou_agree_on_the_threshold_pixel():
+    import torch
+
+    from rgbdvs.metrics import iou_counts
+
+    mask = np.zeros((6, 1, 2), dtype=np.float32)
+    mask[CLASSES.index("road")] = [[0.5, 0.75]]
+    shown = (mask_to_palette(mask) == PALETTE["road"]).all(axis=-1)  # (1, 2)
+    road = torch.from_numpy(mask[CLASSES.index("road")])[None, None, None]
+    inter, _ = iou_counts(road, road, threshold=0.5, dims=(0, 1, 2, 3))  # (2,): per pixel, on in both
+    assert shown.tolist() == [[False, True]]
+    assert inter.tolist() == [0, 1]
 
 
 @pytest.mark.parametrize(
@@ -138,7 +149,6 @@ def test_depth_half_way_is_about_128():
     # d = 1000·exp(−s/2) → u = 0.5 → 255·0.5 = 127.5 → 128 when it lands exactly on .5
     d = 1000.0 * math.exp(-LOG_DEPTH_SCALE / 2)  # ≈ 57.75 m
     assert int(depth_to_log_gray(np.array(d))) in (127, 128)
-    assert depth_to_unit(np.array(d), quantize=False) == pytest.approx(0.5, abs=1e-6)
 
 
 def test_depth_to_log_gray_matches_formula():
@@ -150,48 +160,18 @@ def test_depth_to_log_gray_matches_formula():
     np.testing.assert_array_equal(g, expected.astype(np.uint8))
 
 
-def test_log_gray_round_trip_on_the_grid():
-    g = np.arange(256, dtype=np.uint8)
-    d = log_gray_to_depth(g)
+def test_log_gray_grid_inverts_exactly():
+    g = np.arange(256)
+    d = 1000.0 * np.exp((g / 255.0 - 1.0) * LOG_DEPTH_SCALE)  # CARLA's decoding of the gray levels
     assert d[0] == pytest.approx(1000 * math.exp(-5.70378))  # ≈ 3.3358 m
-    assert d[-1] == pytest.approx(1000.0)
-    assert np.all(np.diff(d) > 0)
-    np.testing.assert_array_equal(depth_to_log_gray(d), g)
+    np.testing.assert_array_equal(depth_to_log_gray(d), g.astype(np.uint8))
 
 
-def test_depth_to_unit_variants():
-    d = np.array([[2.0, 10.0], [100.0, 999.0]])
-    q = depth_to_unit(d)
-    c = depth_to_unit(d, quantize=False)
-    assert q.dtype == np.float32 and c.dtype == np.float32 and q.shape == (2, 2)
-    np.testing.assert_array_equal(q, (depth_to_log_gray(d) / 255.0).astype(np.float32))
-    assert np.abs(q - c).max() <= 0.5 / 255 + 1e-7
-    # 100 m: 1 + ln(0.1)/5.70378 = 1 − 2.302585/5.70378 = 1 − 0.403695 = 0.596305
-    assert float(c[1, 0]) == pytest.approx(0.596305, abs=1e-6)
-    np.testing.assert_allclose(unit_to_depth(c[d > 3.4]), d[d > 3.4], rtol=1e-5)
-
-
-def test_unit_to_depth_clips():
-    np.testing.assert_allclose(unit_to_depth(np.array([-0.1, 0.0, 1.0, 1.2])),
-                               [1000 * math.exp(-5.70378)] * 2 + [1000.0] * 2)
-
-
-@pytest.mark.parametrize("fn", [depth_to_log_gray, depth_to_unit, lambda d: depth_to_unit(d, quantize=False)])
+@pytest.mark.parametrize("fn", [depth_to_log_gray])
 @pytest.mark.parametrize("bad, words", [(np.array([1.0, np.nan]), "NaN"), (np.array([[-1.0, 2.0]]), "min is -1.0")])
 def test_depth_errors(fn, bad, words):
     with pytest.raises(ValueError, match=words):
         fn(bad)
-
-
-@pytest.mark.parametrize("bad", [np.array([-1]), np.array([256]), np.array([np.nan])])
-def test_log_gray_to_depth_errors(bad):
-    with pytest.raises(ValueError, match=r"\[0, 255\]"):
-        log_gray_to_depth(bad)
-
-
-def test_unit_to_depth_nan():
-    with pytest.raises(ValueError, match="NaN"):
-        unit_to_depth(np.array([np.nan]))
 
 
 # ---------------------------------------------------------------- images
@@ -211,12 +191,11 @@ def test_image_to_tensor_is_channel_first():
     assert np.all(t[0] == 1.0) and np.all(t[1] == 0.0) and np.allclose(t[2], 0.2)
 
 
-def test_image_round_trip_and_clipping():
-    img = np.random.default_rng(1).integers(0, 256, size=(4, 5, 3), dtype=np.uint8)
-    np.testing.assert_array_equal(tensor_to_image(image_to_tensor(img)), img)
-    out = tensor_to_image(np.array([[[-0.2, 1.3, 0.5, 0.2]]]))  # (1, 1, 4)
-    assert out.shape == (1, 4, 1) and out.dtype == np.uint8
-    np.testing.assert_array_equal(out[..., 0], [[0, 255, 128, 51]])  # 0.5·255 = 127.5 → 128
+def test_uint8_to_unit_any_shape_and_refuses_other_dtypes():
+    out = uint8_to_unit(np.array([[[0, 255]], [[51, 102]]], np.uint8))  # (2, 1, 2), channel-first
+    np.testing.assert_allclose(out, [[[0.0, 1.0]], [[0.2, 0.4]]], rtol=1e-6)
+    with pytest.raises(ValueError, match="uint16"):
+        uint8_to_unit(np.zeros(3, np.uint16))
 
 
 @pytest.mark.parametrize(
@@ -224,8 +203,6 @@ def test_image_round_trip_and_clipping():
     [
         (image_to_tensor, np.zeros((2, 2), np.float32), "float32"),
         (image_to_tensor, np.zeros((1, 2, 2, 3), np.uint8), r"shape \(1, 2, 2, 3\)"),
-        (tensor_to_image, np.zeros((2, 2)), r"shape \(2, 2\)"),
-        (tensor_to_image, np.full((1, 1, 1), np.nan), "NaN"),
     ],
 )
 def test_image_errors(fn, bad, words):
