@@ -57,13 +57,12 @@ def _check_finite(values: np.ndarray, name: str) -> None:
         raise ValueError(f"events: column {name!r} contains a non-finite value ({bad})")
 
 
-def _check_integer_valued(values: np.ndarray, name: str) -> None:
+def _check_integer_valued(values: np.ndarray, name: str, *, what: str = "integers", kinds: str = "iub") -> None:
     if values.dtype.kind == "f":
         frac = values != np.round(values)
         if np.any(frac):
-            bad = values[frac][0]
-            raise ValueError(f"events: column {name!r} must hold integers, got {bad}")
-    elif values.dtype.kind not in "iub":
+            raise ValueError(f"events: column {name!r} must hold {what}, got {values[frac][0]}")
+    elif values.dtype.kind not in kinds:
         raise ValueError(f"events: column {name!r} has non-numeric dtype {values.dtype}")
 
 
@@ -82,14 +81,7 @@ def _coordinate(values: np.ndarray, name: str) -> np.ndarray:
 def _timestamps(values: np.ndarray) -> np.ndarray:
     _check_finite(values, "t")
     # A float t like 0.5 would be truncated silently by int64: ask for ns instead.
-    if values.dtype.kind == "f":
-        frac = values != np.round(values)
-        if np.any(frac):
-            raise ValueError(
-                f"events: column 't' must hold integer nanoseconds, got {values[frac][0]}"
-            )
-    elif values.dtype.kind not in "iu":
-        raise ValueError(f"events: column 't' has non-numeric dtype {values.dtype}")
+    _check_integer_valued(values, "t", what="integer nanoseconds", kinds="iu")
     return values.astype(np.int64)
 
 

@@ -194,9 +194,9 @@ def conditions_grid(set_name: str = "A", split: str = "test", index: int = 1, *,
     axes = fig.subplots(len(TIMES_OF_DAY), 2 * len(WEATHERS), squeeze=False)
     for r, time_of_day in enumerate(TIMES_OF_DAY):
         for c, weather in enumerate(WEATHERS):
-            conditions = dict(meta, visibility_m=60.0) if weather == "foggy" else meta
-            sample = render_sample(dataclasses.replace(scene, weather=weather, time_of_day=time_of_day),
-                                   conditions, image_size=image_size, noise_seed=0)
+            changed = dataclasses.replace(scene, weather=weather, time_of_day=time_of_day,
+                                          visibility_m=60.0 if weather == "foggy" else None)
+            sample = render_sample(changed, meta, image_size=image_size, noise_seed=0)
             for k, (image, kind) in enumerate(((sample.rgb[v], "RGB"), (dvs_image(sample.dvs[v]), "DVS"))):
                 ax = axes[r, 2 * c + k]
                 ax.imshow(image)

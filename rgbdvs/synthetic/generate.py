@@ -184,9 +184,13 @@ def sample_scene(set_name: str, split: str, index: int, *, seed: int = 0) -> tup
                   sun_azimuth=float(rng.uniform(-0.5, 0.5) + {"morning": 0.0, "noon": -np.pi / 2,
                                                                "evening": np.pi, "night": 0.0}[time_of_day]),
                   texture_seed=int(rng.integers(2 ** 31)))
+    if weather == "foggy":  # drawn from the texture seed, so the scene draw above is unchanged
+        scene.visibility_m = round(float(np.random.default_rng(scene.texture_seed).uniform(30, 80)), 2)
     meta = {"index": int(index), "set": set_name, "split": split, "town": spec.town,
             "region": spec.region, "weather": weather, "time_of_day": time_of_day,
             "ego_speed": round(ego_speed, 4), "seed": int(seed)}
+    if scene.visibility_m is not None:
+        meta["visibility_m"] = scene.visibility_m
     return scene, meta
 
 
@@ -233,7 +237,7 @@ def render_sample(scene: Scene, meta: dict, *, image_size: int = 128, noise_seed
     camera = camera or CameraModel()
     rng = np.random.default_rng(noise_seed)
     light = make_lighting(scene.weather, scene.time_of_day, sun_azimuth=scene.sun_azimuth,
-                          visibility_m=meta.get("visibility_m"))
+                          visibility_m=scene.visibility_m)
     f1 = render_frame(scene, 0.0, rig, lighting=light, rng=rng)
     f2 = render_frame(scene, DT_S, rig, lighting=light, rng=rng)
     # One exposure for both frames, so that exposure changes make no events.
@@ -258,8 +262,6 @@ def generate_sample(set_name: str, split: str, index: int, *, seed: int = 0,
                     image_size: int = 128) -> Sample:
     """Sample `index` of (set, split), generated alone from its own seed."""
     scene, meta = sample_scene(set_name, split, index, seed=seed)
-    if scene.weather == "foggy":  # visibility is part of the scene draw, recorded in meta
-        meta["visibility_m"] = round(float(np.random.default_rng(scene.texture_seed).uniform(30, 80)), 2)
     noise = np.random.SeedSequence([seed, SETS.index(set_name), SPLITS.index(split), index, 1])
     return render_sample(scene, meta, image_size=image_size, noise_seed=noise)
 

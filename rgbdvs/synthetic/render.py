@@ -114,7 +114,7 @@ def cast(boxes: BoxArray, origin: np.ndarray, dirs: np.ndarray, ego_yaw: float,
     return t_best.reshape(V, N), box_best.reshape(V, N), face_best.reshape(V, N)
 
 
-def _hash01(*ints: np.ndarray) -> np.ndarray:
+def hash01(*ints: np.ndarray) -> np.ndarray:
     """Cheap deterministic per-cell pseudo-random numbers in [0, 1) from integer arrays."""
     h = np.zeros(np.broadcast(*ints).shape, np.uint64)
     for i, a in enumerate(ints):
@@ -194,7 +194,7 @@ def _shade(scene: Scene, boxes: BoxArray, light: Lighting, origin: np.ndarray, d
                    & (u < 2 * half[np.arange(len(bi)), other] - 1.0))
             alb[win] = (0.04, 0.05, 0.07)
             if light.lights_on:
-                lit = win & (_hash01(b, np.floor(u / 4), np.floor(zb / 3.5), face[bi], scene.texture_seed) < 0.2)
+                lit = win & (hash01(b, np.floor(u / 4), np.floor(zb / 3.5), face[bi], scene.texture_seed) < 0.2)
                 em[lit] = (0.15, 0.12, 0.08)
         # Vehicle head- (front face) and tail-lights (back face).
         vi = (boxes.texture[b] == TEXTURE_VEHICLE) & (axis == 0)

@@ -14,6 +14,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from rgbdvs.constants import CLASSES
+from rgbdvs.encoding import EXTRA_VEHICLE_COLOURS
 
 # Class ids: 0..5 are the paper's 6 classes (CLASSES order); the rest are drawn in the
 # palette image with CARLA's CityScapes colours but belong to none of the 6 mask channels.
@@ -25,8 +26,7 @@ EXTRA_PALETTE = {
     "terrain": (145, 170, 100),
     "vegetation": (107, 142, 35),
     "sky": (70, 130, 180),
-    "truck": (0, 0, 70),  # CARLA's own colours; the mask counts both as vehicle
-    "bus": (0, 60, 100),
+    **EXTRA_VEHICLE_COLOURS,  # truck, bus: CARLA's own colours; the mask counts both as vehicle
 }
 
 # Surface textures a box can carry.
@@ -158,6 +158,7 @@ class Scene:
     ego_headlights: bool = True
     sun_azimuth: float | None = None  # radians; None → the time of day's default
     texture_seed: int = 0  # which windows are lit, rain streaks
+    visibility_m: float | None = None  # fog's exp(−distance/visibility); None → the weather's default
 
     def __post_init__(self) -> None:
         if not isinstance(self.boxes, BoxArray):

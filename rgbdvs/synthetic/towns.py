@@ -16,7 +16,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from rgbdvs.synthetic.render import _hash01
+from rgbdvs.synthetic.render import hash01
 from rgbdvs.synthetic.scene import CLASS_ID, TEXTURE_PLAIN, TEXTURE_WINDOWS, BoxArray
 
 
@@ -110,7 +110,7 @@ class Town:
         cls[road], albedo[road] = CLASS_ID["road"], cfg.road_albedo
         cls[line], albedo[line] = CLASS_ID["road_line"], cfg.line_albedo
         # Half-metre cells of ±15 % brightness: texture the DVS sees when the ego moves.
-        tex = 0.85 + 0.3 * _hash01(np.floor(x * 2), np.floor(y * 2), cfg.seed)
+        tex = 0.85 + 0.3 * hash01(np.floor(x * 2), np.floor(y * 2), cfg.seed)
         return cls, albedo * tex[:, None].astype(np.float32)
 
     # ---- static objects ---------------------------------------------------------------
