@@ -18,9 +18,14 @@ def test_ci_runs_exactly_the_readme_test_command():
     assert _readme_test_command() in ci_lines
 
 
-def test_torch_is_pinned_to_the_cpu_build_on_disk():
+def test_the_installed_torch_is_the_pinned_one():
+    # The pin and the environment the tests run in agree (a stale environment fails here).
+    import torch
+
     pins = (ROOT / "environment.txt").read_text()
-    assert re.search(r"^torch==2\.13\.0$", pins, flags=re.M)
+    pinned = re.search(r"^torch==(\S+)$", pins, flags=re.M)
+    assert pinned, "environment.txt pins no torch version"
+    assert torch.__version__.split("+")[0] == pinned.group(1)
 
 
 def test_every_requirement_is_pinned():
