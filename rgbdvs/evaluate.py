@@ -33,7 +33,7 @@ THRESHOLD = 0.5  # as rgbdvs.metrics: a pixel is "on" where its value is > 0.5
 
 @dataclass
 class Evaluation:
-    per_sample: pd.DataFrame  # one row per test sample: meta, mae, iou, tm, iou_<class>
+    per_sample: pd.DataFrame  # one row per test sample: meta, mae, iou, tm, iou_/inter_/union_<class>
     per_class: pd.DataFrame  # one row per class: pooled IoU and the mean of per-sample IoUs
     by_condition: pd.DataFrame  # mean/var of the metrics per time of day and per weather
     summary: dict[str, float]  # mean and variance of mae, iou, tm over samples; n
@@ -103,6 +103,9 @@ def evaluate(
         row.update({m: float(scores[m][0]) for m in METRICS})
         # Per-class IoU of this sample; NaN where the class is in neither prediction nor target.
         row.update({f"iou_{c}": float(i_c[j] / u_c[j]) if u_c[j] > 0 else float("nan") for j, c in enumerate(CLASSES)})
+        # Pixel counts too, so that rgbdvs.stats can pool per-class IoU as a ratio of sums.
+        row.update({f"{kind}_{c}": int(counts[j]) for kind, counts in (("inter", i_c), ("union", u_c))
+                    for j, c in enumerate(CLASSES)})
         rows.append(row)
     per_sample = pd.DataFrame(rows)
     per_class = pd.DataFrame({
