@@ -288,7 +288,7 @@ def paired_bootstrap(table: pd.DataFrame, *, set_name: str, model_a: str, model_
                          **row, "ci_low": float(low), "ci_high": float(high),
                          "boot_sd": float(rep.std(ddof=1)) if rep.size > 1 else np.nan,
                          "valid_replicates": int(rep.size), "seeds_a": len(seeds_a), "seeds_b": len(seeds_b),
-                         "n_boot": n_boot, "boot_seed": seed, "direction": direction,
+                         "n_boot": n_boot, "boot_seed": seed, "confidence": confidence, "direction": direction,
                          "verdict": verdict(low, high, direction) if decided else ""})
     return pd.DataFrame(rows)
 

@@ -173,3 +173,26 @@ def test_load_per_sample_and_csv(tmp_path):
     (tmp_path / "notes_per_sample.csv").write_text("a\n1\n")
     with pytest.raises(ValueError, match="notes_per_sample.csv is not named"):
         load_per_sample(tmp_path)
+
+
+def test_gap_figure_draws_one_point_per_row(tmp_path):
+    from rgbdvs.gap_figure import gap_figure, panel_rows
+
+    table = synthetic_table(rng=np.random.default_rng(5))
+    table = pd.concat([table, table.assign(set="B")], ignore_index=True)
+    for cls in ("pole", "road"):
+        table[f"iou_{cls}"] = 1 - table["tm"] / (3 if cls == "road" else 5)
+    result = compare_pairs(table, pairs=(("A1", "A0"),), claims_a_better=(True,), n_boot=50,
+                           classes=("pole", "road"))
+    fig = gap_figure(result, path=tmp_path / "gaps.png")
+    gids = [line.get_gid() for ax in fig.axes for line in ax.lines if line.get_gid()]
+    points = [g for g in gids if g.startswith("gap:")]
+    # Per set: TM for all + 4 times of day + 2 ego states + 1 weather = 8; IoU: joint,
+    # 2 classes and the class mean = 4.
+    assert len(points) == 2 * (8 + 4) == len([g for g in gids if g.startswith("ci:")])
+    left, right = panel_rows(result[result["set"] == "A"])
+    assert len(left) == 8 and len(right) == 4
+    assert "gap:A/A1-A0/time_of_day=night/tm" in points
+    assert (tmp_path / "gaps.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="lacks column"):
+        gap_figure(result.drop(columns=["ci_low"]))
