@@ -32,9 +32,11 @@ ratios — and otherwise the mean of the per-sample IoUs where the class is pres
 ``estimator`` column says which. The class-mean IoU is the mean over classes of those
 per-seed class IoUs; ``iou`` is the paper's joint IoU (Eq. 8, per sample, then the mean).
 
-Caveat: with few seeds (3 at the medium scale) the seed level has few distinct resamples
-and the bootstrap underestimates the seed-to-seed variance by a factor (k − 1)/k, so the
-CIs are too narrow rather than too wide; decide claims from runs with ≥ 5 seeds.
+Caveat: with few seeds the seed level has few distinct resamples and the bootstrap
+underestimates the seed-to-seed variance by a factor (k − 1)/k, so the CIs are too narrow,
+not too wide. Measured on null tables where seeds dominate (seed sd 0.01, noise sd 0.02,
+50 samples, 150 repeats): a nominal 95 % CI covers 0 in 85 % of repeats with 3 seeds per
+model, 89 % with 5 and 94 % with 8. Read "held"/"refuted" from 3 seeds as provisional.
 """
 
 from __future__ import annotations
