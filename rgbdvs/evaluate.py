@@ -74,6 +74,19 @@ def by_condition(per_sample: pd.DataFrame) -> pd.DataFrame:
     return out[["condition", "value", *METRICS, *(f"{m}_var" for m in METRICS), "n"]]
 
 
+def model_dtype(model: torch.nn.Module) -> torch.dtype:
+    """The floating dtype of the model's parameters (float32 for a model without any)."""
+    for p in model.parameters():
+        if p.is_floating_point():
+            return p.dtype
+    return torch.float32
+
+
+def cast_inputs(inputs: dict[str, torch.Tensor], dtype: torch.dtype) -> dict[str, torch.Tensor]:
+    """Floating inputs in ``dtype``: the samples are float32, a model run in float64 needs float64 inputs."""
+    return {k: v.to(dtype) if v.is_floating_point() else v for k, v in inputs.items()}
+
+
 @torch.inference_mode()
 def evaluate(
     model: torch.nn.Module,
@@ -86,6 +99,7 @@ def evaluate(
     """Score every sample of ``dataset`` (the first ``limit`` when given) alone, at batch size 1."""
     device = torch.device(device)
     model = model.to(device).eval()
+    dtype = model_dtype(model)
     n = len(dataset) if limit is None else min(limit, len(dataset))
     loader = DataLoader(torch.utils.data.Subset(dataset, range(n)), batch_size=1, shuffle=False, collate_fn=collate)
     rows: list[dict[str, Any]] = []
@@ -93,7 +107,7 @@ def evaluate(
     union = torch.zeros(len(CLASSES), dtype=torch.float64)
     for batch in tqdm(loader, desc="evaluate", leave=False, disable=not progress):
         batch = to_device(batch, device)
-        outputs = model(model_inputs(batch))
+        outputs = model(cast_inputs(model_inputs(batch), dtype))
         scores = per_sample_metrics(outputs, batch)
         i_c, u_c = (c.double().cpu() for c in  # per class, (6,)
                     iou_counts(outputs["seg"], batch["seg"], threshold=THRESHOLD, dims=(0, 1, 3, 4)))
@@ -168,7 +182,7 @@ def measure_fps(
         raise ValueError(f"measure_fps: repeats must be ≥ 1, got {repeats}")
     device = torch.device(device)
     model = model.to(device).eval()
-    inputs = to_device(model_inputs(collate([sample])), device)
+    inputs = cast_inputs(to_device(model_inputs(collate([sample])), device), model_dtype(model))
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     for _ in range(warmup):
         model(inputs)

@@ -13,6 +13,7 @@ per-pixel state between frames and calls :func:`dvs_step`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from numbers import Integral, Real
 
@@ -186,6 +187,11 @@ def rasterize(events, height: int = 128, width: int = 128, t0=None, t1=None) -> 
     for name, size in (("height", height), ("width", width)):
         if isinstance(size, bool) or not isinstance(size, Integral) or size <= 0:
             raise ValueError(f"rasterize: {name} must be a positive integer, got {size!r}")
+    for name, bound in (("t0", t0), ("t1", t1)):
+        # A NaN bound compares False with every t, so it would silently empty the window.
+        if bound is not None and (isinstance(bound, bool) or not isinstance(bound, Real)
+                                  or not math.isfinite(bound)):
+            raise ValueError(f"rasterize: {name} must be a finite number of nanoseconds or None, got {bound!r}")
     if t0 is not None and t1 is not None and t1 < t0:
         raise ValueError(f"rasterize: reversed time window, t1={t1} < t0={t0}")
     ev = to_structured(events)

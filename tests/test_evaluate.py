@@ -21,6 +21,19 @@ def model():
     return TinyNet().eval()
 
 
+def test_evaluate_runs_a_float64_model_on_float32_samples(model):
+    import copy
+    data = RandomSamples(4, seed=2)
+    ev32 = evaluate(model, data, progress=False)
+    model64 = copy.deepcopy(model).double()
+    ev64 = evaluate(model64, data, progress=False)
+    # Same weights, inputs cast to float64: the scores agree to float32 rounding, not bitwise.
+    for m in ("mae", "iou", "tm"):
+        np.testing.assert_allclose(ev64.per_sample[m], ev32.per_sample[m], rtol=1e-5, atol=1e-6)
+    assert next(model64.parameters()).dtype == torch.float64  # the model is not cast back
+    assert measure_fps(model64, data[0], warmup=0, repeats=1).fps > 0
+
+
 def test_evaluate_scores_each_sample_alone(model):
     data = RandomSamples(8, seed=5)
     ev = evaluate(model, data, progress=False)

@@ -169,6 +169,12 @@ def test_to_structured_errors(events, match):
         ({"height": 0}, "height must be a positive integer"),
         ({"width": 2.5}, "width must be a positive integer"),
         ({"t0": 10, "t1": 5}, "t1=5 < t0=10"),
+        ({"t0": float("nan")}, "t0 must be a finite number of nanoseconds or None, got nan"),
+        ({"t1": np.float64("nan")}, "t1 must be .* got np.float64\\(nan\\)|t1 must be .* got nan"),
+        ({"t0": float("-inf"), "t1": 5}, "t0 must be a finite .* got -inf"),
+        ({"t1": float("inf")}, "t1 must be a finite .* got inf"),
+        ({"t0": "0"}, "t0 must be a finite .* got '0'"),
+        ({"t1": True}, "t1 must be a finite .* got True"),
     ],
 )
 def test_rasterize_errors(kwargs, match):
