@@ -22,6 +22,8 @@ from __future__ import annotations
 import csv
 import json
 import os
+import struct
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -154,23 +156,213 @@ def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None,
     return made
 
 
-# ---- reading ------------------------------------------------------------------------------
-def _imread(path: Path, flags: int) -> np.ndarray:
-    if not path.is_file():
-        raise FileNotFoundError(f"missing image file: {path}")
-    image = cv2.imread(str(path), flags)
+# ---- reading: every file is checked and every error names it ---------------------------------
+class DataFileError(ValueError):
+    """A dataset file that cannot be used as it is: `path` is the file, `problem` says what is wrong."""
+
+    def __init__(self, path: str | Path, problem: str):
+        self.path, self.problem = Path(path), problem
+        super().__init__(f"{path}: {problem}")
+
+
+class MissingDataFile(DataFileError, FileNotFoundError):
+    """A file the layout (or an index YAML) names that does not exist."""
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"  # the last chunk of every complete PNG
+_PNG_COLOUR_CHANNELS = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}  # colour type → channels cv2 decodes to
+# Channels each image kind may have: rgb and dvs as BGR (a 4th alpha channel is dropped, as the
+# authors' cv2.imread(IMREAD_COLOR) drops it), depth as one 8-bit CARLA log-depth gray channel.
+PNG_CHANNELS = {"rgb": (3, 4), "dvs": (3, 4), "depth": (1,)}
+_DEPTH_EXPECTED = "expected a 1-channel 8-bit CARLA log-depth gray PNG (encoding.depth_to_log_gray)"
+
+
+@dataclass(frozen=True)
+class PngHeader:
+    width: int
+    height: int
+    bit_depth: int
+    colour_type: int
+
+    @property
+    def channels(self) -> int:
+        return _PNG_COLOUR_CHANNELS.get(self.colour_type, 0)
+
+
+def parse_png_header(head: bytes, tail: bytes, path: str | Path) -> PngHeader:
+    """IHDR fields from a PNG's first 33 bytes; `tail` (its last 12 bytes) must be the IEND chunk."""
+    if not head:
+        raise DataFileError(path, "empty file, expected a PNG")
+    if head[:8] != PNG_SIGNATURE:
+        raise DataFileError(path, f"not a PNG (starts with {head[:8]!r})")
+    if len(head) < 33 or head[12:16] != b"IHDR":
+        raise DataFileError(path, "truncated or corrupt PNG: no IHDR header chunk")
+    width, height, bit_depth, colour_type = struct.unpack(">IIBB", head[16:26])
+    if tail != PNG_IEND:
+        raise DataFileError(path, "truncated PNG: the file does not end with the IEND chunk")
+    return PngHeader(width, height, bit_depth, colour_type)
+
+
+def check_png_header(header: PngHeader, path: str | Path, kind: str, size: tuple[int, int]) -> None:
+    """Refuse what the reader would misread: bit depth ≠ 8, wrong channels, wrong H×W."""
+    if header.bit_depth != 8:
+        hint = (f"; read as 8-bit levels its depth would span 0..{(2 ** header.bit_depth - 1) / 255:.0f} "
+                f"instead of 0..1, {_DEPTH_EXPECTED}") if kind == "depth" and header.bit_depth > 8 else ""
+        raise DataFileError(path, f"{header.bit_depth}-bit PNG, expected 8-bit{hint}")
+    expected = PNG_CHANNELS[kind]
+    if header.channels not in expected:
+        if kind == "depth" and header.channels in (3, 4):
+            raise DataFileError(path, f"{header.channels}-channel depth PNG: looks like CARLA's raw depth "
+                                      f"encoding (metres = 1000·(R + 256·G + 65536·B)/(256³ − 1)); "
+                                      f"{_DEPTH_EXPECTED}")
+        raise DataFileError(path, f"{kind} PNG has {header.channels} channel(s) (colour type "
+                                  f"{header.colour_type}), expected {' or '.join(map(str, expected))}")
+    if (header.height, header.width) != tuple(size):
+        raise DataFileError(path, f"{kind} image is {header.height}×{header.width} (H×W), expected "
+                                  f"{size[0]}×{size[1]}, the dataset's image_size and its masks' size")
+
+
+def read_png_header(path: Path, kind: str, size: tuple[int, int]) -> PngHeader:
+    """Header-level check of one PNG: reads 45 bytes, decodes nothing."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(33)
+            f.seek(max(0, os.fstat(f.fileno()).st_size - len(PNG_IEND)))
+            tail = f.read()
+    except FileNotFoundError:
+        raise MissingDataFile(path, "missing image file") from None
+    header = parse_png_header(head, tail, path)
+    check_png_header(header, path, kind, size)
+    return header
+
+
+def read_png(path: Path, kind: str, size: tuple[int, int]) -> np.ndarray:
+    """Decode one checked PNG as cv2 gives it: (H, W) gray or (H, W, C) BGR(A), uint8."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise MissingDataFile(path, "missing image file") from None
+    check_png_header(parse_png_header(data[:33], data[-len(PNG_IEND):], path), path, kind, size)
+    try:
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:
+        raise DataFileError(path, f"could not decode PNG: {exc}") from exc
     if image is None:
-        raise ValueError(f"could not decode image file (corrupt or not an image): {path}")
+        raise DataFileError(path, "could not decode PNG (corrupt image data)")
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    if image.dtype != np.uint8 or image.shape[:2] != tuple(size) or channels not in PNG_CHANNELS[kind]:
+        raise DataFileError(path, f"{kind} PNG decoded to {image.dtype} {image.shape}, expected uint8 "
+                                  f"{tuple(size)} with {PNG_CHANNELS[kind]} channel(s)")
     return image
 
 
-def _npload(path: Path) -> np.ndarray:
+def _npload(path: Path, *, what: str = "array") -> np.ndarray:
     if not path.is_file():
-        raise FileNotFoundError(f"missing array file: {path}")
+        raise MissingDataFile(path, f"missing {what} file")
     try:
         return np.load(path, allow_pickle=False)
     except Exception as exc:  # numpy raises several types for a damaged file
-        raise ValueError(f"could not read array file (corrupt): {path}: {exc}") from exc
+        raise DataFileError(path, f"could not read {what} file (corrupt .npy): {exc}") from exc
+
+
+def check_mask(mask: np.ndarray, path: str | Path, size: tuple[int, int]) -> None:
+    """A mask is (6, H, W) in constants.CLASSES order, holding only 0 and 1."""
+    expected = (len(CLASSES), *size)
+    if mask.shape != expected:
+        raise DataFileError(path, f"mask has shape {mask.shape}, expected {expected} "
+                                  f"(classes {', '.join(CLASSES)} × H × W)")
+    if mask.dtype.kind not in "biuf":
+        raise DataFileError(path, f"mask has dtype {mask.dtype}, expected a bool, integer or float 0/1 mask")
+    bad = (mask != 0) & (mask != 1)
+    if bad.any():
+        values = np.unique(mask[bad])
+        shown = ", ".join(f"{v:g}" for v in values[:5]) + (", ..." if len(values) > 5 else "")
+        hint = " (a 0/255 mask? divide it by 255)" if values.max() == 255 else ""
+        raise DataFileError(path, f"mask holds values other than 0 and 1: {shown} in "
+                                  f"{int(bad.sum())} of {mask.size} entries{hint}")
+
+
+def read_mask(path: Path, size: tuple[int, int]) -> np.ndarray:
+    mask = _npload(path, what="mask")
+    check_mask(mask, path, size)
+    return mask
+
+
+def read_events(path: Path, size: tuple[int, int]) -> np.ndarray:
+    """Raw events rasterized to the (2, H, W) uint8 event image; format errors name the file."""
+    events = _npload(path, what="events")
+    try:
+        return rasterize(events, *size)
+    except ValueError as exc:
+        raise DataFileError(path, str(exc)) from exc
+
+
+@dataclass(frozen=True)
+class SplitIndex:
+    """One town-split folder's index YAML, checked."""
+
+    root: Path
+    folder: str  # "Tr1", "Va2", ...
+    split: str
+    yaml_path: Path
+    info: dict
+    ids: tuple[str, ...]
+    image_size: int
+
+    @property
+    def base(self) -> Path:
+        return self.root / SPLIT_DIR[self.split]
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.image_size, self.image_size
+
+
+def read_index(root: str | Path, folder: str) -> SplitIndex:
+    """Parse and check `<root>/<folder>/data_infon.yml`; every error names the YAML."""
+    root = Path(root)
+    split = {v: k for k, v in SPLIT_PREFIX.items()}.get(folder[:2])
+    if split is None:
+        raise ValueError(f"dataset folder {folder!r} must start with Tr, Va or Te (e.g. 'Tr1', 'Te2')")
+    ypath, key = root / folder / YAML_NAME, SPLIT_KEY[split]
+    if not ypath.is_file():
+        raise MissingDataFile(ypath, "missing dataset YAML")
+    try:
+        info = yaml.safe_load(ypath.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise DataFileError(ypath, f"could not parse dataset YAML: {exc}") from exc
+    if not isinstance(info, dict) or key not in info:
+        raise DataFileError(ypath, f"dataset YAML lacks the key {key!r}")
+    ids = info[key]
+    if not isinstance(ids, list) or not ids:
+        raise DataFileError(ypath, f"{key} lists no samples (got {ids!r}), expected a list of PNG names")
+    for k, fid in enumerate(ids):
+        if not isinstance(fid, str) or not fid.endswith(".png") or "/" in fid:
+            raise DataFileError(ypath, f"{key}[{k}] = {fid!r} is not a PNG file name such as '1000000.png'")
+    twice = sorted({fid for fid in ids if ids.count(fid) > 1}) if len(set(ids)) < len(ids) else []
+    if twice:
+        raise DataFileError(ypath, f"{key} lists samples more than once: {', '.join(twice[:5])}")
+    n_class = info.get("n_seg_class", len(CLASSES))
+    if n_class != len(CLASSES):
+        raise DataFileError(ypath, f"n_seg_class is {n_class!r}, expected {len(CLASSES)} ({', '.join(CLASSES)})")
+    image_size = info.get("image_size", 128)  # the authors' masks are _128
+    if isinstance(image_size, bool) or not isinstance(image_size, int) or image_size <= 0:
+        raise DataFileError(ypath, f"image_size is {image_size!r}, expected a positive integer")
+    return SplitIndex(root, folder, split, ypath, info, tuple(ids), image_size)
+
+
+def sample_files(index: SplitIndex, fid: str, *, events: bool = False) -> list[tuple[str, Path]]:
+    """(kind, path) of every file of one sample, in the order the reader reads them."""
+    stem, base, files = fid[:-4], index.base, []
+    for view in VIEWS:
+        s = VIEW_SUFFIX[view]
+        files += [("rgb", base / f"rgb_{s}" / fid), ("dvs", base / f"dvs_{s}" / fid),
+                  ("depth", base / f"depth_{s}" / fid),
+                  ("mask", base / f"segmentation_{s}_min" / f"{stem}_{index.image_size}.npy")]
+        if events:
+            files.append(("events", base / f"events_{s}" / f"{stem}.npy"))
+    return files
 
 
 def _chw(image: np.ndarray) -> torch.Tensor:
@@ -183,6 +375,8 @@ class AuthorsLayoutDataset(Dataset):
     `folder`: a YAML folder name ("Tr1", "Va2", ...) or a (set_name, split) pair.
     `rasterize_events`: rebuild dvs from the raw `events_<s>` files instead of the PNGs.
     `channel_order`: "rgb" (default) or "bgr" (what the authors' OpenCV loader feeds).
+    Every file is checked as it is read (format, bit depth, channels, H×W, mask values);
+    errors are DataFileError / MissingDataFile naming the file. `rgbdvs.validate` checks all up front.
     """
 
     def __init__(self, root: str | Path, folder: str | tuple[str, str], *, rasterize_events: bool = False,
@@ -190,32 +384,18 @@ class AuthorsLayoutDataset(Dataset):
         self.root = Path(root)
         if isinstance(folder, (tuple, list)):
             folder = yaml_folder(*folder)
-        prefix = folder[:2]
-        split = {v: k for k, v in SPLIT_PREFIX.items()}.get(prefix)
-        if split is None:
-            raise ValueError(f"AuthorsLayoutDataset: folder {folder!r} must start with Tr, Va or Te")
         if channel_order not in ("rgb", "bgr"):
             raise ValueError(f"AuthorsLayoutDataset: channel_order must be 'rgb' or 'bgr', got {channel_order!r}")
-        self.folder, self.split = folder, split
+        self.index = read_index(self.root, folder)
+        self.folder, self.split = folder, self.index.split
         self.rasterize_events, self.channel_order = rasterize_events, channel_order
-        ypath = self.root / folder / YAML_NAME
-        if not ypath.is_file():
-            raise FileNotFoundError(f"missing dataset YAML: {ypath}")
-        try:
-            info = yaml.safe_load(ypath.read_text())
-        except yaml.YAMLError as exc:
-            raise ValueError(f"could not parse dataset YAML {ypath}: {exc}") from exc
-        if not isinstance(info, dict) or SPLIT_KEY[split] not in info:
-            raise ValueError(f"dataset YAML {ypath} lacks the key {SPLIT_KEY[split]!r}")
-        self.info = info
-        self.ids = [str(i) for i in info[SPLIT_KEY[split]]]
-        self.image_size = int(info.get("image_size", 128))  # the authors' masks are _128
-        self.base = self.root / SPLIT_DIR[split]
+        self.info, self.ids, self.image_size = self.index.info, list(self.index.ids), self.index.image_size
+        self.base = self.index.base
         self.meta = {}
-        mpath = self.root / folder / "metadata.csv"
-        if mpath.is_file():
-            with open(mpath, newline="") as f:
-                self.meta = {row["file_id"]: row for row in csv.DictReader(f)}
+        self.meta_path = self.root / folder / "metadata.csv"
+        if self.meta_path.is_file():
+            with open(self.meta_path, newline="") as f:
+                self.meta = {row["file_id"]: row for row in csv.DictReader(f) if "file_id" in row}
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -227,34 +407,29 @@ class AuthorsLayoutDataset(Dataset):
             return {"index": i, "file_id": fid, "town": town, "region": "unknown",
                     "weather": "unknown", "time_of_day": "unknown"}
         # CSV gives strings; empty cells (no visibility outside fog) are dropped.
-        return {k: _META_TYPES.get(k, str)(v) for k, v in row.items() if v not in ("", None)}
+        try:
+            return {k: _META_TYPES.get(k, str)(v) for k, v in row.items() if v not in ("", None)}
+        except (TypeError, ValueError) as exc:
+            raise DataFileError(self.meta_path, f"row of {fid}: {exc}") from exc
 
     def __getitem__(self, i: int) -> dict:
         if not 0 <= i < len(self.ids):
             raise IndexError(f"AuthorsLayoutDataset({self.folder}): index {i} out of range {len(self.ids)}")
-        fid = self.ids[i]
-        stem = fid.rsplit(".", 1)[0]
-        rgb, dvs, depth, seg = [], [], [], []
-        for view in VIEWS:
-            s = VIEW_SUFFIX[view]
-            im = _imread(self.base / f"rgb_{s}" / fid, cv2.IMREAD_COLOR)
-            rgb.append(_chw(im if self.channel_order == "bgr" else cv2.cvtColor(im, cv2.COLOR_BGR2RGB)))
-            if self.rasterize_events:
-                ev = _npload(self.base / f"events_{s}" / f"{stem}.npy")
-                h, w = rgb[-1].shape[1:]
-                dvs.append(torch.from_numpy(rasterize(ev, h, w).astype(np.float32) / np.float32(255)))
-            else:
-                d = _imread(self.base / f"dvs_{s}" / fid, cv2.IMREAD_COLOR)
-                dvs.append(_chw(d[..., [0, 2]]))  # blue = positive, red = negative
-            g = _imread(self.base / f"depth_{s}" / fid, cv2.IMREAD_UNCHANGED)
-            depth.append(_chw((g if g.ndim == 2 else g[..., 0])[..., None]))
-            mpath = self.base / f"segmentation_{s}_min" / f"{stem}_{self.image_size}.npy"
-            m = _npload(mpath)
-            if m.ndim != 3 or m.shape[0] != len(CLASSES):
-                raise ValueError(f"mask {mpath}: expected shape ({len(CLASSES)}, H, W), got {m.shape}")
-            seg.append(torch.from_numpy(m.astype(np.float32)))
-        return {"rgb": torch.stack(rgb), "dvs": torch.stack(dvs), "depth": torch.stack(depth),
-                "seg": torch.stack(seg), "meta": self._meta(i, fid)}
+        fid, size = self.ids[i], self.index.size
+        out = {"rgb": [], "dvs": [], "depth": [], "seg": []}
+        for kind, path in sample_files(self.index, fid, events=self.rasterize_events):
+            if kind == "rgb":
+                im = read_png(path, "rgb", size)[..., :3]
+                out["rgb"].append(_chw(im if self.channel_order == "bgr" else cv2.cvtColor(im, cv2.COLOR_BGR2RGB)))
+            elif kind == "dvs" and not self.rasterize_events:
+                out["dvs"].append(_chw(read_png(path, "dvs", size)[..., [0, 2]]))  # blue +, red −
+            elif kind == "events":
+                out["dvs"].append(torch.from_numpy(read_events(path, size).astype(np.float32) / np.float32(255)))
+            elif kind == "depth":
+                out["depth"].append(_chw(read_png(path, "depth", size)[..., None]))
+            elif kind == "mask":
+                out["seg"].append(torch.from_numpy(read_mask(path, size).astype(np.float32)))
+        return {k: torch.stack(v) for k, v in out.items()} | {"meta": self._meta(i, fid)}
 
 
 class SyntheticDataset(Dataset):
