@@ -319,6 +319,9 @@ class SplitIndex:
         return self.image_size, self.image_size
 
 
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # safe_load's rules, in C where built
+
+
 def read_index(root: str | Path, folder: str) -> SplitIndex:
     """Parse and check `<root>/<folder>/data_infon.yml`; every error names the YAML."""
     root = Path(root)
@@ -329,7 +332,7 @@ def read_index(root: str | Path, folder: str) -> SplitIndex:
     if not ypath.is_file():
         raise MissingDataFile(ypath, "missing dataset YAML")
     try:
-        info = yaml.safe_load(ypath.read_text())
+        info = yaml.load(ypath.read_text(), Loader=_YAML_LOADER)
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise DataFileError(ypath, f"could not parse dataset YAML: {exc}") from exc
     if not isinstance(info, dict) or key not in info:

@@ -5,7 +5,8 @@ the index YAMLs name and returns every problem at once, so a bad file is reporte
 training rather than in `evaluate`. `decode=True` decodes each PNG once (catches corrupt image
 data); `decode=False` reads only each PNG's header and last 12 bytes (signature, bit depth,
 channels, H×W, truncation). Masks are always read in full: their 0/1 values are the point.
-`benchmarks/validate_fingerprint.py` prints the cost per 1000 samples.
+`benchmarks/benchmark_validate.py` prints the cost per 1000 samples (128 px, 2 shared CPU
+cores: decode 8.6 s, header-only 1.6 s; fingerprint 3.8 s uncached, 0.7 s cached).
 
 `fingerprint_dataset` hashes the bytes of the index YAMLs, metadata tables and data files
 (blake2b, streamed), with a per-file cache so that an unchanged file is not read again.
@@ -24,7 +25,7 @@ from rgbdvs.data import (SPLIT_KEY, YAML_NAME, DataFileError, SplitIndex, read_i
                          read_png_header, read_events, sample_files, yaml_folder)
 from rgbdvs.synthetic.generate import SETS, SPLITS
 
-FINGERPRINT_VERSION = "rgbdvs-dataset-fingerprint-1"
+FINGERPRINT_VERSION = "rgbdvs-dataset-fingerprint-2"
 _CHUNK = 1 << 20
 _RACY_S = 2.0  # a file changed this recently may change again within one mtime tick: not cached
 
@@ -119,28 +120,31 @@ def validate_dataset(root: str | Path, sets=("A", "B"), splits=SPLITS, *, decode
 
 
 # ---- fingerprint -----------------------------------------------------------------------------
-def dataset_files(root: str | Path, sets=("A", "B"), splits=SPLITS) -> list[Path]:
-    """The index YAMLs, metadata tables and every sample file they name (event files where present).
-
-    A file that does not exist is listed all the same: its absence is part of the fingerprint.
-    """
-    root = Path(root)
+def _relative_files(root: Path, sets, splits) -> list[str]:
+    """Sorted posix paths, relative to `root`, of the files `dataset_files` lists."""
     sets, splits = _check_names(sets, splits)
-    files: dict[Path, None] = {}
+    files: dict[str, None] = {}
     for set_name in sets:
         for split in splits:
-            folder = root / yaml_folder(set_name, split)
-            files[folder / YAML_NAME] = None
-            files[folder / "metadata.csv"] = None
+            folder = yaml_folder(set_name, split)
+            files[f"{folder}/{YAML_NAME}"] = files[f"{folder}/metadata.csv"] = None
             try:
-                index = read_index(root, folder.name)
+                index = read_index(root, folder)
             except DataFileError:
                 continue  # the YAML's bytes (or absence) still enter the fingerprint
             for fid in index.ids:
-                for kind, path in sample_files(index, fid, events=True):
-                    if kind != "events" or path.exists():
-                        files[path] = None
-    return list(files)
+                for _, path in sample_files(index, fid, events=True):
+                    files[path.relative_to(root).as_posix()] = None
+    return sorted(files)
+
+
+def dataset_files(root: str | Path, sets=("A", "B"), splits=SPLITS) -> list[Path]:
+    """The index YAMLs, metadata tables and every sample file they name, raw events included.
+
+    A file that does not exist is listed all the same: its absence is part of the fingerprint
+    (a dataset without event files, as the authors' release, simply has them all absent).
+    """
+    return [Path(root) / rel for rel in _relative_files(Path(root), sets, splits)]
 
 
 def _default_cache(root: Path, cache_dir: str | Path | None) -> Path:
@@ -162,6 +166,7 @@ def _load_cache(path: Path) -> dict:
 def _save_cache(path: Path, files: dict) -> None:
     tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         tmp.write_text(json.dumps({"version": FINGERPRINT_VERSION, "files": files}))
         os.replace(tmp, path)
     except OSError:
@@ -178,7 +183,7 @@ def file_digest(path: Path) -> str:
     return h.hexdigest()
 
 
-def _digest(path: Path, cache: dict, now: float) -> tuple[int, str]:
+def _digest(path: str, rel: str, cache: dict, now: float) -> tuple[int, str]:
     """(size, content digest), from the cache when size, mtime, ctime and inode are unchanged."""
     try:
         st = os.stat(path)
@@ -186,14 +191,14 @@ def _digest(path: Path, cache: dict, now: float) -> tuple[int, str]:
         return -1, "missing"
     # ctime cannot be set back by tools (cp -p, touch -d restore mtime only), so a rewrite shows.
     key = [st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino]
-    entry = cache.get(str(path))
+    entry = cache.get(rel)
     if entry is not None and entry[:4] == key:
         return st.st_size, entry[4]
-    digest = file_digest(path)
+    digest = file_digest(Path(path))
     if now - max(st.st_mtime_ns, st.st_ctime_ns) / 1e9 > _RACY_S:
-        cache[str(path)] = key + [digest]
+        cache[rel] = key + [digest]
     else:
-        cache.pop(str(path), None)
+        cache.pop(rel, None)
     return st.st_size, digest
 
 
@@ -203,19 +208,20 @@ def fingerprint_dataset(root: str | Path, sets=("A", "B"), splits=SPLITS, *,
 
     Hashes each file's bytes (blake2b) keyed by its path relative to `root`. Digests are cached
     per file in `<root's parent>/.<root name>.fingerprints.json` (or in `cache_dir`), keyed by
-    size, mtime, ctime and inode, so an unchanged dataset costs one stat per file.
+    size, mtime, ctime and inode, so an unchanged dataset costs one stat per file. Files changed
+    in the last 2 s are hashed but not cached (a rewrite within one mtime tick could hide).
     """
-    root = Path(root)
-    files = dataset_files(root, sets, splits)
+    root = Path(root).resolve()
+    files = _relative_files(root, sets, splits)
     cache_path = _default_cache(root, cache_dir)
     cache = _load_cache(cache_path) if use_cache else {}
     before = dict(cache)
     now = time.time()
     h = hashlib.blake2b(digest_size=16)
     h.update(f"{FINGERPRINT_VERSION}\nsets={','.join(sets)} splits={','.join(splits)}\n".encode())
-    for path in sorted(files):
-        size, digest = _digest(path.resolve(), cache, now)
-        h.update(f"{path.relative_to(root).as_posix()}\t{size}\t{digest}\n".encode())
+    for rel in files:
+        size, digest = _digest(f"{root}/{rel}", rel, cache, now)
+        h.update(f"{rel}\t{size}\t{digest}\n".encode())
     if use_cache and cache != before:
         _save_cache(cache_path, cache)
     return h.hexdigest()
