@@ -368,6 +368,25 @@ def sample_files(index: SplitIndex, fid: str, *, events: bool = False) -> list[t
     return files
 
 
+def read_metadata(path: Path) -> dict[str, dict]:
+    """metadata.csv rows (strings) by file id; {} when the table is absent (the authors' release)."""
+    if not path.is_file():
+        return {}
+    try:
+        with open(path, newline="") as f:
+            return {row["file_id"]: row for row in csv.DictReader(f) if row.get("file_id")}
+    except (csv.Error, UnicodeDecodeError) as exc:
+        raise DataFileError(path, f"could not parse metadata table: {exc}") from exc
+
+
+def meta_record(row: dict, path: Path, fid: str) -> dict:
+    """A metadata.csv row typed; empty cells (no visibility outside fog) are dropped."""
+    try:
+        return {k: _META_TYPES.get(k, str)(v) for k, v in row.items() if v not in ("", None)}
+    except (TypeError, ValueError) as exc:
+        raise DataFileError(path, f"row of {fid}: {exc}") from exc
+
+
 def _chw(image: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)).astype(np.float32) / np.float32(255))
 
@@ -394,11 +413,8 @@ class AuthorsLayoutDataset(Dataset):
         self.rasterize_events, self.channel_order = rasterize_events, channel_order
         self.info, self.ids, self.image_size = self.index.info, list(self.index.ids), self.index.image_size
         self.base = self.index.base
-        self.meta = {}
         self.meta_path = self.root / folder / "metadata.csv"
-        if self.meta_path.is_file():
-            with open(self.meta_path, newline="") as f:
-                self.meta = {row["file_id"]: row for row in csv.DictReader(f) if "file_id" in row}
+        self.meta = read_metadata(self.meta_path)
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -409,11 +425,7 @@ class AuthorsLayoutDataset(Dataset):
         if row is None:  # e.g. the authors' release, which has no metadata table
             return {"index": i, "file_id": fid, "town": town, "region": "unknown",
                     "weather": "unknown", "time_of_day": "unknown"}
-        # CSV gives strings; empty cells (no visibility outside fog) are dropped.
-        try:
-            return {k: _META_TYPES.get(k, str)(v) for k, v in row.items() if v not in ("", None)}
-        except (TypeError, ValueError) as exc:
-            raise DataFileError(self.meta_path, f"row of {fid}: {exc}") from exc
+        return meta_record(row, self.meta_path, fid)
 
     def __getitem__(self, i: int) -> dict:
         if not 0 <= i < len(self.ids):

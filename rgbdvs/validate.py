@@ -21,8 +21,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from rgbdvs.data import (SPLIT_KEY, YAML_NAME, DataFileError, SplitIndex, read_index, read_mask, read_png,
-                         read_png_header, read_events, sample_files, yaml_folder)
+from rgbdvs.data import (SPLIT_KEY, YAML_NAME, DataFileError, SplitIndex, meta_record, read_events,
+                         read_index, read_mask, read_metadata, read_png, read_png_header, sample_files,
+                         yaml_folder)
 from rgbdvs.synthetic.generate import SETS, SPLITS
 
 FINGERPRINT_VERSION = "rgbdvs-dataset-fingerprint-2"
@@ -99,13 +100,26 @@ def _check_sample(index: SplitIndex, fid: str, *, decode: bool, events: bool) ->
     return problems
 
 
+def _check_metadata(index: SplitIndex) -> list[Problem]:
+    path = index.yaml_path.with_name("metadata.csv")
+    try:
+        rows = read_metadata(path)
+        for fid in index.ids:
+            if fid in rows:
+                meta_record(rows[fid], path, fid)
+    except DataFileError as exc:
+        return [Problem(exc.path, exc.problem)]  # the first bad row names the table
+    return []
+
+
 def validate_dataset(root: str | Path, sets=("A", "B"), splits=SPLITS, *, decode: bool = True,
                      events: bool = False) -> list[Problem]:
     """Every bad file of the dataset at `root` (empty list: all good), each with what is wrong.
 
     Checks each index YAML (exists, parses, lists samples, no duplicates) and every file of every
     sample it lists: exists, decodes, 8-bit, channels, H×W equal to the YAML's image_size (hence
-    equal across views, modalities and masks), masks (6, H, W) holding only 0/1. `events=True`
+    equal across views, modalities and masks), masks (6, H, W) holding only 0/1, and that the
+    metadata table (where present) types its rows. `events=True`
     also checks the raw event files (needed by `AuthorsLayoutDataset(rasterize_events=True)`).
     """
     root = Path(root)
@@ -114,6 +128,7 @@ def validate_dataset(root: str | Path, sets=("A", "B"), splits=SPLITS, *, decode
         return [Problem(root, "dataset root is not a folder")]
     indexes, problems = _indexes(root, sets, splits)
     for index in indexes:
+        problems += _check_metadata(index)
         for fid in index.ids:
             problems += _check_sample(index, fid, decode=decode, events=events)
     return problems

@@ -144,3 +144,20 @@ def test_cache_location_and_a_damaged_cache(root, tmp_path, cached):
     default.write_text("{not json")
     cached.clear()
     assert fingerprint_dataset(root) == first and len(cached) == len(dataset_files(root))
+
+
+def test_a_bad_metadata_row_is_named_by_reader_and_validator(root):
+    path = root / "Va1" / "metadata.csv"
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    row = lines[2].split(",")
+    row[header.index("ego_speed")] = "fast"
+    path.write_text("\n".join([*lines[:2], ",".join(row), *lines[3:]]) + "\n")
+    problems = validate_dataset(root)
+    assert [p.path for p in problems] == [path] and "row of 1000001.png" in problems[0].what
+    from rgbdvs.data import AuthorsLayoutDataset, DataFileError
+    ds = AuthorsLayoutDataset(root, "Va1")
+    ds[0]
+    with pytest.raises(DataFileError, match="could not convert string to float: 'fast'") as err:
+        ds[1]
+    assert err.value.path == path
