@@ -12,6 +12,7 @@ from typing import Any, Callable
 import torch
 from torch import nn
 
+from rgbdvs.models.authors import from_authors_state_dict, load_authors_checkpoint
 from rgbdvs.models.multiview import MultiViewNet
 from rgbdvs.models.profile import count_macs, count_parameters
 from rgbdvs.models.reference import ReferenceMultiViewNet, load_from_fast
@@ -25,6 +26,8 @@ __all__ = [
     "MultiViewWNet",
     "WNet",
     "load_from_fast",
+    "from_authors_state_dict",
+    "load_authors_checkpoint",
     "count_parameters",
     "count_macs",
 ]
