@@ -311,7 +311,8 @@ def _config_mismatch(saved: dict[str, Any], config: TrainConfig) -> list[str]:
 # --- the loop -------------------------------------------------------------------------------
 
 
-def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None, device) -> dict[str, float]:
+def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None, device,
+               parallel=None) -> dict[str, float]:
     """One pass over ``loader``; trains when an optimizer is given. Returns loss and metric means."""
     from rgbdvs.metrics import MetricAccumulator
 
@@ -324,7 +325,10 @@ def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None
     with torch.set_grad_enabled(training):
         for i, batch in enumerate(bar):
             batch = to_device(batch, device)
-            outputs = model(model_inputs(batch))
+            if parallel is None:
+                outputs = model(model_inputs(batch))
+            else:  # multi-process (rgbdvs.distributed): DDP forward, then the whole global batch
+                outputs, batch = parallel.gather(parallel.forward(model_inputs(batch)), batch)
             losses = compute_losses(outputs, batch, config)
             _check_finite(losses, epoch=epoch, batch_index=i, phase=phase, lr=lr)
             if training:
@@ -345,12 +349,14 @@ def train(
     run_dir: str | Path,
     *,
     on_epoch_end: Callable[[dict[str, Any]], None] | None = None,
+    parallel: Any = None,
 ) -> TrainResult:
     """Train ``config.model`` on ``train_set``, select by validation TM on ``val_set``.
 
     Continues from ``run_dir/last.pt`` if present (its config must match, except
     max_epochs/device/num_workers/progress). ``on_epoch_end(row)`` is called after each epoch's
-    checkpoint is written (tests raise from it to simulate an interruption).
+    checkpoint is written (tests raise from it to simulate an interruption). ``parallel``: a
+    ``rgbdvs.distributed.DistributedTraining`` (DDP model, sharded loaders, rank-0 writing).
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -383,19 +389,29 @@ def train(
             if config.progress:
                 tqdm.write(f"resuming {run_dir} after epoch {len(rows)}")
 
+        if parallel is not None:
+            parallel.wrap(model)
+        is_main = parallel is None or parallel.is_main
         loader_kwargs = dict(collate_fn=collate, num_workers=config.num_workers, pin_memory=device.type == "cuda")
-        val_loader = DataLoader(val_set, batch_size=config.val_batch_size or config.batch_size, shuffle=False,
-                                **loader_kwargs)
+        val_batch = config.val_batch_size or config.batch_size
+        val_loader = (DataLoader(val_set, batch_size=val_batch, shuffle=False, **loader_kwargs) if parallel is None
+                      else parallel.loader(val_set, batch_size=val_batch, shuffle=False, **loader_kwargs))
         epoch = len(rows)
         while not (stop_reason := schedule.stop_reason(epoch)):
             epoch += 1
             start = time.perf_counter()
             lr = schedule.lr
-            loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True,
-                                generator=epoch_generator(config.seed, epoch), **loader_kwargs)
-            train_stats = _run_epoch(model, loader, config, epoch=epoch, optimizer=optimizer, device=device)
+            if parallel is None:
+                loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True,
+                                    generator=epoch_generator(config.seed, epoch), **loader_kwargs)
+            else:  # the same global batches, sharded; per-rank RNG streams reseeded from (seed, epoch, rank)
+                loader = parallel.loader(train_set, batch_size=config.batch_size, shuffle=True, epoch=epoch,
+                                         seed=config.seed, **loader_kwargs)
+                parallel.start_epoch(config.seed, epoch)
+            train_stats = _run_epoch(model, loader, config, epoch=epoch, optimizer=optimizer, device=device,
+                                     parallel=parallel)
             with torch.no_grad():
-                val_stats = _run_epoch(model, val_loader, config, epoch=epoch, device=device)
+                val_stats = _run_epoch(model, val_loader, config, epoch=epoch, device=device, parallel=parallel)
             improved = schedule.step(val_stats["tm"], epoch)
             row = {"epoch": epoch, "lr": lr,
                    **{f"train_{k}": v for k, v in train_stats.items()},
@@ -403,15 +419,16 @@ def train(
                    "seconds": time.perf_counter() - start,
                    "best": improved, "epochs_since_best": schedule.early.epochs_since_best}
             rows.append(row)
-            if improved:
+            if improved and is_main:
                 _atomic_save({"model": model.state_dict(), "epoch": epoch, "val_tm": val_stats["tm"],
                               "config": config.to_dict()}, best_path)
-            _atomic_save({
-                "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                "schedule": schedule.state_dict(), "log": rows, "rng": _rng_state(),
-                "config": config.to_dict(), "epoch": epoch,
-            }, last_path)
-            _write_log(rows, log_path)
+            if is_main:
+                _atomic_save({
+                    "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                    "schedule": schedule.state_dict(), "log": rows, "rng": _rng_state(),
+                    "config": config.to_dict(), "epoch": epoch,
+                }, last_path)
+                _write_log(rows, log_path)
             if config.progress:
                 tqdm.write(f"epoch {epoch:3d}  lr {lr:.2e}  train TM {train_stats['tm']:.4f}  "
                            f"val TM {val_stats['tm']:.4f} (MAE {val_stats['mae']:.4f}, IoU {val_stats['iou']:.4f})"
@@ -423,7 +440,8 @@ def train(
 
     if not rows:
         raise RuntimeError(f"train: no epoch was run in {run_dir} (max_epochs={config.max_epochs})")
-    _write_log(rows, log_path)
+    if parallel is None or parallel.is_main:
+        _write_log(rows, log_path)
     return TrainResult(run_dir=run_dir, best_checkpoint=best_path, last_checkpoint=last_path,
                        log=pd.DataFrame(rows), best_epoch=schedule.early.best_epoch, best_val_tm=schedule.early.best,
                        epochs=len(rows), stop_reason=stop_reason)
