@@ -35,12 +35,20 @@ def parser() -> argparse.ArgumentParser:
                    help="ignore the stage cache: all stages, or the comma-separated ones (e.g. figure3,figure4) "
                         "after changing their code")
     r.add_argument("--quiet", action="store_true", help="no progress bars or per-epoch lines (stage lines stay)")
+    from rgbdvs import cli_train, predict  # issue 13: each module builds its sub-parser and runs it
+
+    cli_train.add_parser(sub)
+    predict.add_parser(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = parser().parse_args(argv)
+    if args.command in ("train", "predict"):  # issue 13
+        from rgbdvs import cli_train, predict
+
+        return (cli_train if args.command == "train" else predict).run(args)
     if args.command == "reproduce":
         from rgbdvs import reproduce
 

@@ -1,0 +1,96 @@
+"""``python -m rgbdvs train``: one training run from the command line, with ``rgbdvs.train.train``
+(what ``reproduce`` uses); under ``torchrun --nproc_per_node N`` the same run on N processes
+(``rgbdvs.distributed``; ``--batch-size`` stays the global batch).
+
+Data: ``--data ROOT`` (authors' layout, set A or B) or synthetic samples sized by ``--scale``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import torch
+
+__all__ = ["add_parser", "run", "CastDataset"]
+
+PRECISIONS = {"float32": torch.float32, "float64": torch.float64}
+
+
+class CastDataset(torch.utils.data.Dataset):
+    """Float tensors of a dataset's samples in another dtype (``--precision float64``, the authors')."""
+
+    def __init__(self, dataset, dtype: torch.dtype) -> None:
+        self.dataset, self.dtype = dataset, dtype
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, i: int):
+        return {k: v.to(self.dtype) if torch.is_tensor(v) and v.is_floating_point() else v
+                for k, v in self.dataset[i].items()}
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    from rgbdvs.scales import SCALES
+
+    p = sub.add_parser("train", help="one training run (torchrun-aware)")
+    p.add_argument("--model", default="A1", choices=("A0", "A1", "W-Net"))
+    p.add_argument("--set", default="A", choices=("A", "B"))
+    p.add_argument("--scale", default="ci", choices=list(SCALES), help="sizes, epochs and batch of a named scale")
+    p.add_argument("--data", default=None, metavar="ROOT", help="dataset in the authors' layout (else synthetic)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--epochs", type=int, default=None, help="epoch cap (default: the scale's; 0 = early stopping only)")
+    p.add_argument("--batch-size", type=int, default=None, help="global batch (default: the scale's)")
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--loss", default="paper", choices=("paper", "code"))
+    p.add_argument("--precision", default="float32", choices=list(PRECISIONS))
+    p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
+    p.add_argument("--workers", type=int, default=None, help="DataLoader workers (default: the scale's)")
+    p.add_argument("--sync-bn", action="store_true", help="multi-process: BatchNorm over the global batch")
+    p.add_argument("--out", required=True, help="run folder (log.csv, last.pt, best.pt); an existing run resumes")
+    p.add_argument("--quiet", action="store_true")
+    return p
+
+
+def _datasets(args, scale):
+    from rgbdvs.data import AuthorsLayoutDataset, SyntheticDataset
+
+    if args.data:
+        return [AuthorsLayoutDataset(args.data, (args.set, split)) for split in ("train", "val")]
+    return [SyntheticDataset(args.set, split, scale.sizes[split], seed=scale.data_seed, image_size=scale.image_size)
+            for split in ("train", "val")]
+
+
+def run(args: argparse.Namespace) -> int:
+    from rgbdvs.distributed import init_from_env, train_distributed
+    from rgbdvs.scales import get_scale
+    from rgbdvs.train import TrainConfig, train
+
+    scale = get_scale(args.scale)
+    joined, device = init_from_env(args.device)
+    dtype = PRECISIONS[args.precision]
+    options = {} if dtype is torch.float32 else {"dtype": dtype}
+    epochs = scale.wnet_max_epochs if args.model == "W-Net" else scale.max_epochs
+    epochs = (None if args.epochs == 0 else args.epochs) if args.epochs is not None else epochs
+    common = dict(seed=args.seed, device=device, max_epochs=epochs, progress=not args.quiet,
+                  num_workers=scale.workers if args.workers is None else args.workers)
+    if args.model == "W-Net":
+        config = TrainConfig.for_wnet(model_options={"width": scale.wnet_width, **options},
+                                      batch_size=args.batch_size or scale.wnet_batch_size, **common)
+    else:
+        config = TrainConfig(model=args.model, model_options=options, batch_size=args.batch_size or scale.batch_size,
+                             loss=args.loss, **common)
+    if args.lr is not None:
+        config.lr = args.lr
+    train_set, val_set = (CastDataset(d, dtype) if dtype is not torch.float32 else d for d in _datasets(args, scale))
+    if joined:
+        result = train_distributed(config, train_set, val_set, Path(args.out), sync_batchnorm=args.sync_bn)
+    else:
+        result = train(config, train_set, val_set, Path(args.out))
+    if not joined or torch.distributed.get_rank() == 0:
+        print(f"{result.epochs} epochs ({result.stop_reason}); best epoch {result.best_epoch}, "
+              f"val TM {result.best_val_tm:.4f} -> {result.best_checkpoint}")
+    if joined:
+        torch.distributed.destroy_process_group()
+    return 0

@@ -1,0 +1,109 @@
+"""``python -m rgbdvs predict``: per-view depth and segmentation PNGs for a split, plus per-sample metrics.
+
+Output layout (our choice: the SPEC does not name the folders of the authors' predict.py), under
+``--out`` for the split folder read (e.g. ``Te2``)::
+
+    <out>/<folder>/pred_depth_<s>/<file_id>          8-bit CARLA log depth (as the dataset's depth_<s>)
+    <out>/<folder>/pred_segmentation_<s>/<file_id>   colour mask, CARLA CityScapes palette
+    <out>/<folder>/metrics.csv                       file_id, mae, iou, tm (one row per sample)
+
+``<s>`` is the view suffix (f, l, ri, r). Checkpoints: rgbdvs ``best.pt``/``last.pt`` or the
+authors' ``model_weights.pth`` (recognised by its keys; converted by ``rgbdvs.models.authors``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pandas as pd
+import torch
+from tqdm.auto import tqdm
+
+from rgbdvs.constants import VIEW_SUFFIX, VIEWS
+from rgbdvs.encoding import mask_to_palette, tensor_to_image
+from rgbdvs.metrics import per_sample_metrics
+
+__all__ = ["add_parser", "load_any_checkpoint", "predict", "run"]
+
+
+def load_any_checkpoint(path: str | Path, *, device: str = "cpu") -> torch.nn.Module:
+    """An rgbdvs checkpoint (dict with "model" and "config") or the authors' state dict, in eval mode."""
+    from rgbdvs.models.authors import is_authors_state_dict, load_authors_checkpoint
+    from rgbdvs.train import load_checkpoint_model
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    obj = torch.load(path, map_location="cpu", weights_only=False)
+    if is_authors_state_dict(obj):
+        return load_authors_checkpoint(path).to(device)
+    if isinstance(obj, dict) and "model" in obj and "config" in obj:
+        try:
+            return load_checkpoint_model(path, device=device)
+        except (RuntimeError, KeyError) as exc:  # load_state_dict mismatch, unknown model name
+            raise ValueError(f"{path}: checkpoint does not fit its model {obj['config'].get('model')!r}: {exc}") from exc
+    keys = list(obj)[:5] if isinstance(obj, dict) else type(obj).__name__
+    raise ValueError(f"{path}: neither an rgbdvs checkpoint (keys 'model', 'config') nor the authors' A0/A1 "
+                     f"state dict (conv0_0_bgr_f…, conv_neck…); first keys: {keys}")
+
+
+def _write_png(path: Path, image: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), image):
+        raise OSError(f"could not write {path}")
+
+
+@torch.no_grad()
+def predict(model: torch.nn.Module, dataset, out: str | Path, *, device: str = "cpu",
+            progress: bool = True) -> pd.DataFrame:
+    """Predict every sample of ``dataset`` (an AuthorsLayoutDataset) at batch 1; write PNGs and metrics.csv."""
+    from rgbdvs.train import collate, model_inputs, to_device
+
+    folder = Path(out) / dataset.folder
+    rows: list[dict[str, Any]] = []
+    for i in tqdm(range(len(dataset)), desc=f"predict {dataset.folder}", disable=not progress):
+        batch = to_device(collate([dataset[i]]), device)
+        outputs = model(model_inputs(batch))
+        fid = dataset.ids[i]
+        for v, view in enumerate(VIEWS):
+            s = VIEW_SUFFIX[view]
+            depth = tensor_to_image(outputs["depth"][0, v].float().cpu().numpy())[..., 0]
+            _write_png(folder / f"pred_depth_{s}" / fid, depth)
+            mask = (outputs["seg"][0, v] > 0.5).cpu().numpy().astype(np.uint8)
+            _write_png(folder / f"pred_segmentation_{s}" / fid, cv2.cvtColor(mask_to_palette(mask), cv2.COLOR_RGB2BGR))
+        row: dict[str, Any] = {"file_id": fid}
+        if "depth" in batch and "seg" in batch:
+            target = {"depth": batch["depth"].to(outputs["depth"].dtype), "seg": batch["seg"]}
+            row.update({k: float(v[0]) for k, v in per_sample_metrics(outputs, target).items()})
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    table.to_csv(folder / "metrics.csv", index=False)
+    return table
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("predict", help="depth and segmentation PNGs (and metrics) for a split of a dataset")
+    p.add_argument("--checkpoint", required=True, help="rgbdvs best.pt/last.pt or the authors' model_weights.pth")
+    p.add_argument("--data", required=True, metavar="ROOT", help="dataset root in the authors' layout")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument("--set", default="A", choices=("A", "B"))
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from rgbdvs.data import AuthorsLayoutDataset
+
+    model = load_any_checkpoint(args.checkpoint, device=args.device)
+    dataset = AuthorsLayoutDataset(args.data, (args.set, args.split))
+    table = predict(model, dataset, args.out, device=args.device, progress=not args.quiet)
+    if "tm" in table:
+        print(f"{len(table)} samples: TM {table['tm'].mean():.4f}, MAE {table['mae'].mean():.4f}, "
+              f"IoU {table['iou'].mean():.4f} -> {Path(args.out) / dataset.folder}")
+    return 0

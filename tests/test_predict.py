@@ -1,0 +1,71 @@
+"""``python -m rgbdvs predict`` on data_stub with tiny random models (rgbdvs and authors' checkpoints)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from test_authors import WIDTHS, AuthorsNet, randomized
+
+from rgbdvs.__main__ import main
+from rgbdvs.data import AuthorsLayoutDataset
+from rgbdvs.encoding import palette_to_mask
+from rgbdvs.metrics import per_sample_metrics
+from rgbdvs.models import build_model
+from rgbdvs.train import TrainConfig
+
+STUB = Path(__file__).resolve().parents[1] / "data_stub"
+
+
+def rgbdvs_checkpoint(path: Path) -> torch.nn.Module:
+    config = TrainConfig(model="A1", model_options={"widths": WIDTHS})
+    torch.manual_seed(0)
+    model = build_model("A1", widths=WIDTHS).eval()
+    torch.save({"model": model.state_dict(), "config": config.to_dict(), "epoch": 1, "val_tm": 1.0}, path)
+    return model
+
+
+def test_predict_writes_pngs_and_metrics_that_match_the_model(tmp_path):
+    model = rgbdvs_checkpoint(tmp_path / "best.pt")
+    assert main(["predict", "--checkpoint", str(tmp_path / "best.pt"), "--data", str(STUB), "--set", "A",
+                 "--out", str(tmp_path / "pred"), "--quiet"]) == 0
+    data = AuthorsLayoutDataset(STUB, ("A", "test"))
+    table = pd.read_csv(tmp_path / "pred" / data.folder / "metrics.csv")
+    assert list(table["file_id"].astype(str)) == data.ids
+    sample = data[0]
+    with torch.no_grad():
+        out = model({k: sample[k][None] for k in ("rgb", "dvs")})
+    expected = per_sample_metrics(out, {k: sample[k][None] for k in ("depth", "seg")})
+    assert table["tm"][0] == pytest.approx(float(expected["tm"][0]), abs=1e-6)
+    depth = cv2.imread(str(tmp_path / "pred" / data.folder / "pred_depth_ri" / data.ids[0]), cv2.IMREAD_UNCHANGED)
+    assert depth.shape == (64, 64) and depth.dtype == np.uint8
+    np.testing.assert_array_equal(depth, np.floor(np.clip(out["depth"][0, 2, 0].numpy(), 0, 1) * 255 + 0.5))
+    seg = cv2.imread(str(tmp_path / "pred" / data.folder / "pred_segmentation_f" / data.ids[0]))[..., ::-1]
+    on = (out["seg"][0, 0] > 0.5).numpy()
+    mask = palette_to_mask(np.ascontiguousarray(seg))
+    # the palette keeps the last class painted; a pixel the model marks for no class stays empty
+    np.testing.assert_array_equal(mask.any(axis=0), on.any(axis=0))
+
+
+def test_predict_takes_the_authors_weights(tmp_path):
+    authors = randomized(AuthorsNet(dvs=True, widths=WIDTHS), seed=1)
+    torch.save(authors.state_dict(), tmp_path / "model_weights.pth")
+    assert main(["predict", "--checkpoint", str(tmp_path / "model_weights.pth"), "--data", str(STUB),
+                 "--set", "B", "--out", str(tmp_path / "pred"), "--quiet"]) == 0
+    assert len(pd.read_csv(tmp_path / "pred" / "Te1" / "metrics.csv")) == 2
+
+
+def test_wrong_checkpoint_is_a_clear_error(tmp_path):
+    torch.save({"fc.weight": torch.zeros(2)}, tmp_path / "other.pth")
+    with pytest.raises(ValueError, match=r"other\.pth: neither an rgbdvs checkpoint"):
+        main(["predict", "--checkpoint", str(tmp_path / "other.pth"), "--data", str(STUB), "--out", str(tmp_path)])
+    rgbdvs_checkpoint(tmp_path / "best.pt")
+    ckpt = torch.load(tmp_path / "best.pt", weights_only=False)
+    ckpt["config"]["model"] = "A0"  # A1 weights labelled A0
+    torch.save(ckpt, tmp_path / "wrong.pt")
+    with pytest.raises(ValueError, match=r"wrong\.pt: checkpoint does not fit its model 'A0'"):
+        main(["predict", "--checkpoint", str(tmp_path / "wrong.pt"), "--data", str(STUB), "--out", str(tmp_path)])
