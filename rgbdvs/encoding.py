@@ -123,6 +123,14 @@ def uint8_to_unit(array: np.ndarray) -> np.ndarray:
     return array.astype(np.float32) / np.float32(255.0)
 
 
+def unit_to_uint8(array: np.ndarray) -> np.ndarray:
+    """[0, 1] floats → uint8, clipped and rounded half up (the inverse of uint8_to_unit on its grid)."""
+    array = np.asarray(array, dtype=np.float64)
+    if np.isnan(array).any():
+        raise ValueError(f"unit_to_uint8: array contains NaN (shape {array.shape})")
+    return np.floor(np.clip(array, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
 def image_to_tensor(image: np.ndarray) -> np.ndarray:
     """(H, W, C) or (H, W) uint8 image → (C, H, W) float32 in [0, 1] (/255, as the paper does).
 

@@ -215,7 +215,8 @@ def _config_mismatch(saved: dict[str, Any], config: TrainConfig) -> list[str]:
 # --- the loop -------------------------------------------------------------------------------
 
 
-def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None, device) -> dict[str, float]:
+def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None, device,
+               parallel=None) -> dict[str, float]:
     """One pass over ``loader``; trains when an optimizer is given. Returns loss and metric means."""
     from rgbdvs.metrics import MetricAccumulator
 
@@ -229,7 +230,10 @@ def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None
     with torch.set_grad_enabled(training):
         for i, batch in enumerate(bar):
             batch = to_device(batch, device)
-            outputs = model(model_inputs(batch))
+            if parallel is None:
+                outputs = model(model_inputs(batch))
+            else:  # multi-process (rgbdvs.distributed): DDP forward, then the whole global batch
+                outputs, batch = parallel.gather(parallel.forward(model_inputs(batch)), batch)
             losses = loss_fn(outputs, batch)
             _check_finite_losses(losses, epoch=epoch, batch_index=i, phase=phase, lr=lr)
             if training:
@@ -246,8 +250,9 @@ def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None
 class _Run:
     """The state one training run carries from epoch to epoch, and what it writes after each."""
 
-    def __init__(self, config: TrainConfig, run_dir: Path, device: torch.device) -> None:
-        self.config, self.run_dir = config, run_dir
+    def __init__(self, config: TrainConfig, run_dir: Path, device: torch.device, parallel: Any = None) -> None:
+        self.config, self.run_dir, self.parallel = config, run_dir, parallel
+        self.is_main = parallel is None or parallel.is_main  # only rank 0 writes
         self.last_path, self.best_path, self.log_path = run_dir / "last.pt", run_dir / "best.pt", run_dir / "log.csv"
         seed_everything(config.seed)
         self.model = model_from_config(config.to_dict(), device=device)
@@ -275,6 +280,8 @@ class _Run:
     def end_epoch(self, row: dict[str, Any], *, improved: bool) -> None:
         """Record an epoch: best.pt when it improved, then last.pt and the log, each atomically."""
         self.rows.append(row)
+        if not self.is_main:
+            return
         config, epoch, val_tm = self.config.to_dict(), row["epoch"], row["val_tm"]
         if improved:
             save_checkpoint(build_checkpoint(self.model, config, epoch=epoch, val_tm=val_tm), self.best_path)
@@ -296,11 +303,18 @@ def _train_epoch(run: _Run, train_set: Dataset, val_loader: DataLoader, epoch: i
                  loader_kwargs: dict[str, Any]) -> tuple[dict[str, Any], bool]:
     """Train one epoch, validate, step the schedule; return the log row and whether it improved."""
     config, start, lr = run.config, time.perf_counter(), run.schedule.lr
-    loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True,
-                        generator=epoch_generator(config.seed, epoch), **loader_kwargs)
-    train_stats = _run_epoch(run.model, loader, config, epoch=epoch, optimizer=run.optimizer, device=device)
+    parallel = run.parallel
+    if parallel is None:
+        loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True,
+                            generator=epoch_generator(config.seed, epoch), **loader_kwargs)
+    else:  # the same global batches, sharded; per-rank RNG streams reseeded from (seed, epoch, rank)
+        loader = parallel.loader(train_set, batch_size=config.batch_size, shuffle=True, epoch=epoch,
+                                 seed=config.seed, **loader_kwargs)
+        parallel.start_epoch(config.seed, epoch)
+    train_stats = _run_epoch(run.model, loader, config, epoch=epoch, optimizer=run.optimizer, device=device,
+                             parallel=parallel)
     with torch.no_grad():
-        val_stats = _run_epoch(run.model, val_loader, config, epoch=epoch, device=device)
+        val_stats = _run_epoch(run.model, val_loader, config, epoch=epoch, device=device, parallel=parallel)
     improved = run.schedule.step(val_stats["tm"], epoch)
     row = {"epoch": epoch, "lr": lr,
            **{f"train_{k}": v for k, v in train_stats.items()},
@@ -321,12 +335,14 @@ def train(
     run_dir: str | Path,
     *,
     on_epoch_end: Callable[[dict[str, Any]], None] | None = None,
+    parallel: Any = None,
 ) -> TrainResult:
     """Train ``config.model`` on ``train_set``, select by validation TM on ``val_set``.
 
     Continues from ``run_dir/last.pt`` if present (its config must match, except
     max_epochs/device/num_workers/progress). ``on_epoch_end(row)`` is called after each epoch's
-    checkpoint is written (tests raise from it to simulate an interruption).
+    checkpoint is written (tests raise from it to simulate an interruption). ``parallel``: a
+    ``rgbdvs.distributed.DistributedTraining`` (DDP model, sharded loaders, rank-0 writing).
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -334,11 +350,14 @@ def train(
     previous_determinism = torch.are_deterministic_algorithms_enabled()
     _deterministic(config, device)
     try:
-        run = _Run(config, run_dir, device)
+        run = _Run(config, run_dir, device, parallel)
         run.resume(device)
+        if parallel is not None:
+            parallel.wrap(run.model)
         loader_kwargs = dict(collate_fn=collate, num_workers=config.num_workers, pin_memory=device.type == "cuda")
-        val_loader = DataLoader(val_set, batch_size=config.val_batch_size or config.batch_size, shuffle=False,
-                                **loader_kwargs)
+        val_batch = config.val_batch_size or config.batch_size
+        val_loader = (DataLoader(val_set, batch_size=val_batch, shuffle=False, **loader_kwargs) if parallel is None
+                      else parallel.loader(val_set, batch_size=val_batch, shuffle=False, **loader_kwargs))
         epoch = len(run.rows)
         while not (stop_reason := run.schedule.stop_reason(epoch)):
             epoch += 1
@@ -351,7 +370,8 @@ def train(
 
     if not run.rows:
         raise RuntimeError(f"train: no epoch was run in {run_dir} (max_epochs={config.max_epochs})")
-    _write_log(run.rows, run.log_path)
+    if run.is_main:
+        _write_log(run.rows, run.log_path)
     early = run.schedule.early
     return TrainResult(run_dir=run_dir, best_checkpoint=run.best_path, last_checkpoint=run.last_path,
                        log=pd.DataFrame(run.rows), best_epoch=early.best_epoch, best_val_tm=early.best,
