@@ -45,6 +45,10 @@ SPLIT_KEY = {"train": "train_idx", "val": "val_idx", "test": "test_idx"}
 YAML_NAME = "data_infon.yml"
 META_COLUMNS = ("file_id", "set", "split", "town", "region", "weather", "time_of_day", "ego_speed",
                 "index", "seed", "exposure_gain", "image_size", "visibility_m")
+# Written only where a sample has it, so that sets made before it existed stay byte-identical:
+# "dvs_source" is recorded for "carla" and absent for "linear" (the only source there was).
+OPTIONAL_META_COLUMNS = ("dvs_source",)
+LEGACY_DVS_SOURCE = "linear"
 _META_TYPES = {"index": int, "seed": int, "image_size": int, "ego_speed": float, "exposure_gain": float,
                "visibility_m": float}
 
@@ -94,14 +98,17 @@ def write_sample(root: str | Path, sample: Sample) -> str:
         _npsave(base / f"segmentation_{s}_min" / f"{stem}_{S}.npy", sample.mask[v].astype(np.uint8))
         _npsave(base / f"events_{s}" / f"{stem}.npy", np.asarray(sample.events[v], EVENT_DTYPE))
     record = {k: meta.get(k) for k in META_COLUMNS if k in meta} | {"file_id": fid, "image_size": S}
+    if meta.get("dvs_source", LEGACY_DVS_SOURCE) != LEGACY_DVS_SOURCE:
+        record["dvs_source"] = meta["dvs_source"]
     atomic_write(base / "meta" / f"{stem}.json", lambda p: p.write_text(json.dumps(record)))
     return fid
 
 
 def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None, seed: int = 0,
                   image_size: int = 128, workers: int | None = None, splits=SPLITS,
-                  progress: bool = True) -> dict[str, int]:
+                  progress: bool = True, dvs_source: str = LEGACY_DVS_SOURCE) -> dict[str, int]:
     """Generate and store set `set_name`; resumable: samples already stored are skipped.
+    ``dvs_source``: the generator's DVS model ("linear" or "carla", rgbdvs.synthetic.carla_dvs).
 
     Returns the number of samples generated now, per split.
     """
@@ -118,16 +125,17 @@ def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None,
         ids = [file_id(spec.town, i) for i in range(n)]
         todo = [i for i, fid in enumerate(ids) if not (meta_dir / f"{fid[:-4]}.json").exists()]
         for sample in generate_split(set_name, split, todo, seed=seed, image_size=image_size,
-                                     workers=workers, progress=progress):
+                                     workers=workers, progress=progress, dvs_source=dvs_source):
             write_sample(root, sample)
         made[split] = len(todo)
         records = []
         for fid in ids:
             rec = json.loads((meta_dir / f"{fid[:-4]}.json").read_text())
-            if rec.get("seed") != seed or rec.get("image_size") != image_size:
-                raise ValueError(f"write_dataset: {meta_dir / (fid[:-4] + '.json')} was written with seed "
-                                 f"{rec.get('seed')} / image size {rec.get('image_size')}, "
-                                 f"now asked for {seed} / {image_size}; use another root")
+            was = (rec.get("seed"), rec.get("image_size"), rec.get("dvs_source", LEGACY_DVS_SOURCE))
+            if was != (seed, image_size, dvs_source):
+                raise ValueError(f"write_dataset: {meta_dir / (fid[:-4] + '.json')} was written with seed / "
+                                 f"image size / dvs_source {was}, now asked for "
+                                 f"{(seed, image_size, dvs_source)}; use another root")
             records.append(rec)
         folder = root / yaml_folder(set_name, split)
         info = {SPLIT_KEY[split]: ids, "n_total": n, "n_seg_class": len(CLASSES),
@@ -136,12 +144,14 @@ def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None,
                 "image_size": image_size, "seed": seed}
         atomic_write(folder / YAML_NAME, lambda p: p.write_text(yaml.safe_dump(info, sort_keys=False)))
 
+        columns = META_COLUMNS + tuple(c for c in OPTIONAL_META_COLUMNS if any(c in r for r in records))
+
         def write_csv(p: Path) -> None:
             with open(p, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=META_COLUMNS)
+                w = csv.DictWriter(f, fieldnames=columns)
                 w.writeheader()
                 for rec in records:
-                    w.writerow({k: rec.get(k) for k in META_COLUMNS})
+                    w.writerow({k: rec.get(k) for k in columns})
         atomic_write(folder / "metadata.csv", write_csv)
     return made
 

@@ -7,6 +7,7 @@ RGB image, mask and depth come from) at t = DT_S; the DVS sees the change betwee
 
 from __future__ import annotations
 
+import copy
 import os
 import time
 from dataclasses import dataclass, field
@@ -15,9 +16,10 @@ import numpy as np
 
 from rgbdvs.constants import VIEWS
 from rgbdvs.encoding import PALETTE, depth_to_log_gray, image_to_tensor, palette_to_mask, uint8_to_unit
-from rgbdvs.events import DVSEmulator, rasterize
+from rgbdvs.events import rasterize
 from rgbdvs.splits import DEFAULT_SIZES, SETS, SPLITS, SetSpec, split_spec  # noqa: F401 (re-exported)
 from rgbdvs.synthetic.camera import CameraModel, CameraRig
+from rgbdvs.synthetic.carla_dvs import DVS_SOURCES, events_for_source
 from rgbdvs.synthetic.lighting import make_lighting
 from rgbdvs.synthetic.render import render_frame
 from rgbdvs.synthetic.scene import (CLASS_ID, CLASS_NAMES, EXTRA_PALETTE, TEXTURE_VEHICLE,
@@ -216,6 +218,14 @@ class Sample:
     depth_m: np.ndarray  # (V, H, W) float32 planar depth, 1000 for sky
     meta: dict = field(default_factory=dict)
     linear: np.ndarray | None = None  # (2, V, H, W, 3) frames' exposed linear light, if kept
+    rgb_frame1: np.ndarray | None = None  # (V, H, W, 3) uint8 frame 1 (t = 0), where it was captured
+
+    def frames_8bit(self) -> np.ndarray:
+        """(2, V, H, W, 3) uint8: frames 1 and 2 as the camera recorded them (CARLA's DVS input)."""
+        if self.rgb_frame1 is None:
+            raise ValueError("Sample.frames_8bit: frame 1 was not captured in 8 bits "
+                             f"(dvs_source {self.meta.get('dvs_source', 'linear')!r}; render with keep_8bit=True)")
+        return np.stack([self.rgb_frame1, self.rgb])
 
     def to_tensors(self) -> dict:
         """The DEVELOPERS.md sample dict: float32 (V, C, H, W) tensors in [0, 1] + meta."""
@@ -230,9 +240,23 @@ class Sample:
         }
 
 
+def _check_dvs_source(dvs_source: str, where: str) -> None:
+    if dvs_source not in DVS_SOURCES:
+        raise KeyError(f"{where}: unknown dvs_source {dvs_source!r}; valid: {', '.join(DVS_SOURCES)}")
+
+
 def render_sample(scene: Scene, meta: dict, *, image_size: int = 128, noise_seed=0,
-                  camera: CameraModel | None = None, keep_linear: bool = False) -> Sample:
-    """Render frames 1 and 2 of a scene; RGB/mask/depth from frame 2, DVS from 1 → 2."""
+                  camera: CameraModel | None = None, keep_linear: bool = False,
+                  dvs_source: str = "linear", keep_8bit: bool = False) -> Sample:
+    """Render frames 1 and 2 of a scene; RGB/mask/depth from frame 2, DVS from 1 → 2.
+
+    ``dvs_source``: "linear" (events from the exposed linear light, the generator's sensor
+    before CARLA's model was added) or "carla" (events from both frames captured in 8 bits
+    by the RGB camera's pipeline, CARLA's formula: rgbdvs.synthetic.carla_dvs). Frame 2's
+    8-bit capture is the RGB image either way, so the two sources differ in the DVS only.
+    ``keep_8bit`` keeps frame 1's 8-bit capture under "linear" too (always kept for "carla").
+    """
+    _check_dvs_source(dvs_source, "render_sample")
     rig = CameraRig(image_size=image_size)
     camera = camera or CameraModel()
     rng = np.random.default_rng(noise_seed)
@@ -242,44 +266,47 @@ def render_sample(scene: Scene, meta: dict, *, image_size: int = 128, noise_seed
     f2 = render_frame(scene, DT_S, rig, lighting=light, rng=rng)
     # One exposure for both frames, so that exposure changes make no events.
     gain = camera.gain(f2.linear)
+    # Frame 1 reuses frame 2's noise draw: CARLA renders without temporal sensor noise, so a
+    # static pixel must not fire; the copy also leaves the RGB image and the rng stream as before.
+    frame1_rng = copy.deepcopy(rng)
     rgb = camera.capture(f2.linear, gain, rng)
-    events, dvs = [], np.zeros((len(VIEWS), 2, image_size, image_size), np.uint8)
-    for v in range(len(VIEWS)):
-        em = DVSEmulator()
-        em.reset(f1.linear[v] * gain, 0)
-        ev = em.step(f2.linear[v] * gain, DT_NS)
-        events.append(ev)
-        dvs[v] = rasterize(ev, image_size, image_size)
+    rgb_frame1 = camera.capture(f1.linear, gain, frame1_rng) if (dvs_source == "carla" or keep_8bit) else None
+    linear = np.stack([f1.linear * gain, f2.linear * gain])
+    frames_8bit = None if rgb_frame1 is None else np.stack([rgb_frame1, rgb])
+    events = events_for_source(dvs_source, frames_8bit, linear, timestamps_ns=(0, DT_NS))
+    dvs = np.stack([rasterize(ev, image_size, image_size) for ev in events])
     palette = class_to_palette(f2.cls)
     mask = np.stack([palette_to_mask(p) for p in palette])
-    meta = dict(meta, exposure_gain=round(gain, 4))
+    meta = dict(meta, exposure_gain=round(gain, 4), dvs_source=dvs_source)
     return Sample(rgb=rgb, events=events, dvs=dvs, seg_palette=palette, mask=mask,
                   depth_gray=depth_to_log_gray(f2.depth_m), depth_m=f2.depth_m, meta=meta,
-                  linear=np.stack([f1.linear * gain, f2.linear * gain]) if keep_linear else None)
+                  linear=linear if keep_linear else None, rgb_frame1=rgb_frame1)
 
 
 def generate_sample(set_name: str, split: str, index: int, *, seed: int = 0,
-                    image_size: int = 128) -> Sample:
+                    image_size: int = 128, dvs_source: str = "linear") -> Sample:
     """Sample `index` of (set, split), generated alone from its own seed."""
     scene, meta = sample_scene(set_name, split, index, seed=seed)
     noise = np.random.SeedSequence([seed, SETS.index(set_name), SPLITS.index(split), index, 1])
-    return render_sample(scene, meta, image_size=image_size, noise_seed=noise)
+    return render_sample(scene, meta, image_size=image_size, noise_seed=noise, dvs_source=dvs_source)
 
 
 def _worker(args):
-    set_name, split, index, seed, image_size = args
-    return generate_sample(set_name, split, index, seed=seed, image_size=image_size)
+    set_name, split, index, seed, image_size, dvs_source = args
+    return generate_sample(set_name, split, index, seed=seed, image_size=image_size, dvs_source=dvs_source)
 
 
 def generate_split(set_name: str, split: str, indices, *, seed: int = 0, image_size: int = 128,
-                   workers: int | None = None, progress: bool = True, chunksize: int = 4):
+                   workers: int | None = None, progress: bool = True, chunksize: int = 4,
+                   dvs_source: str = "linear"):
     """Yield the samples of `indices` in order, generated by a Pool of `workers` processes
     (None: all cores, 0 or 1: this process). Prints samples/s at the end."""
     from tqdm import tqdm
 
+    _check_dvs_source(dvs_source, "generate_split")
     indices = list(indices)
     workers = (os.cpu_count() or 1) if workers is None else workers
-    jobs = [(set_name, split, int(i), seed, image_size) for i in indices]
+    jobs = [(set_name, split, int(i), seed, image_size, dvs_source) for i in indices]
     start = time.perf_counter()
     bar = tqdm(total=len(jobs), desc=f"set {set_name} {split}", disable=not progress, unit="sample")
     if workers <= 1:
