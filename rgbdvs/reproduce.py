@@ -122,7 +122,13 @@ def _data_key(ctx: Context, set_name: str) -> dict[str, Any]:
     if ctx.plan.data_root:
         return {"set": set_name, "data_root": str(ctx.plan.data_root)}
     s = ctx.plan.scale
-    return {"set": set_name, "sizes": s.sizes, "seed": s.data_seed, "image_size": s.image_size}
+    return {"set": set_name, "sizes": s.sizes, "seed": s.data_seed, "image_size": s.image_size, **_dvs_source(s)}
+
+
+def _dvs_source(scale: Scale) -> dict[str, str]:
+    """The generator's DVS model for the key and the writer; "linear" (the only source before the
+    setting existed) stays implicit, so that the keys and data of ci and medium are unchanged."""
+    return {} if scale.dvs_source == "linear" else {"dvs_source": scale.dvs_source}
 
 
 def _data_outputs(ctx: Context, set_name: str) -> list[Path]:
@@ -145,8 +151,8 @@ def run_data(ctx: Context, set_name: str) -> None:
     marker.write_text(json.dumps(key, sort_keys=True))
     # write_dataset skips samples already on disk, so an interrupted set resumes; the stamp is
     # written only after it returns, so a half-written set reruns.
-    write_dataset(root, set_name, sizes=dict(scale.sizes), seed=scale.data_seed,
-                  image_size=scale.image_size, workers=scale.data_workers, progress=ctx.plan.progress)
+    write_dataset(root, set_name, sizes=dict(scale.sizes), seed=scale.data_seed, image_size=scale.image_size,
+                  workers=scale.data_workers, progress=ctx.plan.progress, **_dvs_source(scale))
 
 
 def _train_key(ctx: Context, tag: RunTag) -> dict[str, Any]:

@@ -1,14 +1,16 @@
 """Named experiment scales: how much data, how many epochs and seeds a reproduction uses.
 
 ``paper`` is the paper's setting (4000/1000/1000 samples per set at 128 px, early stopping
-only, for a GPU); ``medium`` and ``ci`` shrink it so that it runs on a few CPU cores.
-Pick one by name, or through the environment variable ``RGBDVS_SCALE``.
+only, for a GPU); ``medium`` and ``ci`` shrink it so that it runs on a few CPU cores;
+``converged`` trains to the paper's stopping rule on 2 CPU cores (planned with
+:func:`plan_budget`). Pick one by name, or through the environment variable ``RGBDVS_SCALE``.
 """
 
 from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass
+from typing import Sequence
 
 ENV_VAR = "RGBDVS_SCALE"
 DEFAULT_SCALE = "ci"
@@ -32,11 +34,18 @@ class Scale:
     workers: int = 0  # DataLoader workers (0: load in the training process; best on 2 cores)
     data_workers: int | None = None  # data-generation processes (None: all cores)
     data_seed: int = 0
+    # The generator's DVS model (rgbdvs.synthetic.carla_dvs): "linear" (ci, medium: their
+    # committed data and results) or "carla" (events from the 8-bit frames, as CARLA's camera).
+    dvs_source: str = "linear"
+    # Seeds of the extra A1 arm trained with the class-mean Dice ("paper_classmean"); () = none.
+    classmean_seeds: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         missing = {"train", "val", "test"} - set(self.sizes)
         if missing:
             raise ValueError(f"Scale {self.name!r}: sizes lacks splits {sorted(missing)}")
+        if self.dvs_source not in ("carla", "linear"):  # carla_dvs.DVS_SOURCES, without importing the renderer
+            raise ValueError(f"Scale {self.name!r}: dvs_source must be 'carla' or 'linear', got {self.dvs_source!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -68,6 +77,25 @@ SCALES: dict[str, Scale] = {
         wnet_max_epochs=6,
         fps_repeats=50,
     ),
+    # Trained to the paper's rule (plateau halving, patience 5, down to 1e-5; stop after 35
+    # epochs without a better validation TM), capped at 200 epochs so that a best epoch near
+    # 60-100 (the fitted convergence of medium's curves) stays out of the last 20 %.
+    # 96 px: share of pole rows (runs of pole pixels in a mask row, generator masks of 15 test
+    # samples per set) at least 2 px wide: 0.405 at 64 px, 0.506 at 96, 0.565 at 128 (median
+    # 1, 2, 2 px); 128 px would cost 1.7x the training time (plan_budget) for +6 points.
+    # Sizes from plan_budget for ~10 h of 2 cores at bf16 (see REPORT.md / the planning note).
+    "converged": Scale(
+        name="converged",
+        image_size=96,
+        sizes={"train": 400, "val": 100, "test": 200},
+        max_epochs=200,
+        seeds=(0, 1, 2, 3, 4),
+        wnet_width=0.125,
+        wnet_max_epochs=200,
+        fps_repeats=50,
+        dvs_source="carla",
+        classmean_seeds=(0,),
+    ),
     # The paper's setting, for a GPU.
     "paper": Scale(
         name="paper",
@@ -80,6 +108,7 @@ SCALES: dict[str, Scale] = {
         fps_warmup=20,
         fps_repeats=200,
         workers=8,
+        dvs_source="carla",
     ),
 }
 
@@ -90,3 +119,47 @@ def get_scale(name: str | None = None) -> Scale:
     if name not in SCALES:
         raise KeyError(f"unknown scale {name!r}; known scales: {', '.join(SCALES)}")
     return SCALES[name]
+
+
+# --- planning ---------------------------------------------------------------------------------
+
+
+def _runs_per_set(scale: Scale) -> dict[str, int]:
+    return {"A0": len(scale.seeds), "A1": len(scale.seeds), "W-Net": len(scale.wnet_seeds),
+            "A1 class-mean Dice": len(scale.classmean_seeds)}
+
+
+def plan_budget(scale: Scale, samples_per_s_train: float, samples_per_s_eval: float, *,
+                epochs: Sequence[int] | None = None, sets: int = 2,
+                wnet_samples_per_s_train: float | None = None, verbose: bool = True) -> dict[str, float]:
+    """Print and return the compute estimate of ``scale``: runs × epochs × samples / speed.
+
+    Per epoch a run trains on the train split and validates on the val split; each run is then
+    tested once. ``epochs``: the epoch counts to estimate at (default: the scale's caps, or
+    (60, 100) where there is none); the estimate for the cap is the worst case. Speeds in
+    samples per second on the machine that will run it (W-Net at ``wnet_samples_per_s_train``,
+    default the same as the others). Returns hours per epoch count (keys "hours@<epochs>").
+    """
+    if min(samples_per_s_train, samples_per_s_eval) <= 0:
+        raise ValueError(f"plan_budget: speeds must be > 0, got train {samples_per_s_train}, "
+                         f"eval {samples_per_s_eval}")
+    epochs = tuple(epochs or ((scale.max_epochs,) if scale.max_epochs else (60, 100)))
+    wnet_speed = wnet_samples_per_s_train or samples_per_s_train
+    n_train, n_val, n_test = (scale.sizes[k] for k in ("train", "val", "test"))
+    runs = {model: count * sets for model, count in _runs_per_set(scale).items() if count}
+    out: dict[str, float] = {}
+    lines = [f"plan_budget({scale.name}): {scale.image_size} px, train/val/test {n_train}/{n_val}/{n_test} "
+             f"per set, runs {runs}, train {samples_per_s_train:g} samples/s (W-Net {wnet_speed:g}), "
+             f"eval {samples_per_s_eval:g} samples/s"]
+    for n_epochs in epochs:
+        seconds = 0.0
+        for model, n_runs in runs.items():
+            speed = wnet_speed if model == "W-Net" else samples_per_s_train
+            per_epoch = n_train / speed + n_val / samples_per_s_eval
+            seconds += n_runs * (n_epochs * per_epoch + n_test / samples_per_s_eval)
+        out[f"hours@{n_epochs}"] = seconds / 3600
+        lines.append(f"  {n_epochs:4d} epochs per run: {seconds / 3600:6.2f} h "
+                     f"({sum(runs.values())} runs, {seconds / sum(runs.values()) / 60:.1f} min per run)")
+    if verbose:
+        print("\n".join(lines))
+    return out

@@ -1,0 +1,33 @@
+"""Named scales: the DVS source per scale, the converged scale's rules, the budget estimate."""
+
+import pytest
+
+from rgbdvs.scales import SCALES, Scale, plan_budget
+
+
+def test_dvs_source_per_scale():
+    assert SCALES["ci"].dvs_source == SCALES["medium"].dvs_source == "linear"  # their committed data
+    assert SCALES["converged"].dvs_source == SCALES["paper"].dvs_source == "carla"
+    with pytest.raises(ValueError, match="dvs_source"):
+        Scale(name="x", image_size=8, sizes={"train": 1, "val": 1, "test": 1}, max_epochs=1, seeds=(0,),
+              wnet_width=0.1, wnet_max_epochs=1, dvs_source="esim")
+
+
+def test_converged_scale_follows_the_issue():
+    s = SCALES["converged"]
+    assert s.image_size >= 96 and len(s.seeds) >= 5 and s.classmean_seeds
+    assert s.max_epochs >= 200 and s.wnet_max_epochs >= 200  # best epochs ~60-100 stay out of the last 20 %
+
+
+def test_plan_budget_hand_worked(capsys):
+    s = Scale(name="t", image_size=8, sizes={"train": 10, "val": 5, "test": 4}, max_epochs=2, seeds=(0,),
+              wnet_width=0.1, wnet_max_epochs=2)
+    # per epoch 10/10 + 5/5 = 2 s; per run 2 epochs · 2 s + 4/5 s test = 4.8 s; A0, A1, W-Net × 2 sets.
+    hours = plan_budget(s, 10.0, 5.0)
+    assert hours == {"hours@2": pytest.approx(6 * 4.8 / 3600)}
+    assert "6 runs" in capsys.readouterr().out
+    # W-Net at half the speed: its per-epoch training doubles to 2 s, so its runs take 6.8 s.
+    slow = plan_budget(s, 10.0, 5.0, epochs=(2,), wnet_samples_per_s_train=5.0, verbose=False)
+    assert slow["hours@2"] == pytest.approx((4 * 4.8 + 2 * 6.8) / 3600)
+    with pytest.raises(ValueError, match="speeds must be > 0"):
+        plan_budget(s, 0.0, 5.0)
