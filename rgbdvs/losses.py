@@ -9,7 +9,12 @@ Every term is computed per view and then averaged over the V views, as the paper
   i.e. seg + 2 · Huber(Eq. 5).
 - ``"wnet"`` (the W-Net baseline): BCE + Dice on U-Net 1, MSE on U-Net 2, summed over views.
 
-Training picks its loss by name through ``get_loss(name)`` (``LOSSES``: "paper", "code", "wnet").
+- ``"paper_classmean"`` (an arm of the converged scale, not the paper's): as ``"paper"`` but with
+  the Dice averaged over classes (``class_mean_dice_loss``), so that a thin class weighs as much
+  as the road; the paper's joint Dice lets a model ignore poles for a loss of ~1 % of the pixels.
+
+Training picks its loss by name through ``get_loss(name)`` (``LOSSES``: "paper", "code", "wnet",
+"paper_classmean").
 
 Weight decay (Eq. 7) is the optimizer's job, not a loss term here.
 """
@@ -61,6 +66,28 @@ def dice_loss(pred: torch.Tensor, target: torch.Tensor, eps: float = 1e-7) -> to
     inter = (pred * target).sum(dim=dims)
     total = pred.sum(dim=dims) + target.sum(dim=dims)
     return (1.0 - (2.0 * inter + eps) / (total + eps)).mean()
+
+
+def class_mean_dice_loss(pred: torch.Tensor, target: torch.Tensor, eps: float = 1e-7) -> torch.Tensor:
+    """Soft Dice per (view, class): 1 − (2Σp·y + eps)/(Σp + Σy + eps) over the batch and pixels of
+    that view and class; the mean over classes, then over views. A class absent from the batch
+    and not predicted contributes 0 (eps/eps = 1)."""
+    check_pair(pred, target, name="class_mean_dice_loss")
+    target = target.to(pred.dtype)
+    dims = (0, 3, 4)  # batch and pixels: (V, C) sums remain
+    inter = (pred * target).sum(dim=dims)
+    total = pred.sum(dim=dims) + target.sum(dim=dims)
+    return (1.0 - (2.0 * inter + eps) / (total + eps)).mean()
+
+
+def paper_classmean_loss(outputs: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
+                         *, alpha: float = 0.5, eps: float = 1e-7) -> dict[str, torch.Tensor]:
+    """Eq. 6 of the paper with the class-mean Dice in place of the joint one:
+    total = BCE + class-mean Dice + 1.5 · Huber (Eq. 5). Same keys as :func:`multitask_loss`."""
+    losses = multitask_loss(outputs, batch, "paper", alpha=alpha, eps=eps)
+    dice = class_mean_dice_loss(outputs["seg"], batch["seg"], eps=eps)
+    seg = losses["bce"] + dice
+    return {**losses, "dice": dice, "seg": seg, "total": seg + DEPTH_WEIGHT["paper"] * losses["depth"]}
 
 
 def bce_dice_loss(pred: torch.Tensor, target: torch.Tensor, eps: float = 1e-7) -> torch.Tensor:
@@ -144,6 +171,7 @@ LOSSES: dict[str, LossFn] = {
     "paper": partial(multitask_loss, convention="paper"),
     "code": partial(multitask_loss, convention="code"),
     "wnet": wnet_loss,
+    "paper_classmean": paper_classmean_loss,
 }
 
 

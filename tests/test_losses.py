@@ -148,7 +148,7 @@ def test_wnet_loss_is_views_times_seg_plus_mse():
 
 
 def test_every_training_loss_is_registered_once():
-    assert set(LOSSES) == {"paper", "code", "wnet"}
+    assert set(LOSSES) == {"paper", "code", "wnet", "paper_classmean"}
     with pytest.raises(KeyError, match="paper, code, wnet"):
         get_loss("mine")
 
