@@ -1,6 +1,14 @@
 """The paper's claims (SPEC), each checked against one scale's results.
 
-`check_claims(results)` turns what `reproduce` wrote (Table 1 rows, per-class IoU, the
+`decide_claims(results)` gives each comparative claim a verdict from a 95 % CI of the
+hierarchical paired bootstrap (rgbdvs.stats): "held" where the CI excludes 0 on the paper's
+side, "refuted" where it excludes 0 on the other side, "undecided" otherwise; "A1 and W-Net
+are comparable" is an equivalence claim and is judged against the margin ±COMPARABLE_TM
+instead of 0 (held: the CI lies inside it; refuted: outside it; undecided: across a bound).
+The speed claims keep their point verdicts. Scales whose runs stopped before converging are
+labelled (UNDERTRAINED: medium is the "under-trained baseline").
+
+`check_claims(results)` (the descriptive first version, kept for notebook 05) turns what `reproduce` wrote (Table 1 rows, per-class IoU, the
 breakdown by condition) into one row per claim: the paper's evidence, ours, and a verdict.
 A verdict is "held" or "did not hold" from the numbers alone; where seeds give a spread, a
 gap smaller than that spread is called "held, within seed spread" so that a one-seed
@@ -9,8 +17,12 @@ ordering is never sold as a finding.
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 import pandas as pd
 
+from rgbdvs import stats
 from rgbdvs.runs import Results
 from rgbdvs.splits import SETS, dataset_label
 
@@ -111,3 +123,103 @@ def check_claims(results: Results) -> pd.DataFrame:
             ours=f"A1 {a1['tm']:.3f}, W-Net {wnet['tm']:.3f} (|Δ| ≤ {COMPARABLE_TM} counts as comparable)",
             verdict="held" if abs(diff) <= COMPARABLE_TM else "did not hold"))
     return pd.DataFrame(rows)
+
+
+# --- verdicts from confidence intervals -----------------------------------------------------
+
+# Scales whose runs had not converged: their verdicts are reported, but as a baseline.
+UNDERTRAINED = {"medium": "under-trained baseline (12-epoch cap; best epoch the last in 11 of 12 runs)",
+                "ci": "smoke test (4 epochs, one seed)"}
+CI_VERDICTS = stats.VERDICTS
+
+
+def equivalence_verdict(ci_low: float, ci_high: float, margin: float) -> str:
+    """"held" where the CI lies inside (−margin, margin), "refuted" where it lies wholly outside
+    it (beyond either bound), "undecided" where it crosses a bound."""
+    if margin <= 0:
+        raise ValueError(f"equivalence_verdict: margin must be > 0, got {margin}")
+    if ci_low > ci_high:
+        raise ValueError(f"equivalence_verdict: reversed CI, ci_low={ci_low} > ci_high={ci_high}")
+    if -margin < ci_low and ci_high < margin:
+        return "held"
+    if ci_low > margin or ci_high < -margin:
+        return "refuted"
+    return "undecided"
+
+
+def _ci_row(claim: str, set_name: str, quantity: str, estimate: float, low: float, high: float,
+            verdict: str, note: str = "") -> dict:
+    return {"claim": f"{claim} ({dataset_label(set_name)})", "set": set_name, "quantity": quantity,
+            "estimate": estimate, "ci_low": low, "ci_high": high, "verdict": verdict, "note": note}
+
+
+def _a1_a0_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> list[dict]:
+    comparison = stats.paired_bootstrap(table, set_name=set_name, model_a="A1", model_b="A0", n_boot=n_boot,
+                                        seed=seed, conditions=())
+    by_metric = comparison.set_index("metric")
+    tm = by_metric.loc["tm"]
+    rows = [_ci_row("A1 has a lower TM than A0", set_name, "TM A1 − A0", tm["difference"], tm["ci_low"],
+                    tm["ci_high"], tm["verdict"], f"{tm['seeds_a']} / {tm['seeds_b']} seeds, {tm['n_samples']} samples")]
+    night = stats.night_day_contrast(table, set_name=set_name, model_a="A1", model_b="A0", n_boot=n_boot, seed=seed)
+    rows.append(_ci_row("A1's advantage over A0 is larger at night", set_name,
+                        "(TM A1 − A0 at night) − (by day)", night["contrast"], night["ci_low"], night["ci_high"],
+                        stats.verdict(night["ci_low"], night["ci_high"], "negative"),
+                        f"night gap {night['night_gap']:+.4f} ({night['n_night']} samples), "
+                        f"day gap {night['day_gap']:+.4f} ({night['n_day']})"))
+    for cls in THIN_CLASSES:
+        row = by_metric.loc[f"iou_{cls}"]
+        untested = max(row["mean_a"], row["mean_b"]) < MIN_CLASS_IOU
+        rows.append(_ci_row(f"A1 segments {cls}s better than A0", set_name, f"IoU {cls} A1 − A0", row["difference"],
+                            row["ci_low"], row["ci_high"], row["verdict"],
+                            f"IoU A0 {row['mean_b']:.3f}, A1 {row['mean_a']:.3f}"
+                            + ("; neither model segments this class" if untested else "")))
+    return rows
+
+
+def _a1_wnet_row(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> dict:
+    comparison = stats.paired_bootstrap(table, set_name=set_name, model_a="A1", model_b="W-Net", n_boot=n_boot,
+                                        seed=seed, conditions=(), claim_a_better=False)
+    tm = comparison.set_index("metric").loc["tm"]
+    return _ci_row("A1 and W-Net are comparable in TM", set_name, "TM A1 − W-Net", tm["difference"], tm["ci_low"],
+                   tm["ci_high"], equivalence_verdict(tm["ci_low"], tm["ci_high"], COMPARABLE_TM),
+                   f"equivalence margin ±{COMPARABLE_TM}; {tm['seeds_a']} / {tm['seeds_b']} seeds")
+
+
+def claim_rows(table: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """The comparative claims on a per-sample table (``stats.load_per_sample``): one row per
+    claim and set with the estimate, its 95 % CI and the CI's verdict. Claims whose models
+    are missing from the table are left out."""
+    rows = []
+    for set_name in sorted(table["set"].astype(str).unique()):
+        have = set(table.loc[table["set"].astype(str) == set_name, "model"])
+        if {"A0", "A1"} <= have:
+            rows += _a1_a0_rows(table, set_name, n_boot, seed)
+        if {"A1", "W-Net"} <= have:
+            rows.append(_a1_wnet_row(table, set_name, n_boot, seed))
+    if not rows:
+        raise KeyError(f"claim_rows: the table has no A1 with A0 or W-Net; models {sorted(set(table['model']))}")
+    return pd.DataFrame(rows)
+
+
+def _speed_rows(results: Results) -> list[dict]:
+    """The speed claims of check_claims, unchanged (point verdicts)."""
+    legacy = check_claims(results)
+    speed = legacy[legacy["claim"].str.contains("faster")]
+    return [{"claim": r.claim, "set": r.claim.rsplit("test_", 1)[-1].rstrip(")"), "quantity": "FPS",
+             "estimate": np.nan, "ci_low": np.nan, "ci_high": np.nan, "verdict": r.verdict, "note": r.ours}
+            for r in speed.itertuples()]
+
+
+def decide_claims(results: Results, *, n_boot: int = 2000, seed: int = 0,
+                  eval_dir: str | Path | None = None) -> pd.DataFrame:
+    """Every claim of the paper on one scale's results, comparative ones decided by CIs.
+
+    Reads the per-sample tables under ``eval_dir`` (default ``results.path / "eval"``); the
+    ``basis`` column labels scales that had not converged (UNDERTRAINED).
+    """
+    table = stats.load_per_sample(Path(eval_dir) if eval_dir is not None else Path(results.path) / "eval")
+    frame = claim_rows(table, n_boot=n_boot, seed=seed)
+    if results.table1 is not None:
+        frame = pd.concat([frame, pd.DataFrame(_speed_rows(results))], ignore_index=True)
+    frame.insert(0, "basis", UNDERTRAINED.get(results.scale, f"scale {results.scale}"))
+    return frame

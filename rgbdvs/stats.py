@@ -53,7 +53,7 @@ import pandas as pd
 from rgbdvs.constants import CLASSES
 
 __all__ = ["CONDITIONS", "DIRECTIONS", "VERDICTS", "Draws", "compare_pairs", "draw", "load_per_sample",
-           "paired_bootstrap", "verdict", "write_csv"]
+           "night_day_contrast", "paired_bootstrap", "verdict", "write_csv"]
 
 CONDITIONS = ("time_of_day", "ego", "weather")
 DIRECTIONS = ("negative", "positive")  # the sign of A − B that the paper claims
@@ -310,6 +310,50 @@ def compare_pairs(table: pd.DataFrame, pairs: Sequence[tuple[str, str]] = (("A1"
     if not frames:
         raise KeyError(f"compare_pairs: none of the pairs {list(pairs)} is in the table for sets {sets}")
     return pd.concat(frames, ignore_index=True)
+
+
+DAY = ("morning", "noon", "evening")
+
+
+def night_day_contrast(table: pd.DataFrame, *, set_name: str, model_a: str, model_b: str, metric: str = "tm",
+                       n_boot: int = 2000, seed: int = 0, confidence: float = 0.95,
+                       night: Sequence[str] = ("night",), day: Sequence[str] = DAY) -> dict:
+    """(A − B at night) − (A − B by day) on one test set, with ONE percentile CI.
+
+    Night and day gaps come from the same bootstrap replicates (one draw of each model's seeds
+    and of the test samples, split by ``time_of_day`` afterwards), so their correlation — a
+    seed that is good by day is good at night — cancels from the contrast, as it must.
+    Negative contrast with a lower-is-better metric: A's advantage over B is larger at night.
+    """
+    runs_a, seeds_a = _runs(table, set_name, model_a)
+    runs_b, seeds_b = _runs(table, set_name, model_b)
+    _check_paired(runs_a, seeds_a, runs_b, seeds_b, model_a, model_b)
+    tod = runs_a[0]["time_of_day"].astype(str)
+    masks = {"night": tod.isin(night).to_numpy(np.float64), "day": tod.isin(day).to_numpy(np.float64)}
+    for name, mask in masks.items():
+        if not mask.any():
+            raise ValueError(f"night_day_contrast: set {set_name} has no {name} test samples "
+                             f"(time_of_day values {sorted(tod.unique())})")
+    k_a, k_b, n = len(runs_a), len(runs_b), len(runs_a[0])
+    boot = draw(k_a, k_b, n, n_boot=n_boot, rng=np.random.default_rng(np.random.SeedSequence([seed, 7919])))
+    point = identity_draws(k_a, k_b, n)
+
+    def gap(draws: Draws, mask: np.ndarray) -> np.ndarray:  # (R,) A − B on the masked samples
+        weights = draws.samples * mask[None, :]
+        rep_a, _ = _model_replicates(runs_a, draws.seeds_a, weights, ())
+        rep_b, _ = _model_replicates(runs_b, draws.seeds_b, weights, ())
+        return rep_a[metric] - rep_b[metric]
+
+    contrast = gap(boot, masks["night"]) - gap(boot, masks["day"])
+    contrast = contrast[~np.isnan(contrast)]  # replicates that drew no night (or day) sample
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(contrast, [tail, 100 - tail])
+    night_gap, day_gap = float(gap(point, masks["night"])[0]), float(gap(point, masks["day"])[0])
+    return {"set": set_name, "model_a": model_a, "model_b": model_b, "metric": metric,
+            "night_gap": night_gap, "day_gap": day_gap, "contrast": night_gap - day_gap,
+            "ci_low": float(low), "ci_high": float(high), "valid_replicates": int(contrast.size),
+            "n_night": int(masks["night"].sum()), "n_day": int(masks["day"].sum()),
+            "seeds_a": k_a, "seeds_b": k_b, "n_boot": n_boot, "confidence": confidence}
 
 
 def write_csv(frame: pd.DataFrame, path: str | Path) -> Path:

@@ -1,0 +1,94 @@
+"""rgbdvs.claims.claim_rows / decide_claims: CI verdicts on hand-built per-sample tables."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rgbdvs import stats
+from rgbdvs.claims import claim_rows, decide_claims, equivalence_verdict
+from rgbdvs.runs import Results
+
+N = 40  # samples: even index at night, odd by noon; sign of the "noise" flips every 2 samples
+
+
+def _table(*, day=0.0, night=0.0, noise=0.0, wnet=0.0, wnet_noise=0.0, pole_a1=10, pole_a0=10, seeds=(0, 1, 2)):
+    """A0/A1/W-Net per-sample rows of set A. A1's TM = A0's + day/night shift ± noise;
+    W-Net's = A1's seed-mean − wnet ± wnet_noise; pole inter (of 100 union) per model."""
+    i = np.arange(N)
+    tod = np.where(i % 2 == 0, "night", "noon")
+    sign = np.where((i // 2) % 2 == 0, 1.0, -1.0)
+    base = 0.3 + 0.01 * (i % 7)
+    rows = []
+
+    def add(model, seed, tm, pole):
+        for k in range(N):
+            rows.append({"set": "A", "model": model, "run_seed": seed, "index": k, "time_of_day": tod[k],
+                         "tm": tm[k], "mae": 0.05, "iou": 0.8, "inter_pole": pole, "union_pole": 100,
+                         "inter_vehicle": 20, "union_vehicle": 100, "iou_pole": pole / 100, "iou_vehicle": 0.2})
+
+    shift = np.where(tod == "night", night, day)
+    for s in seeds:
+        offset = 0.001 * (s - 1)  # small seed-to-seed spread, the same for both models
+        add("A0", s, base + offset, pole_a0)
+        add("A1", s, base + shift + noise * sign + offset, pole_a1)
+    add("W-Net", 0, base + np.mean(shift) - wnet + wnet_noise * sign, 10)
+    return pd.DataFrame(rows)
+
+
+def _verdicts(table):
+    frame = claim_rows(table, n_boot=400, seed=0)
+    return dict(zip(frame["claim"].str.rsplit(" (", n=1).str[0], frame["verdict"]))
+
+
+def test_held_where_the_ci_is_on_the_papers_side():
+    v = _verdicts(_table(day=-0.02, night=-0.08, pole_a1=30, wnet=0.005))
+    assert v["A1 has a lower TM than A0"] == "held"
+    assert v["A1's advantage over A0 is larger at night"] == "held"
+    assert v["A1 segments poles better than A0"] == "held"
+    assert v["A1 and W-Net are comparable in TM"] == "held"  # |Δ| = 0.005 < 0.035 with a tight CI
+
+
+def test_refuted_where_the_ci_is_on_the_other_side():
+    v = _verdicts(_table(day=0.02, night=0.08, pole_a1=2, wnet=-0.2))
+    assert v["A1 has a lower TM than A0"] == "refuted"
+    assert v["A1's advantage over A0 is larger at night"] == "refuted"
+    assert v["A1 segments poles better than A0"] == "refuted"
+    assert v["A1 and W-Net are comparable in TM"] == "refuted"  # W-Net 0.2 better
+
+
+def test_undecided_where_the_ci_holds_zero():
+    v = _verdicts(_table(noise=0.05, wnet=-0.035, wnet_noise=0.1))
+    assert v["A1 has a lower TM than A0"] == "undecided"
+    assert v["A1's advantage over A0 is larger at night"] == "undecided"
+    assert v["A1 segments poles better than A0"] == "undecided"  # identical counts: CI [0, 0]
+    assert v["A1 and W-Net are comparable in TM"] == "undecided"  # CI across the margin
+
+
+def test_night_contrast_equals_the_difference_of_the_two_gaps():
+    table = _table(day=-0.01, night=-0.05)
+    c = stats.night_day_contrast(table, set_name="A", model_a="A1", model_b="A0", n_boot=200)
+    assert c["night_gap"] == pytest.approx(-0.05) and c["day_gap"] == pytest.approx(-0.01)
+    assert c["contrast"] == pytest.approx(-0.04)
+    # no noise, equal seed offsets: every replicate gives the same contrast
+    assert c["ci_low"] == pytest.approx(-0.04) and c["ci_high"] == pytest.approx(-0.04)
+    with pytest.raises(ValueError, match="no night test samples"):
+        stats.night_day_contrast(table, set_name="A", model_a="A1", model_b="A0", night=("dusk",))
+
+
+def test_equivalence_verdict_bounds():
+    assert equivalence_verdict(-0.01, 0.02, 0.035) == "held"
+    assert equivalence_verdict(0.04, 0.1, 0.035) == "refuted"
+    assert equivalence_verdict(-0.2, -0.05, 0.035) == "refuted"
+    assert equivalence_verdict(0.0, 0.05, 0.035) == "undecided"
+
+
+def test_decide_claims_labels_the_medium_baseline(tmp_path):
+    table = _table(day=-0.02, night=-0.08)
+    for (s, m, seed), rows in table.groupby(["set", "model", "run_seed"]):
+        rows.drop(columns=["set", "model", "run_seed"]).to_csv(tmp_path / f"{s}_{m}_seed{seed}_per_sample.csv",
+                                                              index=False)
+    results = Results(scale="medium", path=tmp_path, table1=None, test_results=None, logs={}, eval={},
+                      provenance=None)
+    frame = decide_claims(results, n_boot=200, eval_dir=tmp_path)
+    assert set(frame["basis"]) == {"under-trained baseline (12-epoch cap; best epoch the last in 11 of 12 runs)"}
+    assert set(frame["verdict"]) <= set(stats.VERDICTS)
