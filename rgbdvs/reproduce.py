@@ -268,6 +268,48 @@ def run_figure4(ctx: Context, _: None) -> None:
     write_text(plan.out / "figure4_samples.json", json.dumps(chosen, indent=1, default=str))
 
 
+def _gap_runs(ctx: Context) -> list[RunTag]:
+    return [t for t in ctx.plan.run_list() if t.model in ("A0", "A1", "W-Net")]
+
+
+def _gaps_outputs(ctx: Context, _: None) -> list[Path]:
+    return [ctx.plan.out / "gaps.csv", ctx.plan.out / "gaps.png"]
+
+
+def run_gaps(ctx: Context, _: None) -> None:
+    """Paired A1 − A0 and A1 − W-Net gaps with hierarchical-bootstrap CIs (rgbdvs.stats), and their figure."""
+    from rgbdvs.gap_figure import gap_figure
+    from rgbdvs.stats import compare_pairs, load_per_sample, write_csv
+
+    table = load_per_sample(ctx.plan.out / "eval")
+    wanted = {(t.set, t.model, t.seed) for t in _gap_runs(ctx)}  # not stale files of other runs
+    table = table[[key in wanted for key in zip(table["set"].astype(str), table["model"], table["run_seed"])]]
+    gaps_csv, gaps_png = _gaps_outputs(ctx, None)
+    gaps = compare_pairs(table)
+    write_csv(gaps, gaps_csv)
+    gap_figure(gaps, path=gaps_png)
+
+
+def _ablation_runs(ctx: Context) -> list[RunTag]:
+    return [t for t in ctx.plan.run_list() if t.model == "A1"]
+
+
+def run_ablation(ctx: Context, _: None) -> None:
+    """A1 with its DVS zeroed and swapped (rgbdvs.ablation), every A1 run, one table."""
+    import pandas as pd
+
+    from rgbdvs.ablation import ablate_dvs
+    from rgbdvs.checkpoint import model_from_checkpoint
+
+    plan, frames = ctx.plan, []
+    for tag in _ablation_runs(ctx):
+        model = model_from_checkpoint(train_dir(ctx, tag) / "best.pt", device=plan.device)
+        result = ablate_dvs(model, ctx.dataset(tag.set, "test"), seed=tag.seed, device=plan.device,
+                            limit=plan.scale.eval_samples)
+        frames.append(result.changes.assign(set=tag.set, model=tag.model, run_seed=tag.seed))
+    write_text(plan.out / "ablation.csv", pd.concat(frames, ignore_index=True).to_csv(index=False))
+
+
 def _mkdir(path: Path) -> Path:
     path.mkdir(parents=True, exist_ok=True)
     return path
@@ -317,6 +359,15 @@ STAGES_LIST = (
           lambda ctx, _: {"train": {k: ctx.hashes[_label("train", t)] for k, t in _figure4_runs(ctx).items()},
                           "picks": _figure4_picks(ctx)},
           lambda ctx, _: [ctx.plan.out / "figure4.png"], run_figure4),
+    Stage("gaps", ("evaluate",), ("runs.py", "stats.py", "gap_figure.py"),
+          lambda ctx: [None] if {"A0", "A1"} <= {t.model for t in _gap_runs(ctx)} else [],
+          lambda ctx, _: {"eval": {str(t): ctx.hashes[_label("evaluate", t)] for t in _gap_runs(ctx)}},
+          _gaps_outputs, run_gaps),
+    Stage("ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py"),
+          lambda ctx: [None] if _ablation_runs(ctx) else [],
+          lambda ctx, _: {"train": {str(t): ctx.hashes[_label("train", t)] for t in _ablation_runs(ctx)},
+                          "limit": ctx.plan.scale.eval_samples},
+          lambda ctx, _: [ctx.plan.out / "ablation.csv"], run_ablation),
 )
 STAGE = {stage.name: stage for stage in STAGES_LIST}
 STAGES = tuple(STAGE)
