@@ -127,11 +127,11 @@ def test_load_results_reads_back_a_scale(tmp_path, stand_ins, monkeypatch):
 
 
 def test_scales_registry_and_env_var(monkeypatch):
-    assert set(SCALES) == {"ci", "medium", "paper"}
+    assert set(SCALES) == {"ci", "medium", "converged", "paper"}
     assert get_scale("paper").image_size == 128 and get_scale("paper").max_epochs is None
     monkeypatch.setenv("RGBDVS_SCALE", "medium")
     assert get_scale().name == "medium"
-    with pytest.raises(KeyError, match="ci, medium, paper"):
+    with pytest.raises(KeyError, match="ci, medium, converged, paper"):
         get_scale("huge")
 
 
