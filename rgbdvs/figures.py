@@ -1,6 +1,8 @@
-"""Figures 3 and 4 of the paper. Nothing is shown: functions return a matplotlib ``Figure``
-built without pyplot (rendered by Agg on save), so no global backend is changed, nothing
-accumulates in pyplot's registry, and a notebook displays the returned figure once.
+"""Figures 3 and 4 of the paper, and image grids of samples. Functions return a matplotlib
+``Figure`` built without pyplot (rendered by Agg on save), so no global backend is changed and
+nothing accumulates in pyplot's registry. Such a figure has no inline display of its own: a
+notebook shows it with ``show(figure)``, an ``IPython.display.Image`` of its PNG bytes (nbval
+compares only the Image's text, never the bytes).
 
 - Figure 3 is drawn from the runs' per-epoch CSV logs only (``log.csv`` of ``rgbdvs.train``).
 - Figure 4 runs trained models on chosen test samples.
@@ -8,6 +10,7 @@ accumulates in pyplot's registry, and a notebook displays the returned figure on
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -17,7 +20,7 @@ import torch
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from rgbdvs.constants import VIEW_LETTER, VIEWS
+from rgbdvs.constants import CLASSES, MODALITY_CHANNELS, VIEW_LETTER, VIEWS
 from rgbdvs.encoding import mask_to_palette
 from rgbdvs.batching import collate, model_inputs, to_device
 
@@ -26,6 +29,25 @@ FIG3_PANELS = (("val_tm", "Validation total metric (TM)"), ("val_iou", "Validati
                ("val_mae", "Validation depth MAE"))
 MODEL_COLOURS = {"A0": "tab:blue", "A1": "tab:orange", "W-Net": "tab:green"}
 
+
+
+def png_bytes(figure: Figure, *, dpi: int = DPI) -> bytes:
+    """The figure rendered to PNG (Agg), cropped to its content as ``savefig`` crops it."""
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
+    return buffer.getvalue()
+
+
+def show(figure: Figure | str | Path, *, dpi: int = 60):
+    """An ``IPython.display.Image`` of a figure (at ``dpi``, small enough to keep a notebook
+    light), or of a PNG file where only the saved figure exists (e.g. committed results)."""
+    from IPython.display import Image
+
+    if isinstance(figure, (str, Path)):
+        return Image(filename=str(figure))
+    if not isinstance(figure, Figure):
+        raise TypeError(f"show: expected a matplotlib Figure or a PNG path, got {type(figure).__name__}")
+    return Image(data=png_bytes(figure, dpi=dpi))
 
 
 def _as_frame(log) -> pd.DataFrame:
@@ -157,12 +179,7 @@ def figure4(
             images += [mask_to_palette(tensors["seg"][v])] + [mask_to_palette(preds[n][b]["seg"][v]) for n in models]
             for r, image in enumerate(images):
                 ax = axes[r, col]
-                if image.ndim == 2:
-                    ax.imshow(image, cmap="gray", vmin=0, vmax=1)
-                else:
-                    ax.imshow(np.clip(image, 0, 1) if image.dtype != np.uint8 else image)
-                ax.set_xticks([])
-                ax.set_yticks([])
+                _imshow(ax, image)
                 if r == 0:
                     ax.set_title(VIEW_LETTER[view] if v else f"{title}\n{VIEW_LETTER[view]}", fontsize=8, loc="left" if not v else "center")
                 if col == 0:
@@ -171,6 +188,31 @@ def figure4(
     fig.tight_layout()
     _save(fig, path)
     return fig
+
+
+def figure4_from_run(paths: Mapping[str, Any], picked: Mapping[str, Mapping[str, Any]], *,
+                     models: Sequence[str] | None = None, device: str | torch.device = "cpu") -> Figure:
+    """Figure 4 rebuilt from a reproduction's outputs: ``paths`` as ``reproduce.run(...).paths``
+    (``"data"``: set → dataset root, ``"train"``: run tag → run folder holding ``best.pt``),
+    ``picked`` as ``figure4_samples.json`` (title → {"set", "index"}). Each sample is predicted
+    by the first seed of each model trained on that sample's set, as the figure4 stage does."""
+    from rgbdvs.checkpoint import model_from_checkpoint
+    from rgbdvs.data import AuthorsLayoutDataset
+    from rgbdvs.runs import RunTag
+
+    tags = sorted(RunTag.parse(t) for t in paths["train"])
+    names = list(models) if models is not None else list(dict.fromkeys(t.model for t in tags))
+    samples, per_model = [], {m: [] for m in names}
+    for title, entry in picked.items():
+        set_name = entry["set"]
+        samples.append((title, AuthorsLayoutDataset(paths["data"][set_name], (set_name, "test"))[int(entry["index"])]))
+        for model in names:
+            runs = [t for t in tags if (t.set, t.model) == (set_name, model)]
+            if not runs:
+                raise KeyError(f"figure4_from_run: no {model} run of set {set_name} in {sorted(map(str, tags))}")
+            folder = Path(paths["train"][str(runs[0])])
+            per_model[model].append(model_from_checkpoint(folder / "best.pt", device=device))
+    return figure4(per_model, samples, device=device)
 
 
 # --- the synthetic data across conditions -----------------------------------------------------
@@ -199,8 +241,7 @@ def conditions_grid(set_name: str = "A", split: str = "test", index: int = 1, *,
             sample = render_sample(changed, meta, image_size=image_size, noise_seed=0)
             for k, (image, kind) in enumerate(((sample.rgb[v], "RGB"), (dvs_image(sample.dvs[v]), "DVS"))):
                 ax = axes[r, 2 * c + k]
-                ax.imshow(image)
-                ax.set_xticks([]); ax.set_yticks([])
+                _imshow(ax, image)
                 if r == 0:
                     ax.set_title(f"{weather} {kind}", fontsize=8)
                 if c == 0 and k == 0:
@@ -209,3 +250,64 @@ def conditions_grid(set_name: str = "A", split: str = "test", index: int = 1, *,
     fig.tight_layout()
     _save(fig, path)
     return fig
+
+
+# --- image grids -------------------------------------------------------------------------------
+
+
+def as_image(image: np.ndarray) -> np.ndarray:
+    """One panel in a displayable form, from any of the package's image encodings:
+    (2, H, W) DVS maps → blue/red RGB (``dvs_image``); (6, H, W) masks → CARLA palette;
+    (3, H, W) CHW → HWC; (H, W, 3) and (H, W) pass through."""
+    image = np.asarray(image)
+    if image.ndim == 3 and image.shape[0] == MODALITY_CHANNELS["dvs"]:
+        return dvs_image(image.astype(np.float32) / (255.0 if image.dtype == np.uint8 else 1.0))
+    if image.ndim == 3 and image.shape[0] == len(CLASSES) and image.shape[-1] != 3:
+        return mask_to_palette(image)
+    if image.ndim == 3 and image.shape[0] == 3 and image.shape[-1] != 3:
+        return np.transpose(image, (1, 2, 0))
+    if image.ndim == 2 or (image.ndim == 3 and image.shape[-1] == 3):
+        return image
+    raise ValueError(f"as_image: cannot show an image of shape {image.shape} "
+                     "(expected (H, W), (H, W, 3), (3, H, W), (2, H, W) DVS or (6, H, W) mask)")
+
+
+def _imshow(ax, image: np.ndarray) -> None:
+    """One panel without ticks: grey maps on a fixed scale (0–255 for uint8, else 0–1), so
+    the panels of a grid compare; float colour images clipped to [0, 1]."""
+    image = as_image(image)
+    if image.ndim == 2:
+        ax.imshow(image, cmap="gray", vmin=0, vmax=255 if image.dtype == np.uint8 else 1)
+    else:
+        ax.imshow(image if image.dtype == np.uint8 else np.clip(image, 0, 1))
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def image_grid(rows: Sequence[tuple[str, Sequence[np.ndarray]]], *, columns: Sequence[str],
+               title: str = "", inches: float = 2.0, path: str | Path | None = None) -> Figure:
+    """A grid of panels: ``rows`` are (label, one image per column), ``columns`` the column
+    titles. Every image goes through ``as_image``, so a row may hold DVS maps or masks as stored."""
+    for label, images in rows:
+        if len(images) != len(columns):
+            raise ValueError(f"image_grid: row {label!r} has {len(images)} images for {len(columns)} columns")
+    fig = Figure(figsize=(inches * len(columns), inches * len(rows) + (0.3 if title else 0)))
+    axes = fig.subplots(len(rows), len(columns), squeeze=False)
+    for r, (label, images) in enumerate(rows):
+        for c, image in enumerate(images):
+            _imshow(axes[r, c], image)
+            if r == 0:
+                axes[r, c].set_title(columns[c], fontsize=9)
+        axes[r, 0].set_ylabel(label, fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    _save(fig, path)
+    return fig
+
+
+def view_grid(rows: Sequence[tuple[str, Sequence[np.ndarray]]], *, views: Sequence[str] = VIEWS,
+              title: str = "", inches: float = 2.0, path: str | Path | None = None) -> Figure:
+    """``image_grid`` with one column per camera view: each row is (label, a (V, …) stack)
+    such as ``sample.rgb``, ``sample.dvs``, ``sample.seg_palette`` or ``sample.depth_gray``."""
+    return image_grid(rows, columns=list(views), title=title, inches=inches, path=path)
