@@ -6,11 +6,16 @@ A checkpoint is a dict that holds what is needed to rebuild its model:
   ``model_options`` name the architecture in ``rgbdvs.models``); ``epoch`` and ``val_tm``: when
   it was taken and its validation total metric.
 - Resume checkpoints (``last.pt``) add ``optimizer``, ``schedule``, ``log`` (the epoch rows so
-  far) and ``rng`` (``rgbdvs.rng.rng_state()``); ``best.pt`` holds the first four keys only.
+  far), ``rng`` (``rgbdvs.rng.rng_state()``) and ``best`` (the best epoch's ``model``, ``epoch``
+  and ``val_tm``, so that a deleted ``best.pt`` can be rebuilt); ``best.pt`` holds the first
+  four keys only.
+- The compact form (``save_compact``/``load_compact``): a finished run's best weights as
+  float16 with config and metadata, a few MB, committed under ``results/<scale>/runs/``.
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -20,7 +25,7 @@ from torch import nn
 from rgbdvs.fileio import atomic_write
 
 REQUIRED = ("model", "config", "epoch", "val_tm")
-RESUME = ("optimizer", "schedule", "log", "rng")
+RESUME = ("optimizer", "schedule", "log", "rng", "best")
 
 
 def build_checkpoint(model: nn.Module, config: Mapping[str, Any], *, epoch: int, val_tm: float,
@@ -70,3 +75,52 @@ def model_from_checkpoint(checkpoint: Mapping[str, Any] | str | Path, *,
     model = model_from_config(checkpoint["config"], device=device)
     model.load_state_dict(checkpoint["model"])
     return model.eval()
+
+
+# --- the compact form of a finished run's best checkpoint (committed under results/) -------
+
+COMPACT_FORMAT = "rgbdvs-compact-1"
+
+
+def save_compact(checkpoint: Mapping[str, Any], path: str | Path, *, metadata: Mapping[str, Any] | None = None) -> str:
+    """Write the weights of ``checkpoint`` as float16 with its config, epoch, val_tm and ``metadata``
+    (atomically); return the file's sha256, which the committed run's manifest records.
+
+    Only floating tensors are halved (integer buffers such as BatchNorm's counter stay exact).
+    """
+    missing = [k for k in REQUIRED if k not in checkpoint]
+    if missing:
+        raise ValueError(f"save_compact: {path}: checkpoint lacks {missing}")
+    weights = {k: (v.detach().to("cpu", torch.float16) if v.is_floating_point() else v.detach().cpu())
+               for k, v in checkpoint["model"].items()}
+    compact = {"format": COMPACT_FORMAT, "model": weights, "config": dict(checkpoint["config"]),
+               "epoch": int(checkpoint["epoch"]), "val_tm": float(checkpoint["val_tm"]),
+               "metadata": dict(metadata or {})}
+    atomic_write(path, lambda tmp: torch.save(compact, tmp))
+    return sha256_of(path)
+
+
+def load_compact(path: str | Path, *, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """A compact checkpoint as an ordinary checkpoint dict, its weights back in float32
+    (``model_from_checkpoint`` then rebuilds a float32 model); errors name ``path``."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"missing compact checkpoint: {path}")
+    try:
+        compact = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as exc:  # torch raises several types for a damaged file
+        raise ValueError(f"could not read compact checkpoint {path} (truncated or corrupt): {exc}") from exc
+    if not isinstance(compact, dict) or compact.get("format") != COMPACT_FORMAT:
+        found = compact.get("format") if isinstance(compact, dict) else type(compact).__name__
+        raise ValueError(f"{path} is not a compact checkpoint ({COMPACT_FORMAT}); found {found!r}")
+    weights = {k: (v.float() if v.is_floating_point() else v) for k, v in compact["model"].items()}
+    return {"model": weights, "config": compact["config"], "epoch": compact["epoch"], "val_tm": compact["val_tm"],
+            "metadata": compact.get("metadata", {})}
+
+
+def sha256_of(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+    return h.hexdigest()

@@ -195,14 +195,27 @@ class Schedule:
 # --- checks and checkpoints -----------------------------------------------------------------
 
 
+def _check_finite_outputs(outputs: dict[str, torch.Tensor], *, epoch: int, batch_index: int, phase: str,
+                          lr: float) -> None:
+    """Before the losses: torch's BCE would otherwise stop a NaN with a range error that names none of these."""
+    for name, value in outputs.items():
+        finite = torch.isfinite(value.detach())
+        if not bool(finite.all()):
+            bad = int((~finite).sum())
+            raise RuntimeError(
+                f"non-finite model output {name!r} ({bad} of {value.numel()} values NaN or inf) in {phase} at "
+                f"epoch {epoch}, batch {batch_index}, lr={lr:g}; stopping (the learning rate may be too high). "
+                f"The last good state is in last.pt of the previous epoch.")
+
+
 def _check_finite_losses(losses: dict[str, torch.Tensor], *, epoch: int, batch_index: int, phase: str,
                          lr: float) -> None:
     for name in LOSS_TASKS:
         value = float(losses[name].detach())
         if not math.isfinite(value):
             raise RuntimeError(
-                f"non-finite {name} loss ({value}) in {phase} at epoch {epoch}, batch {batch_index} "
-                f"(lr {lr:g}); stopping. The last good state is in last.pt of the previous epoch."
+                f"non-finite {name} loss ({value}) in {phase} at epoch {epoch}, batch {batch_index}, "
+                f"lr={lr:g}; stopping. The last good state is in last.pt of the previous epoch."
             )
 
 
@@ -215,8 +228,10 @@ def _config_mismatch(saved: dict[str, Any], config: TrainConfig) -> list[str]:
 # --- the loop -------------------------------------------------------------------------------
 
 
-def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None, device) -> dict[str, float]:
-    """One pass over ``loader``; trains when an optimizer is given. Returns loss and metric means."""
+def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, lr: float, optimizer=None,
+               device) -> dict[str, float]:
+    """One pass over ``loader``; trains when an optimizer is given. Returns loss and metric means.
+    ``lr``: the epoch's learning rate, for the messages of the non-finite checks."""
     from rgbdvs.metrics import MetricAccumulator
 
     training = optimizer is not None
@@ -224,12 +239,12 @@ def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None
     model.train(training)
     acc = MetricAccumulator(reduction=config.metric_reduction)
     loss_fn = get_loss(config.loss)
-    lr = optimizer.param_groups[0]["lr"] if training else float("nan")
     bar = tqdm(loader, desc=f"epoch {epoch} {phase}", leave=False, disable=not config.progress)
     with torch.set_grad_enabled(training):
         for i, batch in enumerate(bar):
             batch = to_device(batch, device)
             outputs = model(model_inputs(batch))
+            _check_finite_outputs(outputs, epoch=epoch, batch_index=i, phase=phase, lr=lr)
             losses = loss_fn(outputs, batch)
             _check_finite_losses(losses, epoch=epoch, batch_index=i, phase=phase, lr=lr)
             if training:
@@ -254,6 +269,7 @@ class _Run:
         self.optimizer = make_optimizer(self.model.parameters(), config)
         self.schedule = Schedule(self.optimizer, config)
         self.rows: list[dict[str, Any]] = []
+        self.best: dict[str, Any] | None = None  # the best epoch's weights, also stored in last.pt
 
     def resume(self, device: torch.device) -> None:
         """Continue from ``last.pt`` when there is one (its config must match)."""
@@ -268,19 +284,40 @@ class _Run:
         self.optimizer.load_state_dict(ckpt["optimizer"])
         self.schedule.load_state_dict(ckpt["schedule"])
         self.rows = ckpt["log"]
+        self.best = ckpt.get("best")  # None in a last.pt written before best weights were kept there
         set_rng_state(ckpt["rng"])
+        self._restore_best()
         if self.config.progress:
             tqdm.write(f"resuming {self.run_dir} after epoch {len(self.rows)}")
+
+    def _restore_best(self) -> None:
+        """Rebuild a deleted (or unreadable) best.pt from the best weights kept in last.pt."""
+        if self.best_path.is_file():
+            try:
+                load_checkpoint(self.best_path)
+                return
+            except ValueError:
+                pass  # damaged: rebuilt below
+        if self.best is None:
+            raise FileNotFoundError(
+                f"{self.best_path} is missing or unreadable and {self.last_path} does not keep the best weights "
+                f"(an older run); retrain from scratch (reproduce --force train, or remove {self.run_dir})")
+        save_checkpoint({**self.best, "config": self.config.to_dict()}, self.best_path)
+        if self.config.progress:
+            tqdm.write(f"rebuilt {self.best_path} (epoch {self.best['epoch']}) from {self.last_path}")
 
     def end_epoch(self, row: dict[str, Any], *, improved: bool) -> None:
         """Record an epoch: best.pt when it improved, then last.pt and the log, each atomically."""
         self.rows.append(row)
         config, epoch, val_tm = self.config.to_dict(), row["epoch"], row["val_tm"]
         if improved:
-            save_checkpoint(build_checkpoint(self.model, config, epoch=epoch, val_tm=val_tm), self.best_path)
+            # A copy: state_dict() holds the live tensors, which the next epoch changes.
+            weights = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+            self.best = {"model": weights, "epoch": int(epoch), "val_tm": float(val_tm)}
+            save_checkpoint({**self.best, "config": config}, self.best_path)
         save_checkpoint(build_checkpoint(self.model, config, epoch=epoch, val_tm=val_tm,
                                          optimizer=self.optimizer.state_dict(), schedule=self.schedule.state_dict(),
-                                         log=self.rows, rng=rng_state()), self.last_path)
+                                         log=self.rows, rng=rng_state(), best=self.best), self.last_path)
         _write_log(self.rows, self.log_path)
 
 
@@ -298,9 +335,9 @@ def _train_epoch(run: _Run, train_set: Dataset, val_loader: DataLoader, epoch: i
     config, start, lr = run.config, time.perf_counter(), run.schedule.lr
     loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True,
                         generator=epoch_generator(config.seed, epoch), **loader_kwargs)
-    train_stats = _run_epoch(run.model, loader, config, epoch=epoch, optimizer=run.optimizer, device=device)
+    train_stats = _run_epoch(run.model, loader, config, epoch=epoch, lr=lr, optimizer=run.optimizer, device=device)
     with torch.no_grad():
-        val_stats = _run_epoch(run.model, val_loader, config, epoch=epoch, device=device)
+        val_stats = _run_epoch(run.model, val_loader, config, epoch=epoch, lr=lr, device=device)
     improved = run.schedule.step(val_stats["tm"], epoch)
     row = {"epoch": epoch, "lr": lr,
            **{f"train_{k}": v for k, v in train_stats.items()},

@@ -118,7 +118,7 @@ def test_resume_with_another_configuration_is_refused(tmp_path):
 
 def test_nan_loss_stops_with_a_clear_error(tmp_path):
     config = tiny_config(model_options={"nan": True})
-    with pytest.raises(RuntimeError, match=r"non-finite depth loss.*epoch 1, batch 0"):
+    with pytest.raises(RuntimeError, match=r"non-finite model output 'depth'.*epoch 1, batch 0, lr=0.1"):
         train(config, RandomSamples(4), RandomSamples(4), tmp_path)
 
 
