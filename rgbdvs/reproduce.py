@@ -32,11 +32,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+import pandas as pd
 import torch
 
 from rgbdvs import provenance
 from rgbdvs.constants import PAPER_MODELS
-from rgbdvs.fileio import write_text
+from rgbdvs.fileio import atomic_write, write_text
+from rgbdvs.locking import RunsLock
 from rgbdvs.runs import ROOT, RunTag, collect_test_results, group_logs, load_results  # noqa: F401 (load_results: old home)
 from rgbdvs.scales import Scale, get_scale
 from rgbdvs.splits import SETS
@@ -95,7 +97,10 @@ class Context:
 
     def __init__(self, plan: Plan) -> None:
         self.plan = plan
-        self.hashes: dict[str, str] = {}  # unit label ("train/A/A1/seed0") → its stage hash
+        self.hashes: dict[str, str] = {}  # unit label ("train/A/A1/seed0") → its content hash
+        self.committed: dict[RunTag, dict[str, Any]] = {}  # runs taken from results/<scale>/runs/ (manifests)
+        self.fingerprints: dict[str, str] = {}  # set → fingerprint_dataset of --data ROOT
+        self.say: Callable[[str], None] = print
         self._open: dict[tuple[str, str], Any] = {}
 
     def data_root(self, set_name: str) -> Path:
@@ -119,14 +124,24 @@ def _data_units(ctx: Context) -> list[str]:
 
 
 def _data_key(ctx: Context, set_name: str) -> dict[str, Any]:
-    if ctx.plan.data_root:
-        return {"set": set_name, "data_root": str(ctx.plan.data_root)}
+    if ctx.plan.data_root:  # by content: a file replaced in ROOT changes the key
+        return {"set": set_name, "fingerprint": dataset_fingerprint(ctx, set_name)}
     s = ctx.plan.scale
     return {"set": set_name, "sizes": s.sizes, "seed": s.data_seed, "image_size": s.image_size}
 
 
+def dataset_fingerprint(ctx: Context, set_name: str) -> str:
+    """``validate.fingerprint_dataset`` of one set of ``--data ROOT`` (its digests cached under runs/)."""
+    from rgbdvs.validate import fingerprint_dataset
+
+    if set_name not in ctx.fingerprints:
+        ctx.fingerprints[set_name] = fingerprint_dataset(ctx.plan.data_root, sets=(set_name,),
+                                                         cache_dir=ctx.plan.runs / "fingerprints")
+    return ctx.fingerprints[set_name]
+
+
 def _data_outputs(ctx: Context, set_name: str) -> list[Path]:
-    return [ctx.data_root(set_name)]
+    return [] if ctx.plan.data_root else [ctx.data_root(set_name)]  # --data ROOT is the user's, keyed by content
 
 
 def run_data(ctx: Context, set_name: str) -> None:
@@ -142,7 +157,7 @@ def run_data(ctx: Context, set_name: str) -> None:
     if root.exists() and (not marker.is_file() or json.loads(marker.read_text()) != key):
         shutil.rmtree(root)  # a set of another configuration
     root.mkdir(parents=True, exist_ok=True)
-    marker.write_text(json.dumps(key, sort_keys=True))
+    write_text(marker, json.dumps(key, sort_keys=True))
     # write_dataset skips samples already on disk, so an interrupted set resumes; the stamp is
     # written only after it returns, so a half-written set reruns.
     write_dataset(root, set_name, sizes=dict(scale.sizes), seed=scale.data_seed,
@@ -165,6 +180,13 @@ def _train_outputs(ctx: Context, tag: RunTag) -> list[Path]:
     return [train_dir(ctx, tag) / "best.pt", train_dir(ctx, tag) / "log.csv"]
 
 
+def fresh_train(ctx: Context, tag: RunTag) -> None:
+    """--force train: a fresh run, not a resumption of the finished one; its committed form is stale too."""
+    folder = train_dir(ctx, tag)
+    for path in (folder / "last.pt", folder / "best.pt", folder / "log.csv", committed_dir(ctx, tag) / MANIFEST):
+        path.unlink(missing_ok=True)
+
+
 def run_train(ctx: Context, tag: RunTag) -> None:
     from rgbdvs.train import train
 
@@ -174,7 +196,17 @@ def run_train(ctx: Context, tag: RunTag) -> None:
 
 
 def publish_train(ctx: Context, tag: RunTag) -> None:
-    shutil.copyfile(train_dir(ctx, tag) / "log.csv", _mkdir(ctx.plan.out / "logs") / f"{tag}.csv")
+    source = committed_dir(ctx, tag) if tag in ctx.committed else train_dir(ctx, tag)
+    copy_file(source / "log.csv", ctx.plan.out / "logs" / f"{tag}.csv")
+
+
+def best_checkpoint(ctx: Context, tag: RunTag) -> dict[str, Any]:
+    """A run's best checkpoint: from runs/ when it trained here, from its compact form when committed."""
+    from rgbdvs.checkpoint import load_checkpoint, load_compact
+
+    if tag in ctx.committed:
+        return load_compact(committed_dir(ctx, tag) / COMPACT_NAME, map_location=ctx.plan.device)
+    return load_checkpoint(train_dir(ctx, tag) / "best.pt", map_location=ctx.plan.device)
 
 
 def _eval_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
@@ -185,16 +217,16 @@ def _eval_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
 
 def _eval_outputs(ctx: Context, tag: RunTag) -> list[Path]:
     folder = ctx.plan.runs / "eval" / str(tag)
-    return [folder / "summary.csv", folder / "fps.json"]
+    return [folder / f"{name}.csv" for name in EVAL_TABLES] + [folder / "fps.json"]
 
 
 def run_evaluate(ctx: Context, tag: RunTag) -> None:
     """Test metrics at batch size 1 and FPS of a run's best checkpoint."""
-    from rgbdvs.checkpoint import load_checkpoint, model_from_checkpoint
+    from rgbdvs.checkpoint import model_from_checkpoint
     from rgbdvs.evaluate import evaluate, measure_fps
 
     plan, test_set = ctx.plan, ctx.dataset(tag.set, "test")
-    best = load_checkpoint(train_dir(ctx, tag) / "best.pt", map_location=plan.device)
+    best = best_checkpoint(ctx, tag)
     model = model_from_checkpoint(best, device=plan.device)
     evaluation = evaluate(model, test_set, device=plan.device, limit=plan.scale.eval_samples, progress=plan.progress)
     fps = measure_fps(model, test_set[0], device=plan.device, warmup=plan.scale.fps_warmup,
@@ -206,9 +238,13 @@ def run_evaluate(ctx: Context, tag: RunTag) -> None:
 
 
 def publish_evaluate(ctx: Context, tag: RunTag) -> None:
-    dest = _mkdir(ctx.plan.out / "eval")
-    for f in (ctx.plan.runs / "eval" / str(tag)).iterdir():
-        shutil.copyfile(f, dest / f"{tag}_{f.name}")
+    """Copy the evaluation into results/<scale>/eval/, and commit the finished run (``commit_run``)."""
+    committed = tag in ctx.committed
+    source = committed_dir(ctx, tag) / "eval" if committed else _eval_outputs(ctx, tag)[0].parent
+    for f in _eval_outputs(ctx, tag):
+        copy_file(source / f.name, ctx.plan.out / "eval" / f"{tag}_{f.name}")
+    if not committed:
+        commit_run(ctx, tag)
 
 
 def _table1_outputs(ctx: Context, _: None) -> list[Path]:
@@ -256,10 +292,99 @@ def run_figure4(ctx: Context, _: None) -> None:
         samples.append((title, test[i]))
         chosen[title] = {"set": set_name, "index": i, "meta": test[i].get("meta")}
     # Each sample is predicted by the models trained on its own set, as in the paper.
-    models = {m: [model_from_checkpoint(train_dir(ctx, first[f"{s}/{m}"]) / "best.pt", device=plan.device)
+    models = {m: [model_from_checkpoint(best_checkpoint(ctx, first[f"{s}/{m}"]), device=plan.device)
                   for s, _, _ in picks] for m in plan.models}
     figure4(models, samples, device=plan.device, path=plan.out / "figure4.png")
     write_text(plan.out / "figure4_samples.json", json.dumps(chosen, indent=1, default=str))
+
+
+def copy_file(source: Path, dest: Path) -> Path:
+    """``shutil.copyfile``, atomically (a kill mid-copy leaves the old ``dest`` or none)."""
+    return atomic_write(dest, lambda tmp: shutil.copyfile(source, tmp))
+
+
+# --- committed runs: a finished run stored small under results/<scale>/runs/<tag>/ ---------------
+# log.csv, eval/<EVAL_TABLES>.csv + eval/fps.json, best.compact.pt (float16 weights: checkpoint.save_compact)
+# and manifest.json (written last: the run's key and each file's size and sha256). A fresh clone
+# takes a run whose files match its manifest as done for train and evaluate ("committed").
+
+EVAL_TABLES = ("per_sample", "per_class", "by_condition", "summary")
+COMPACT_NAME, MANIFEST, MANIFEST_FORMAT = "best.compact.pt", "manifest.json", "rgbdvs-committed-run-1"
+
+
+def committed_dir(ctx: Context, tag: RunTag) -> Path:
+    return ctx.plan.out / "runs" / str(tag)
+
+
+def _committed_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
+    """What a committed run must have been made with: its training settings (the device aside: a run
+    continues on another machine), the data's configuration (or --data content) and the test limit."""
+    config = ctx.plan.train_config(tag.model, tag.seed).to_dict()
+    settings = {k: v for k, v in config.items() if k not in ("progress", "num_workers", "device")}
+    return {"train": settings, "data": _data_key(ctx, tag.set), "eval_samples": ctx.plan.scale.eval_samples}
+
+
+def _committed_files(tag_dir: Path) -> list[str]:
+    return ["log.csv", COMPACT_NAME, *(f"eval/{name}.csv" for name in EVAL_TABLES), "eval/fps.json"]
+
+
+def read_committed(ctx: Context, tag: RunTag) -> dict[str, Any] | None:
+    """The manifest of ``tag``'s committed run when it is of this configuration and every file matches."""
+    from rgbdvs.checkpoint import sha256_of
+
+    folder = committed_dir(ctx, tag)
+    path = folder / MANIFEST
+    if not path.exists():
+        return None
+    try:
+        manifest = json.loads(path.read_text())
+        files, key_hash = manifest["files"], manifest["key_hash"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        ctx.say(f"committed run {path} is unreadable ({exc}); not used")
+        return None
+    if key_hash != _hash(_committed_key(ctx, tag)):
+        ctx.say(f"committed run {folder} is of another configuration; not used")
+        return None
+    for name in _committed_files(folder):
+        f = folder / name
+        if name not in files or not f.is_file() or sha256_of(f) != files[name]["sha256"]:
+            ctx.say(f"committed run {folder}: {f} is missing or does not match {path}; not used")
+            return None
+    return manifest
+
+
+def committed_content(ctx: Context, tag: RunTag, stage: str) -> str | None:
+    """The content hash of a committed finished run for ``stage`` (train first; evaluate only then)."""
+    if stage == "train" and tag not in ctx.committed:
+        manifest = read_committed(ctx, tag)
+        if manifest is None:
+            return None
+        ctx.committed[tag] = manifest
+    if tag not in ctx.committed:
+        return None
+    files = ctx.committed[tag]["files"]
+    return _hash({"committed": stage, "files": {k: v["sha256"] for k, v in sorted(files.items())}})
+
+
+def commit_run(ctx: Context, tag: RunTag) -> Path:
+    """Write ``tag``'s committed form from runs/ (after its evaluation): the manifest last, atomically."""
+    from rgbdvs.checkpoint import load_checkpoint, save_compact, sha256_of
+
+    folder, run = committed_dir(ctx, tag), train_dir(ctx, tag)
+    (folder / MANIFEST).unlink(missing_ok=True)  # the files change below: no manifest may vouch for a mix
+    best = load_checkpoint(run / "best.pt")
+    log = pd.read_csv(run / "log.csv")
+    save_compact(best, folder / COMPACT_NAME, metadata={"tag": str(tag), "source": str(run / "best.pt")})
+    copy_file(run / "log.csv", folder / "log.csv")
+    for f in _eval_outputs(ctx, tag):
+        copy_file(f, folder / "eval" / f.name)
+    key = _committed_key(ctx, tag)
+    files = {name: {"size": (folder / name).stat().st_size, "sha256": sha256_of(folder / name)}
+             for name in _committed_files(folder)}
+    manifest = {"format": MANIFEST_FORMAT, "tag": str(tag), "finished": True, "epochs": len(log),
+                "best_epoch": int(best["epoch"]), "best_val_tm": float(best["val_tm"]),
+                "key_hash": _hash(key), "key": key, "files": files}
+    return write_text(folder / MANIFEST, json.dumps(manifest, indent=1, default=str))
 
 
 def _mkdir(path: Path) -> Path:
@@ -286,6 +411,19 @@ class Stage:
     run: Callable[[Context, Any], None]
     publish: Callable[[Context, Any], None] | None = None
     label: Callable[[Any], str] = lambda unit: ""  # the unit's part of the stamp name
+    # --force: what to delete before rerunning (None: the unit's outputs), so nothing is resumed.
+    fresh: Callable[[Context, Any], None] | None = None
+    # The content hash of a committed finished unit (results/<scale>/runs/), or None: run it.
+    committed: Callable[[Context, Any], str | None] | None = None
+
+    def clear(self, ctx: Context, unit: Any) -> None:
+        if self.fresh is not None:
+            return self.fresh(ctx, unit)
+        for path in self.outputs(ctx, unit):
+            if path.is_dir():
+                shutil.rmtree(path)
+            else:
+                path.unlink(missing_ok=True)
 
     def unit_label(self, unit: Any) -> str:
         return f"{self.name}/{self.label(unit)}" if self.label(unit) else self.name
@@ -298,9 +436,11 @@ def _whole(ctx: Context) -> list[None]:
 STAGES_LIST = (
     Stage("data", (), _DATA_CODE, _data_units, _data_key, _data_outputs, run_data, label=str),
     Stage("train", ("data",), _TRAIN_CODE, lambda ctx: ctx.plan.run_list(), _train_key, _train_outputs,
-          run_train, publish_train, label=lambda t: f"{t.set}/{t.model}/seed{t.seed}"),
+          run_train, publish_train, label=lambda t: f"{t.set}/{t.model}/seed{t.seed}", fresh=fresh_train,
+          committed=lambda ctx, t: committed_content(ctx, t, "train")),
     Stage("evaluate", ("train",), _TRAIN_CODE + ("evaluate.py",), lambda ctx: ctx.plan.run_list(), _eval_key,
-          _eval_outputs, run_evaluate, publish_evaluate, label=str),
+          _eval_outputs, run_evaluate, publish_evaluate, label=str,
+          committed=lambda ctx, t: committed_content(ctx, t, "evaluate")),
     Stage("table1", ("evaluate",), ("runs.py", "tables.py"), _whole,
           lambda ctx, _: {"eval": {str(t): ctx.hashes[_label("evaluate", t)] for t in ctx.plan.run_list()}},
           _table1_outputs, run_table1),
@@ -332,36 +472,122 @@ class StageRecord:
     seconds: float
     produced_by: dict[str, Any]  # git state when the outputs were made
     code_changed: list[str] = field(default_factory=list)  # sources edited since (cached stages)
+    source: str = "stamp"  # "stamp" (ran here, or cached by its stamp) or "committed" (results/<scale>/runs/)
+    content: str = ""  # the hash later stages key on: this hash and the content of the outputs
+
+
+def _is_temp(path: Path) -> bool:
+    return path.name.startswith(".") and path.name.endswith(".tmp")  # fileio.temp_path's names
+
+
+def _file_state(path: Path, old: dict | None) -> dict[str, Any]:
+    """Size and blake2b of a file. The digest of ``old`` is reused when size, mtime, ctime and inode
+    are unchanged (ctime cannot be set back: a rewrite always shows), so a big data folder costs a stat."""
+    st = path.stat()
+    stat = [st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino]
+    if old and old.get("stat") == stat and "blake2b" in old:
+        return old
+    h = hashlib.blake2b(digest_size=16)
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+    return {"size": st.st_size, "blake2b": h.hexdigest(), "stat": stat}
+
+
+def output_state(path: str | Path, old: dict | None = None) -> dict[str, Any] | None:
+    """What a stamp records of one output: a file's size and blake2b; a folder's blake2b over the
+    listing of its files' relative paths, sizes and blake2b (temporary files left out). None: missing."""
+    path = Path(path)
+    if path.is_file():
+        return _file_state(path, old)
+    if not path.is_dir():
+        return None
+    old_files = (old or {}).get("files", {})
+    files = {f.relative_to(path).as_posix(): f for f in sorted(path.rglob("*")) if f.is_file() and not _is_temp(f)}
+    states = {rel: _file_state(f, old_files.get(rel)) for rel, f in files.items()}
+    listing = "".join(f"{rel}\t{st['size']}\t{st['blake2b']}\n" for rel, st in states.items())
+    return {"size": len(states), "blake2b": hashlib.blake2b(listing.encode(), digest_size=16).hexdigest(),
+            "files": states}
+
+
+def _same_output(a: dict | None, b: dict | None) -> bool:
+    return a is not None and b is not None and (a["size"], a["blake2b"]) == (b["size"], b["blake2b"])
+
+
+def _content_hash(digest: str, states: Sequence[dict]) -> str:
+    """What later stages key on: the stage's hash and the content of what it wrote."""
+    return _hash({"hash": digest, "outputs": [(st["size"], st["blake2b"]) for st in states]})
+
+
+def with_dependents(names: Sequence[str]) -> set[str]:
+    """``names`` and every stage that needs one of them, directly or not (walks ``Stage.needs``)."""
+    closure = set(names)
+    for stage in STAGES_LIST:  # in pipeline order: a stage's needs come before it
+        if closure & set(stage.needs):
+            closure.add(stage.name)
+    return closure
 
 
 class StageCache:
-    """Skip a stage whose outputs exist and whose stamp carries the same hash."""
+    """Skip a stage whose stamp carries the same hash and whose outputs all match the stamp.
+
+    The stamp (``<stamp_dir>/<unit>.json``) records each output's size and blake2b; it is removed
+    before the stage reruns and written atomically after its outputs, so a failed or killed run
+    leaves no stamp that could vouch for half-written outputs. ``force``: the stages rerun from
+    scratch (their ``fresh`` step first), and every stage that depends on them reruns too.
+    """
 
     def __init__(self, stamp_dir: Path, *, force: bool | Sequence[str] = False, verbose: bool = True) -> None:
         # force: True = rerun every stage; a list of stage kinds ("train", "figure4") = those.
         self.force = set(STAGES) if force is True else set(force or ())
+        self.rerun = with_dependents(sorted(self.force))
         self.stamp_dir, self.verbose = Path(stamp_dir), verbose
         self.records: list[StageRecord] = []
 
     def stamp_path(self, name: str) -> Path:
         return self.stamp_dir / (name.replace("/", "__") + ".json")
 
+    def _read_stamp(self, name: str) -> dict[str, Any] | None:
+        stamp = self.stamp_path(name)
+        if not stamp.exists():
+            return None
+        try:
+            saved = json.loads(stamp.read_text())
+            if not isinstance(saved, dict) or not {"hash", "outputs", "content"} <= set(saved):
+                raise ValueError(f"not a stage stamp (keys {sorted(saved) if isinstance(saved, dict) else saved!r})")
+            return saved
+        except (OSError, ValueError) as exc:
+            self.say(f"{name}: stamp {stamp} is empty or corrupt ({exc}); treated as not cached")
+            return None
+
     def cached_record(self, name: str, digest: str, outputs: Sequence[Path]) -> StageRecord | None:
         """The record of a valid earlier run of ``name`` under ``digest``, or None to run it."""
-        kind, stamp = name.split("/")[0], self.stamp_path(name)
-        if kind in self.force or not stamp.exists() or not all(Path(p).exists() for p in outputs):
+        kind = name.split("/")[0]
+        saved = None if kind in self.rerun else self._read_stamp(name)
+        if saved is None or saved["hash"] != digest:
             return None
-        saved = json.loads(stamp.read_text())
-        if saved["hash"] != digest:
+        recorded = saved["outputs"]
+        if sorted(recorded) != sorted(str(p) for p in outputs):
             return None
+        states = []
+        for path in outputs:
+            state = output_state(path, recorded[str(path)])
+            if not _same_output(state, recorded[str(path)]):
+                self.say(f"{name}: {path} is {'missing' if state is None else 'not what its stamp records'}; "
+                         "running the stage again")
+                return None
+            states.append(state)
         code, old = code_fingerprint(kind), saved.get("code")
         changed = (["(not recorded)"] if old is None else
                    sorted(f for f in set(code) | set(old) if code.get(f) != old.get(f)))
         # seconds: what the stage cost when it ran, so provenance keeps the compute time.
-        return StageRecord(name, digest, True, float(saved.get("seconds", 0.0)), saved.get("produced_by", {}), changed)
+        return StageRecord(name, digest, True, float(saved.get("seconds", 0.0)), saved.get("produced_by", {}),
+                           changed, content=_content_hash(digest, states))
 
-    def run(self, name: str, key: dict[str, Any], outputs: Sequence[Path], fn: Callable[[], Any]) -> str:
-        """Run ``fn`` unless cached; return the stage's hash."""
+    def run(self, name: str, key: dict[str, Any], outputs: Sequence[Path], fn: Callable[[], Any], *,
+            fresh: Callable[[], Any] | None = None, committed: Callable[[], str | None] | None = None) -> str:
+        """Run ``fn`` unless cached (or, when not cached, ``committed()`` vouches for the unit: it
+        returns the committed content hash or None); return the hash later stages key on."""
         kind = name.split("/")[0]
         digest = _hash({"stage": kind, "key": key})
         record = self.cached_record(name, digest, outputs)
@@ -370,18 +596,32 @@ class StageCache:
             note = (f"; sources changed since it ran: {', '.join(record.code_changed)} (force={kind!r} reruns it)"
                     if record.code_changed else "")
             self.say(f"{name}: cached ({digest}){note}")
-            return digest
-        self.say(f"{name}: running ({digest}) ...")
+            return record.content
+        content = committed() if committed is not None and kind not in self.rerun else None
+        if content is not None:
+            self.records.append(StageRecord(name, digest, True, 0.0, {}, source="committed", content=content))
+            self.say(f"{name}: committed ({digest}), taken from the committed finished run")
+            return content
+        self.stamp_path(name).unlink(missing_ok=True)  # no stamp may outlive a failed or killed rerun
+        if kind in self.force and fresh is not None:
+            fresh()
+        why = "forced" if kind in self.force else "needs a forced stage" if kind in self.rerun else "running"
+        self.say(f"{name}: {why} ({digest}) ...")
         start = time.perf_counter()
         fn()
         seconds = time.perf_counter() - start
-        produced_by = provenance.git_state()
+        states = [output_state(p) for p in outputs]
+        missing = [str(p) for p, st in zip(outputs, states) if st is None]
+        if missing:
+            raise RuntimeError(f"reproduce: stage {name} finished without writing {missing}")
+        produced_by, content = provenance.git_state(), _content_hash(digest, states)
         write_text(self.stamp_path(name), json.dumps(
             {"name": name, "hash": digest, "key": key, "seconds": seconds, "produced_by": produced_by,
-             "code": code_fingerprint(kind), "outputs": [str(p) for p in outputs]}, indent=1, default=str))
-        self.records.append(StageRecord(name, digest, False, seconds, produced_by))
+             "code": code_fingerprint(kind), "outputs": {str(p): st for p, st in zip(outputs, states)},
+             "content": content}, indent=1, default=str))
+        self.records.append(StageRecord(name, digest, False, seconds, produced_by, content=content))
         self.say(f"{name}: done in {seconds:.1f} s")
-        return digest
+        return content
 
     def say(self, text: str) -> None:
         if self.verbose:
@@ -410,20 +650,90 @@ def _with_needs(stages: Sequence[str] | None) -> list[str]:
         wanted = grown
 
 
+def _check_names(what: str, names: Sequence[str] | None, allowed: Sequence[str], *, empty_ok: bool = False) -> None:
+    if names is None:
+        return
+    names = [names] if isinstance(names, str) else list(names)
+    if not names and not empty_ok:
+        raise ValueError(f"empty list of {what}; allowed: {', '.join(allowed)}")
+    unknown = [n for n in names if n not in allowed]
+    if unknown:
+        raise ValueError(f"unknown {what} {unknown}; allowed: {', '.join(allowed)}")
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        raise ValueError(f"{what} {duplicates} given more than once")
+
+
+def check_device(device: str | None) -> None:
+    """Refuse a device this torch build cannot use (before any work, not after the data stage)."""
+    if device is None:
+        return
+    try:
+        kind = torch.device(device).type
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"unknown device {device!r} ({exc}); allowed: cpu, cuda, cuda:N, mps") from exc
+    if kind == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r}: this torch build has no usable CUDA (torch.cuda.is_available() is "
+                         "False); use --device cpu")
+    if kind == "mps" and not (hasattr(torch.backends, "mps") and torch.backends.mps.is_available()):
+        raise ValueError(f"device {device!r}: MPS is not available here; use --device cpu")
+    if kind not in ("cpu", "cuda", "mps"):
+        raise ValueError(f"device {device!r}: allowed: cpu, cuda, cuda:N, mps")
+
+
+def check_arguments(*, seeds: Sequence[int] | None = None, models: Sequence[str] | None = None,
+                    sets: Sequence[str] | None = None, stages: Sequence[str] | None = None,
+                    force: bool | Sequence[str] = False, device: str | None = None) -> None:
+    """Raise ValueError, saying what is allowed, for any bad argument of ``run`` (the CLI turns it
+    into a usage error): unknown or repeated names, empty lists, repeated or negative seeds, a device
+    this build lacks."""
+    _check_names("models", models, PAPER_MODELS)
+    _check_names("sets", sets, SETS)
+    _check_names("stages", stages, STAGES)
+    if not isinstance(force, bool):
+        _check_names("stages to force", force, STAGES)
+    if seeds is not None:
+        seeds = list(seeds)
+        if not seeds:
+            raise ValueError("empty list of seeds; give one or more integers ≥ 0")
+        bad = [x for x in seeds if not isinstance(x, int) or isinstance(x, bool) or x < 0]
+        if bad:
+            raise ValueError(f"seeds must be integers ≥ 0, got {bad}")
+        repeated = sorted({x for x in seeds if seeds.count(x) > 1})
+        if repeated:
+            raise ValueError(f"seeds {repeated} given more than once (Table 1 would count them twice)")
+    check_device(device)
+
+
 def make_plan(scale: str | Scale | None, *, seeds: Sequence[int] | None, models: Sequence[str],
               sets: Sequence[str], device: str | None, out: str | Path, runs: str | Path,
               data_root: str | Path | None, progress: bool) -> Plan:
-    """Resolve a scale and the overrides of ``run`` into a Plan; unknown names raise."""
+    """Resolve a scale and the overrides of ``run`` into a Plan; bad arguments raise (``check_arguments``)."""
     scale = scale if isinstance(scale, Scale) else get_scale(scale)
-    unknown = (set(models) - set(PAPER_MODELS)) | (set(sets) - set(SETS))
-    if unknown:
-        raise ValueError(f"reproduce.run: unknown names {sorted(unknown)}; models {PAPER_MODELS}, sets {SETS}")
+    check_arguments(seeds=seeds, models=models, sets=sets, device=device)
+    if data_root is not None and not Path(data_root).is_dir():
+        raise ValueError(f"--data {data_root}: no such folder")
     return Plan(scale=scale, seeds=tuple(seeds) if seeds else scale.seeds,
                 wnet_seeds=(tuple(seeds)[:1] if seeds else scale.wnet_seeds),
                 models=tuple(m for m in PAPER_MODELS if m in models), sets=tuple(s for s in SETS if s in sets),
                 device=device or ("cuda" if torch.cuda.is_available() else "cpu"),
                 runs=Path(runs) / scale.name, out=Path(out) / scale.name,
                 data_root=Path(data_root).resolve() if data_root else None, progress=progress)
+
+
+def validate_data_root(ctx: Context) -> None:
+    """--data: every file of the used sets checked up front, all problems at once, before any training.
+    A fingerprint already validated (a marker under runs/<scale>/validated/) is not checked again."""
+    from rgbdvs.validate import raise_if_problems, validate_dataset
+
+    plan = ctx.plan
+    fingerprints = {s: dataset_fingerprint(ctx, s) for s in plan.sets}
+    marker = plan.runs / "validated" / f"{_hash(fingerprints)}.json"
+    if marker.is_file():
+        return
+    ctx.say(f"validating {plan.data_root} (sets {', '.join(plan.sets)}) ...")
+    raise_if_problems(validate_dataset(plan.data_root, sets=plan.sets), root=plan.data_root)
+    write_text(marker, json.dumps({"root": str(plan.data_root), "fingerprints": fingerprints}))
 
 
 def _result_paths(ctx: Context, wanted: Sequence[str]) -> dict[str, Any]:
@@ -462,6 +772,7 @@ def run(
     progress: bool = True,
     verbose: bool = True,
     command: Sequence[str] | None = None,
+    wait: bool = False,
 ) -> ReproduceResult:
     """Run (or reuse from the cache) the requested stages and those they need; return the paths.
 
@@ -469,30 +780,45 @@ def run(
     the first of them). ``device`` defaults to CUDA when available. ``force``: True reruns every
     stage, a list of stage names only those (e.g. ["figure4"] after changing the figure code:
     the cache keys hold configurations, not code). ``progress``: tqdm bars and per-epoch lines;
-    ``verbose``: one line per stage.
+    ``verbose``: one line per stage. The runs folder is locked for the whole run
+    (``rgbdvs.locking.RunsLock``): a second run on it raises ``RunsLocked``, or waits with ``wait``.
+    Bad arguments raise ValueError before any work; with ``data_root`` the dataset is validated up
+    front (``validate.DatasetProblems`` lists every bad file).
     """
     start = time.perf_counter()
-    unknown = (set(stages or ()) | set(() if isinstance(force, bool) else force)) - set(STAGES)
-    if unknown:
-        raise ValueError(f"reproduce.run: unknown stages {sorted(unknown)}; stages {STAGES}")
+    check_arguments(stages=stages, force=force)
     plan = make_plan(scale, seeds=seeds, models=models, sets=sets, device=device, out=out, runs=runs,
                      data_root=data_root, progress=progress)
     wanted = _with_needs(stages)
-    _mkdir(plan.out)
     cache, ctx = StageCache(plan.runs / "stages", force=force, verbose=verbose), Context(plan)
-    cache.say(f"scale {plan.scale.name}: sets {plan.sets}, models {plan.models}, seeds {plan.seeds} "
-              f"(W-Net {plan.wnet_seeds}), device {plan.device}; stages {wanted}")
-    for stage in (STAGE[name] for name in wanted):
-        for unit in stage.units(ctx):
-            label = stage.unit_label(unit)
-            ctx.hashes[label] = cache.run(label, stage.key(ctx, unit), stage.outputs(ctx, unit),
-                                          lambda: stage.run(ctx, unit))  # noqa: B023 (called at once)
-            if stage.publish is not None:
-                stage.publish(ctx, unit)
-    result = ReproduceResult(out=plan.out, runs=plan.runs, paths=_result_paths(ctx, wanted), stages=cache.records,
-                             seconds=time.perf_counter() - start)
-    result.paths["provenance"] = provenance.write_provenance(
-        plan.out / "provenance.json", command=command if command is not None else sys.argv,
-        stages=[vars(r) for r in cache.records], total_seconds=result.seconds, **_provenance_settings(plan))
+    ctx.say = cache.say
+    with RunsLock(plan.runs, wait=wait, log=cache.say):
+        _mkdir(plan.out)
+        cache.say(f"scale {plan.scale.name}: sets {plan.sets}, models {plan.models}, seeds {plan.seeds} "
+                  f"(W-Net {plan.wnet_seeds}), device {plan.device}; stages {wanted}")
+        if plan.data_root:
+            validate_data_root(ctx)
+        for stage in (STAGE[name] for name in wanted):
+            for unit in stage.units(ctx):
+                _run_unit(ctx, cache, stage, unit)
+        result = ReproduceResult(out=plan.out, runs=plan.runs, paths=_result_paths(ctx, wanted),
+                                 stages=cache.records, seconds=time.perf_counter() - start)
+        committed = {str(t): {"manifest": str(committed_dir(ctx, t) / MANIFEST),
+                              "best_compact_sha256": m["files"][COMPACT_NAME]["sha256"]}
+                     for t, m in ctx.committed.items()}
+        result.paths["provenance"] = provenance.write_provenance(
+            plan.out / "provenance.json", command=command if command is not None else sys.argv,
+            stages=[vars(r) for r in cache.records], total_seconds=result.seconds, committed_runs=committed,
+            **_provenance_settings(plan))
     cache.say(f"finished in {result.seconds:.1f} s; results in {plan.out}")
     return result
+
+
+def _run_unit(ctx: Context, cache: StageCache, stage: Stage, unit: Any) -> None:
+    label = stage.unit_label(unit)
+    committed = (lambda: stage.committed(ctx, unit)) if stage.committed is not None else None
+    ctx.hashes[label] = cache.run(label, stage.key(ctx, unit), stage.outputs(ctx, unit),
+                                  lambda: stage.run(ctx, unit), fresh=lambda: stage.clear(ctx, unit),
+                                  committed=committed)
+    if stage.publish is not None:
+        stage.publish(ctx, unit)
