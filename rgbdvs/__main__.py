@@ -37,7 +37,25 @@ def parser() -> argparse.ArgumentParser:
                    help="ignore the stage cache: all stages, or the comma-separated ones (e.g. figure3,figure4) "
                         "after changing their code")
     r.add_argument("--quiet", action="store_true", help="no progress bars or per-epoch lines (stage lines stay)")
+    r.add_argument("--wait", action="store_true",
+                   help="when another run holds the runs folder, wait for it instead of stopping")
+    r.set_defaults(usage_error=r.error)  # argparse's exit with this subcommand's usage line
     return p
+
+
+def _reproduce_arguments(args: argparse.Namespace) -> dict:
+    """``reproduce.run``'s keyword arguments; a bad argument exits as a usage error saying what is allowed."""
+    from rgbdvs import reproduce
+
+    force = True if args.force == "all" else _names(args.force) if args.force is not None else False
+    try:
+        reproduce.check_arguments(seeds=args.seeds, models=args.only, sets=args.sets, stages=args.stages,
+                                  force=force, device=args.device)
+    except ValueError as exc:
+        args.usage_error(str(exc))
+    paths = {k: v for k, v in (("out", args.out), ("runs", args.runs), ("data_root", args.data)) if v is not None}
+    return dict(seeds=args.seeds, models=args.only, sets=args.sets, stages=args.stages, device=args.device,
+                force=force, progress=not args.quiet, wait=args.wait, **paths)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,12 +63,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if args.command == "reproduce":
         from rgbdvs import reproduce
+        from rgbdvs.locking import RunsLocked
+        from rgbdvs.validate import DatasetProblems
 
-        paths = {k: v for k, v in (("out", args.out), ("runs", args.runs), ("data_root", args.data)) if v is not None}
-        force = True if args.force == "all" else _names(args.force) if args.force else False
-        reproduce.run(args.scale, seeds=args.seeds, models=args.only, sets=args.sets, stages=args.stages,
-                      device=args.device, force=force, progress=not args.quiet,
-                      command=["python", "-m", "rgbdvs", *argv], **paths)
+        kwargs = _reproduce_arguments(args)
+        try:
+            reproduce.run(args.scale, command=["python", "-m", "rgbdvs", *argv], **kwargs)
+        except (RunsLocked, DatasetProblems) as exc:  # expected conditions: the message, not a traceback
+            print(f"python -m rgbdvs reproduce: {exc}", file=sys.stderr)
+            return 3 if isinstance(exc, RunsLocked) else 2
     return 0
 
 
