@@ -144,6 +144,12 @@ def _data_outputs(ctx: Context, set_name: str) -> list[Path]:
     return [] if ctx.plan.data_root else [ctx.data_root(set_name)]  # --data ROOT is the user's, keyed by content
 
 
+def fresh_data(ctx: Context, set_name: str) -> None:
+    """--force data: regenerate every sample (write_dataset skips samples on disk); never touches --data ROOT."""
+    if not ctx.plan.data_root and ctx.data_root(set_name).exists():
+        shutil.rmtree(ctx.data_root(set_name))
+
+
 def run_data(ctx: Context, set_name: str) -> None:
     """Generate the synthetic set in the authors' layout, or open a given one once to check it."""
     if ctx.plan.data_root:
@@ -354,8 +360,9 @@ def read_committed(ctx: Context, tag: RunTag) -> dict[str, Any] | None:
 
 
 def committed_content(ctx: Context, tag: RunTag, stage: str) -> str | None:
-    """The content hash of a committed finished run for ``stage`` (train first; evaluate only then)."""
-    if stage == "train" and tag not in ctx.committed:
+    """The content hash of a committed finished run for ``stage`` (train first; evaluate only then).
+    A run that has a last.pt here is this machine's own: it is resumed or rebuilt, not replaced."""
+    if stage == "train" and tag not in ctx.committed and not (train_dir(ctx, tag) / "last.pt").exists():
         manifest = read_committed(ctx, tag)
         if manifest is None:
             return None
@@ -411,19 +418,15 @@ class Stage:
     run: Callable[[Context, Any], None]
     publish: Callable[[Context, Any], None] | None = None
     label: Callable[[Any], str] = lambda unit: ""  # the unit's part of the stamp name
-    # --force: what to delete before rerunning (None: the unit's outputs), so nothing is resumed.
+    # --force: what to delete before rerunning, so that nothing is resumed or skipped (None: the
+    # stage rewrites its outputs whole, each atomically; the old ones stay until replaced).
     fresh: Callable[[Context, Any], None] | None = None
     # The content hash of a committed finished unit (results/<scale>/runs/), or None: run it.
     committed: Callable[[Context, Any], str | None] | None = None
 
     def clear(self, ctx: Context, unit: Any) -> None:
         if self.fresh is not None:
-            return self.fresh(ctx, unit)
-        for path in self.outputs(ctx, unit):
-            if path.is_dir():
-                shutil.rmtree(path)
-            else:
-                path.unlink(missing_ok=True)
+            self.fresh(ctx, unit)
 
     def unit_label(self, unit: Any) -> str:
         return f"{self.name}/{self.label(unit)}" if self.label(unit) else self.name
@@ -434,7 +437,7 @@ def _whole(ctx: Context) -> list[None]:
 
 
 STAGES_LIST = (
-    Stage("data", (), _DATA_CODE, _data_units, _data_key, _data_outputs, run_data, label=str),
+    Stage("data", (), _DATA_CODE, _data_units, _data_key, _data_outputs, run_data, label=str, fresh=fresh_data),
     Stage("train", ("data",), _TRAIN_CODE, lambda ctx: ctx.plan.run_list(), _train_key, _train_outputs,
           run_train, publish_train, label=lambda t: f"{t.set}/{t.model}/seed{t.seed}", fresh=fresh_train,
           committed=lambda ctx, t: committed_content(ctx, t, "train")),
