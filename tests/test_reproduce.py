@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+import re
+import shutil
 import sys
 import types
 
 import pandas as pd
 import pytest
+import torch
 from standins import RandomSamples, TinyNet
 
 from rgbdvs import reproduce
@@ -152,3 +155,88 @@ def test_an_existing_authors_layout_set_is_used_as_it_is(tmp_path):
     assert not (tmp_path / "runs" / TINY.name / "data").exists()
     logs = list((tmp_path / "runs").rglob("log.csv"))
     assert len(logs) == 2  # A0 on set A and on set B
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--only", ","], "empty list of models; allowed: A0, A1, W-Net"),
+    (["--only", "A2"], r"unknown models \['A2'\]; allowed: A0, A1, W-Net"),
+    (["--sets", "A,C"], r"unknown sets \['C'\]; allowed: A, B"),
+    (["--stages", "tabel1"], "unknown stages .*allowed: data, train, evaluate"),
+    (["--force", "train,trian"], "unknown stages to force"),
+    (["--seeds", "0", "0", "1"], r"seeds \[0\] given more than once"),
+    (["--seeds", "-1"], "integers ≥ 0, got \\[-1\\]"),
+    (["--device", "cuda"] if not torch.cuda.is_available() else ["--device", "tpu"], "device"),
+])
+def test_cli_refuses_bad_arguments_as_usage_errors(argv, message, capsys, monkeypatch):
+    from rgbdvs.__main__ import main
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("reproduce.run was called")
+
+    monkeypatch.setattr(reproduce, "run", no_work)
+    with pytest.raises(SystemExit) as exit_:
+        main(["reproduce", "--scale", "ci", *argv])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and "usage: python -m rgbdvs reproduce" in err
+    assert re.search(message, err), err
+
+
+def test_a_committed_finished_run_is_taken_as_done(tmp_path, stand_ins, monkeypatch):
+    from rgbdvs.checkpoint import sha256_of
+
+    import rgbdvs.train
+
+    trained, real_train = [], rgbdvs.train.train
+    monkeypatch.setattr(rgbdvs.train, "train", lambda *a, **k: (trained.append(a[3]), real_train(*a, **k))[1])
+    only = dict(models=("A0",), sets=("A",), stages=("table1",))
+    _run(tmp_path, **only)
+    out, tag_dir = tmp_path / "results" / "tiny", tmp_path / "results" / "tiny" / "runs" / "A_A0_seed0"
+    manifest = json.loads((tag_dir / "manifest.json").read_text())
+    assert manifest["finished"] and set(manifest["files"]) == {
+        "log.csv", "best.compact.pt", "eval/per_sample.csv", "eval/per_class.csv", "eval/by_condition.csv",
+        "eval/summary.csv", "eval/fps.json"}
+    table = (out / "table1.csv").read_bytes()
+
+    shutil.rmtree(tmp_path / "runs")  # a fresh clone: what is committed under results/ only
+    clone = _run(tmp_path, **only)
+    source = {r.name: r.source for r in clone.stages}
+    assert source["train/A/A0/seed0"] == source["evaluate/A_A0_seed0"] == "committed"
+    assert len(trained) == 1 and not (tmp_path / "runs" / "tiny" / "train").exists()
+    assert (out / "table1.csv").read_bytes() == table
+    prov = json.loads((out / "provenance.json").read_text())
+    assert prov["committed_runs"]["A_A0_seed0"]["best_compact_sha256"] == sha256_of(tag_dir / "best.compact.pt")
+
+    shutil.rmtree(tmp_path / "runs")  # a committed file that does not match its manifest: trained again
+    (tag_dir / "log.csv").write_text((tag_dir / "log.csv").read_text() + "\n")
+    again = _run(tmp_path, **only)
+    assert {r.name: r.source for r in again.stages}["train/A/A0/seed0"] == "stamp" and len(trained) == 2
+
+
+def test_compact_checkpoint_rebuilds_a_float32_model_close_to_the_full_one(tmp_path):
+    from rgbdvs.checkpoint import (build_checkpoint, load_compact, model_from_checkpoint, save_checkpoint,
+                                   save_compact, sha256_of)
+
+    torch.manual_seed(0)
+    model = TinyNet(hidden=64).eval()
+    MODEL_REGISTRY["tiny-compact"] = lambda: TinyNet(hidden=64)
+    try:
+        full = build_checkpoint(model, {"model": "tiny-compact"}, epoch=3, val_tm=0.5)
+        save_checkpoint(full, tmp_path / "best.pt")
+        digest = save_compact(full, tmp_path / "best.compact.pt", metadata={"tag": "A_A1_seed0"})
+        assert digest == sha256_of(tmp_path / "best.compact.pt")
+        compact = load_compact(tmp_path / "best.compact.pt")
+        rebuilt = model_from_checkpoint(compact)
+    finally:
+        del MODEL_REGISTRY["tiny-compact"]
+    assert compact["epoch"] == 3 and compact["metadata"] == {"tag": "A_A1_seed0"}
+    assert all(p.dtype == torch.float32 for p in rebuilt.parameters())
+    for k, v in model.state_dict().items():  # float16 rounding: relative error ≤ 2^-11
+        assert torch.allclose(compact["model"][k], v, rtol=2 ** -10, atol=1e-7), k
+    sample = RandomSamples(1)[0]
+    inputs = {k: sample[k][None] for k in ("rgb", "dvs")}
+    with torch.no_grad():
+        assert torch.allclose(rebuilt(inputs)["seg"], model(inputs)["seg"], atol=1e-2)
+    assert (tmp_path / "best.compact.pt").stat().st_size < (tmp_path / "best.pt").stat().st_size
+    (tmp_path / "best.compact.pt").write_bytes(b"")
+    with pytest.raises(ValueError, match=str(tmp_path / "best.compact.pt")):
+        load_compact(tmp_path / "best.compact.pt")
