@@ -25,6 +25,7 @@ from tqdm.auto import tqdm
 from rgbdvs.constants import CLASSES, METRICS, SEG_THRESHOLD
 from rgbdvs.metrics import iou_counts, per_sample_metrics, total_metric
 from rgbdvs.batching import collate, model_inputs, to_device
+from rgbdvs.fileio import atomic_write
 
 CONDITIONS = ("time_of_day", "weather")
 
@@ -41,10 +42,10 @@ class Evaluation:
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         paths = {name: directory / f"{prefix}{name}.csv" for name in ("per_sample", "per_class", "by_condition", "summary")}
-        self.per_sample.to_csv(paths["per_sample"], index=False)
-        self.per_class.to_csv(paths["per_class"], index=False)
-        self.by_condition.to_csv(paths["by_condition"], index=False)
-        pd.DataFrame([self.summary]).to_csv(paths["summary"], index=False)
+        tables = {"per_sample": self.per_sample, "per_class": self.per_class, "by_condition": self.by_condition,
+                  "summary": pd.DataFrame([self.summary])}
+        for name, table in tables.items():  # each atomically: a kill mid-write leaves no half CSV
+            atomic_write(paths[name], lambda tmp, t=table: t.to_csv(tmp, index=False))
         return paths
 
 

@@ -5,15 +5,27 @@ A1 per seed, W-Net), ``evaluate`` (test metrics at batch size 1, FPS), ``table1`
 ``figure4``. Checkpoints and data go under ``runs/<scale>/`` (not committed), everything the
 report cites under ``results/<scale>/``.
 
-Stage cache: every stage's outputs are keyed by a hash of its configuration and of the hashes of
-the stages it reads. A stage whose outputs exist under the same hash is skipped ("cached"), so
-notebooks that call ``run(scale=...)`` or ``load_results(scale)`` share the trained runs instead
-of training again. The hash covers configurations, not source code: after changing the code a
-stage depends on, pass ``force=[stage, ...]`` (``--force train,evaluate``); a cached stage
-whose package sources changed since it ran is flagged in the progress line and in
-provenance.json. Training runs live in a folder named by their hash, so an interrupted run
-resumes from its last epoch when called again with the same settings. A run restricted to some
-models or sets (``--only``, ``--sets``) rewrites Table 1 and the figures with just those.
+Stage cache: every stage's unit is keyed by a hash of its configuration and of the *content* of
+what the stages it reads wrote. Its stamp (``runs/<scale>/stages/``) records the size and blake2b
+of every output (a folder: of a listing of its files); a unit is "cached" only when its stamp has
+the same hash and every output still matches. The stamp is removed before a unit reruns and
+written (atomically) after its outputs, so a failed or killed run is redone, never trusted; an
+empty or corrupt stamp counts as "not cached". With ``--data ROOT`` the data key is
+``validate.fingerprint_dataset`` of ROOT (its content), and ROOT is validated before any training.
+The hash covers configurations, not source code: after changing the code a stage depends on,
+pass ``force=[stage, ...]`` (``--force train,evaluate``): a forced stage reruns from scratch (a
+fresh training, a regenerated set) and every stage that needs it reruns too; a cached stage whose
+package sources changed since it ran is flagged in the progress line and in provenance.json.
+Training runs live in a folder named by their hash, so an interrupted run resumes from its last
+epoch; a deleted best.pt is rebuilt from the best weights kept in last.pt. A run restricted to
+some models or sets (``--only``, ``--sets``) rewrites Table 1 and the figures with just those.
+One run at a time per runs folder (``rgbdvs.locking.RunsLock``; ``wait=True`` waits).
+
+Committed runs: after its evaluation, each finished run is also stored small under
+``results/<scale>/runs/<tag>/`` (log, evaluation files, ``best.compact.pt``: float16 weights, and a
+manifest of sha256s written last). Where no run of that tag exists under runs/ (a fresh clone),
+a committed run whose files match its manifest and whose configuration matches is taken as done
+for train and evaluate ("committed"); its compact checkpoint's sha256 goes into provenance.json.
 
 Layout: the pipeline is ``STAGES_LIST``, one ``Stage`` record per stage (its name, the stages it
 needs, its source modules, and per unit its key, outputs, run and publish functions), and
@@ -273,7 +285,7 @@ def run_figure3(ctx: Context, _: None) -> None:
     from rgbdvs.figures import figure3
 
     logs = {tag: ctx.plan.out / "logs" / f"{tag}.csv" for tag in _figure3_runs(ctx)}
-    figure3(group_logs(logs), path=ctx.plan.out / "figure3.png")
+    save_png(figure3(group_logs(logs)), ctx.plan.out / "figure3.png")
 
 
 def _figure4_picks(ctx: Context) -> list[tuple]:
@@ -300,8 +312,15 @@ def run_figure4(ctx: Context, _: None) -> None:
     # Each sample is predicted by the models trained on its own set, as in the paper.
     models = {m: [model_from_checkpoint(best_checkpoint(ctx, first[f"{s}/{m}"]), device=plan.device)
                   for s, _, _ in picks] for m in plan.models}
-    figure4(models, samples, device=plan.device, path=plan.out / "figure4.png")
+    save_png(figure4(models, samples, device=plan.device), plan.out / "figure4.png")
     write_text(plan.out / "figure4_samples.json", json.dumps(chosen, indent=1, default=str))
+
+
+def save_png(fig, path: Path) -> Path:
+    """A figure as PNG at the figures' DPI, atomically (a kill mid-write leaves the old PNG or none)."""
+    from rgbdvs.figures import DPI
+
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI, bbox_inches="tight"))
 
 
 def copy_file(source: Path, dest: Path) -> Path:
@@ -724,15 +743,16 @@ def make_plan(scale: str | Scale | None, *, seeds: Sequence[int] | None, models:
                 data_root=Path(data_root).resolve() if data_root else None, progress=progress)
 
 
-def validate_data_root(ctx: Context) -> None:
+def validate_data_root(ctx: Context, *, again: bool = False) -> None:
     """--data: every file of the used sets checked up front, all problems at once, before any training.
-    A fingerprint already validated (a marker under runs/<scale>/validated/) is not checked again."""
+    A fingerprint already validated (a marker under runs/<scale>/validated/) is not checked again
+    unless ``again`` (--force data)."""
     from rgbdvs.validate import raise_if_problems, validate_dataset
 
     plan = ctx.plan
     fingerprints = {s: dataset_fingerprint(ctx, s) for s in plan.sets}
     marker = plan.runs / "validated" / f"{_hash(fingerprints)}.json"
-    if marker.is_file():
+    if marker.is_file() and not again:
         return
     ctx.say(f"validating {plan.data_root} (sets {', '.join(plan.sets)}) ...")
     raise_if_problems(validate_dataset(plan.data_root, sets=plan.sets), root=plan.data_root)
@@ -800,7 +820,7 @@ def run(
         cache.say(f"scale {plan.scale.name}: sets {plan.sets}, models {plan.models}, seeds {plan.seeds} "
                   f"(W-Net {plan.wnet_seeds}), device {plan.device}; stages {wanted}")
         if plan.data_root:
-            validate_data_root(ctx)
+            validate_data_root(ctx, again="data" in cache.force)
         for stage in (STAGE[name] for name in wanted):
             for unit in stage.units(ctx):
                 _run_unit(ctx, cache, stage, unit)
