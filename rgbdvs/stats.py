@@ -358,10 +358,9 @@ def night_day_contrast(table: pd.DataFrame, *, set_name: str, model_a: str, mode
 
 def write_csv(frame: pd.DataFrame, path: str | Path) -> Path:
     """Write a comparison table (float columns at full precision); return the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    frame.to_csv(path, index=False)
-    return path
+    from rgbdvs.fileio import write_text
+
+    return write_text(Path(path), frame.to_csv(index=False))  # atomic, as every result file
 
 
 def main(argv: Sequence[str] | None = None) -> None:
