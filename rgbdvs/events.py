@@ -21,6 +21,8 @@ import numpy as np
 __all__ = [
     "EVENT_DTYPE",
     "DVSEmulator",
+    "crossing_counts",
+    "crossing_times",
     "dvs_step",
     "emulate_events",
     "frame_intensity",
@@ -272,6 +274,92 @@ def _ns(t, name: str = "t_ns") -> int:
     raise ValueError(f"{name} must be an integer number of nanoseconds, got {t!r}")
 
 
+def crossing_counts(
+    level_now: np.ndarray, reference: np.ndarray, c_pos: np.ndarray, c_neg: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Threshold crossings per pixel since the reference: ``(n_pos, n_neg)``, int64 each.
+
+    ``n_pos = max{k >= 0 : reference + k c_pos <= level_now}`` and
+    ``n_neg = max{k >= 0 : reference - k c_neg >= level_now}``; all arrays share one shape.
+
+    The reference always lies within one threshold of the last level
+    (reference - c_neg < level_prev < reference + c_pos), so every crossing
+    counted here also lies beyond level_prev, as ESIM requires; and at most one
+    of the two counts is non-zero.
+    """
+    n_pos = np.floor((level_now - reference) / c_pos)
+    n_neg = np.floor((reference - level_now) / c_neg)
+    n_pos = np.maximum(n_pos, 0).astype(np.int64)
+    n_neg = np.maximum(n_neg, 0).astype(np.int64)
+    # Division can round across a grid line: make "reference +/- k C" the rule.
+    n_pos += reference + (n_pos + 1) * c_pos <= level_now
+    n_pos -= (n_pos > 0) & (reference + n_pos * c_pos > level_now)
+    n_neg += reference - (n_neg + 1) * c_neg >= level_now
+    n_neg -= (n_neg > 0) & (reference - n_neg * c_neg < level_now)
+    return n_pos, n_neg
+
+
+def crossing_times(
+    level: np.ndarray, level_prev: np.ndarray, level_now: np.ndarray, t_prev: int, t_now: int
+) -> np.ndarray:
+    """When the log intensity passed ``level``: int64 ns, linear between the frames.
+
+    ``t = t_prev + trunc((level - level_prev) * dt / (level_now - level_prev))``,
+    ``dt = t_now - t_prev``, clipped to ``[t_prev, t_now]`` (CARLA's formula and rounding).
+    """
+    dt = float(t_now - t_prev)
+    offset = (level - level_prev) * dt / (level_now - level_prev)
+    return t_prev + np.clip(offset, 0.0, dt).astype(np.int64)
+
+
+@dataclass
+class _ActivePixels:
+    """The pixels with at least one crossing in a step, as flat (A,) arrays."""
+
+    index: np.ndarray  # (A,) flat index into the (H, W) sensor
+    reference: np.ndarray  # (A,) reference level before the step
+    step: np.ndarray  # (A,) threshold in the direction of the change
+    sign: np.ndarray  # (A,) +1.0 for ON, -1.0 for OFF
+    count: np.ndarray  # (A,) int64 crossings
+    level_prev: np.ndarray  # (A,)
+    level_now: np.ndarray  # (A,)
+    last_event_t: np.ndarray  # (A,) int64, updated as events are kept
+
+    @classmethod
+    def gather(cls, index: np.ndarray, **per_pixel: np.ndarray) -> "_ActivePixels":
+        flat = {name: a.reshape(-1)[index] for name, a in per_pixel.items()}  # (H, W) -> (A,)
+        return cls(index=index, **flat)
+
+
+def _event_records(pixel: np.ndarray, t: np.ndarray, positive: np.ndarray, width: int) -> np.ndarray:
+    """EVENT_DTYPE records of flat pixel indices ``pixel`` (N,) at times ``t`` (N,)."""
+    ev = np.empty(pixel.size, dtype=EVENT_DTYPE)
+    ev["y"], ev["x"] = pixel // width, pixel % width
+    ev["t"] = t
+    ev["pol"] = positive
+    return ev
+
+
+def _kept_crossings(
+    px: _ActivePixels, t_prev: int, t_now: int, refractory_period_ns: int, width: int
+) -> list[np.ndarray]:
+    """Events of every crossing the refractory period keeps, one array per crossing index.
+
+    The loop runs over the crossing index only: the refractory clock at a pixel
+    depends on which of its earlier crossings were kept.
+    """
+    chunks = []
+    for k in range(1, int(px.count.max()) + 1):
+        sel = np.flatnonzero(px.count >= k)  # pixels with a k-th crossing
+        level = px.reference[sel] + px.sign[sel] * k * px.step[sel]
+        t_k = crossing_times(level, px.level_prev[sel], px.level_now[sel], t_prev, t_now)
+        keep = px.last_event_t[sel] + refractory_period_ns <= t_k
+        sel, t_k = sel[keep], t_k[keep]
+        px.last_event_t[sel] = t_k
+        chunks.append(_event_records(px.index[sel], t_k, px.sign[sel] > 0, width))
+    return chunks
+
+
 def dvs_step(
     level_prev: np.ndarray,
     level_now: np.ndarray,
@@ -292,9 +380,8 @@ def dvs_step(
 
     Positive crossings are the levels ``reference + k * c_pos`` (k = 1, 2, ...)
     that are <= ``level_now``; negative ones ``reference - k * c_neg`` >=
-    ``level_now``. Each gives one event stamped
-    ``t_prev + trunc((level - level_prev) * dt / (level_now - level_prev))``
-    (CARLA's formula and rounding). The reference moves to the last crossing.
+    ``level_now`` (:func:`crossing_counts`). Each gives one event stamped by
+    :func:`crossing_times`. The reference moves to the last crossing.
 
     Refractory period: an event less than ``refractory_period_ns`` after the
     pixel's last *kept* event is dropped, but the reference still moves past
@@ -307,7 +394,7 @@ def dvs_step(
     if t_now <= t_prev:
         raise ValueError(f"dvs_step: t_now={t_now} must be after t_prev={t_prev}")
     level_prev = np.asarray(level_prev, dtype=np.float64)
-    level_now = np.asarray(level_now, dtype=np.float64)
+    level_now = np.asarray(level_now, dtype=np.float64)  # (H, W)
     reference = np.asarray(reference, dtype=np.float64)
     shape = level_now.shape
     c_pos = np.broadcast_to(np.asarray(c_pos, dtype=np.float64), shape)
@@ -315,57 +402,20 @@ def dvs_step(
     last_event_t = np.array(last_event_t, dtype=np.int64, copy=True)
     new_reference = reference.copy()
 
-    # Crossing counts. The reference always lies within one threshold of the
-    # last level (reference - c_neg < level_prev < reference + c_pos), so every
-    # crossing counted here also lies beyond level_prev, as ESIM requires; and
-    # at most one of the two counts is non-zero.
-    n_pos = np.floor((level_now - reference) / c_pos)
-    n_neg = np.floor((reference - level_now) / c_neg)
-    n_pos = np.maximum(n_pos, 0).astype(np.int64)
-    n_neg = np.maximum(n_neg, 0).astype(np.int64)
-    # Division can round across a grid line: make "reference +/- k C" the rule.
-    n_pos += reference + (n_pos + 1) * c_pos <= level_now
-    n_pos -= (n_pos > 0) & (reference + n_pos * c_pos > level_now)
-    n_neg += reference - (n_neg + 1) * c_neg >= level_now
-    n_neg -= (n_neg > 0) & (reference - n_neg * c_neg < level_now)
-
-    sign = np.where(n_pos > 0, 1.0, -1.0)
-    step = np.where(n_pos > 0, c_pos, c_neg)
-    count = n_pos + n_neg
+    n_pos, n_neg = crossing_counts(level_now, reference, c_pos, c_neg)  # (H, W) each
+    count = n_pos + n_neg  # one of the two is zero
     active = np.flatnonzero(count)
     if active.size == 0:
         return _empty_events(), new_reference, last_event_t
+    px = _ActivePixels.gather(
+        active, reference=reference, step=np.where(n_pos > 0, c_pos, c_neg),
+        sign=np.where(n_pos > 0, 1.0, -1.0), count=count, level_prev=level_prev,
+        level_now=level_now, last_event_t=last_event_t,
+    )
+    chunks = _kept_crossings(px, t_prev, t_now, refractory_period_ns, shape[1])
 
-    def flat(a):  # values at the active pixels only
-        return a.reshape(-1)[active]
-
-    ref_a, step_a, sign_a, count_a = flat(reference), flat(step), flat(sign), flat(count)
-    lp_a, ln_a = flat(level_prev), flat(level_now)
-    last_a = flat(last_event_t)
-    dt = float(t_now - t_prev)
-    span = ln_a - lp_a
-    width = shape[1]
-
-    chunks = []
-    # Loop over the crossing index only: the refractory clock at a pixel
-    # depends on which of its earlier crossings were kept.
-    for k in range(1, int(count_a.max()) + 1):
-        sel = np.flatnonzero(count_a >= k)
-        level = ref_a[sel] + sign_a[sel] * k * step_a[sel]
-        edt = (level - lp_a[sel]) * dt / span[sel]
-        t_k = t_prev + np.clip(edt, 0.0, dt).astype(np.int64)
-        keep = last_a[sel] + refractory_period_ns <= t_k
-        sel, t_k = sel[keep], t_k[keep]
-        last_a[sel] = t_k
-        ev = np.empty(sel.size, dtype=EVENT_DTYPE)
-        pix = active[sel]
-        ev["y"], ev["x"] = pix // width, pix % width
-        ev["t"] = t_k
-        ev["pol"] = sign_a[sel] > 0
-        chunks.append(ev)
-
-    new_reference.reshape(-1)[active] = ref_a + sign_a * count_a * step_a
-    last_event_t.reshape(-1)[active] = last_a
+    new_reference.reshape(-1)[active] = px.reference + px.sign * px.count * px.step
+    last_event_t.reshape(-1)[active] = px.last_event_t
     events = np.concatenate(chunks)
     events = events[np.lexsort((events["x"], events["y"], events["t"]))]
     return events, new_reference, last_event_t

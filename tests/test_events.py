@@ -10,6 +10,9 @@ from rgbdvs.events import (
     EVENT_DTYPE,
     MIN_THRESHOLD,
     DVSEmulator,
+    crossing_counts,
+    crossing_times,
+    dvs_step,
     emulate_events,
     frame_intensity,
     luminance,
@@ -220,6 +223,80 @@ def _level(i):
 def _one_step(emulator, a, b, t0=T0, dt=DT):
     emulator.reset(_grey(a), t0)
     return emulator.step(_grey(b), t0 + dt)
+
+
+def _counts(level_now, reference, c_pos=0.3, c_neg=0.3):
+    n_pos, n_neg = crossing_counts(*(np.atleast_1d(np.float64(v)) for v in (level_now, reference, c_pos, c_neg)))
+    return int(n_pos[0]), int(n_neg[0])
+
+
+@pytest.mark.parametrize(
+    "level_now, reference, c_pos, c_neg, expected",
+    [
+        (0.95, 0.0, 0.3, 0.3, (3, 0)),  # 0.3, 0.6, 0.9 <= 0.95 < 1.2
+        (-0.65, 0.0, 0.3, 0.3, (0, 2)),  # -0.3, -0.6 >= -0.65 > -0.9
+        (0.29, 0.0, 0.3, 0.3, (0, 0)),  # inside one threshold: nothing
+        (-0.29, 0.0, 0.5, 0.3, (0, 0)),
+        (1.0, 0.0, 0.5, 0.2, (2, 0)),  # each direction has its own threshold
+        (-1.0, 0.0, 0.5, 0.2, (0, 5)),
+        # On the grid line itself: (1.18 - 0.89) / 0.29 rounds to 0.999..., floor 0, yet
+        # 0.89 + 1 * 0.29 == 1.18 in float, so the rule "reference + k C <= level" counts 1.
+        (0.89 + 0.29, 0.89, 0.29, 0.29, (1, 0)),
+        (0.89 - 0.29, 0.89, 0.29, 0.29, (0, 1)),
+    ],
+)
+def test_crossing_counts_single_pixel(level_now, reference, c_pos, c_neg, expected):
+    assert _counts(level_now, reference, c_pos, c_neg) == expected
+
+
+def test_crossing_counts_equal_brute_force_rule():
+    rng = np.random.default_rng(3)
+    reference = np.round(rng.uniform(-2, 2, 4000), 2)
+    c_pos, c_neg = np.round(rng.uniform(0.05, 0.5, (2, 4000)), 2)
+    k = rng.integers(-7, 8, 4000)
+    # Half the levels sit exactly on a grid line, where float division is least reliable.
+    on_grid = np.where(k >= 0, reference + k * c_pos, reference + k * c_neg)
+    level_now = np.where(rng.random(4000) < 0.5, on_grid, reference + rng.uniform(-3, 3, 4000))
+    n_pos, n_neg = crossing_counts(level_now, reference, c_pos, c_neg)
+    ks = np.arange(0, 200)[:, None]
+    expected_pos = (reference + ks * c_pos <= level_now).sum(0) - 1  # k = 0 always holds
+    expected_neg = (reference - ks * c_neg >= level_now).sum(0) - 1
+    np.testing.assert_array_equal(n_pos, np.maximum(expected_pos, 0))
+    np.testing.assert_array_equal(n_neg, np.maximum(expected_neg, 0))
+    assert not np.any((n_pos > 0) & (n_neg > 0))
+
+
+@pytest.mark.parametrize(
+    "level, level_prev, level_now, expected",
+    [
+        (0.25, 0.0, 1.0, 1250),  # a quarter of the way: 1000 + 1000 / 4
+        (1 / 3, 0.0, 1.0, 1333),  # 333.33 ns truncated, as CARLA's int cast
+        (-0.5, 0.0, -2.0, 1250),  # falling levels interpolate the same way
+        (1.0, 0.0, 1.0, 2000),  # the crossing at the new level is stamped t_now
+        (1.5, 0.0, 1.0, 2000),  # beyond the step: clipped into [t_prev, t_now]
+        (-0.1, 0.0, 1.0, 1000),
+    ],
+)
+def test_crossing_times_hand_worked(level, level_prev, level_now, expected):
+    t = crossing_times(np.array([level]), np.array([level_prev]), np.array([level_now]), 1000, 2000)
+    assert t.dtype == np.int64 and int(t[0]) == expected
+
+
+def test_dvs_step_one_event_per_counted_crossing():
+    rng = np.random.default_rng(11)
+    level_prev = rng.normal(0, 1, (7, 9))
+    level_now = level_prev + rng.normal(0, 1.5, (7, 9))
+    reference = level_prev + rng.uniform(-0.2, 0.2, (7, 9))  # within one threshold, as the emulator keeps it
+    never = np.full((7, 9), np.iinfo(np.int64).min, np.int64)
+    events, new_reference, last = dvs_step(level_prev, level_now, reference, 0, 1000, 0.25, 0.25, never)
+    n_pos, n_neg = crossing_counts(level_now, reference, np.full((7, 9), 0.25), np.full((7, 9), 0.25))
+    assert events.size == (n_pos + n_neg).sum() > 0
+    on = np.zeros((7, 9), np.int64)
+    np.add.at(on, (events["y"][events["pol"]], events["x"][events["pol"]]), 1)
+    np.testing.assert_array_equal(on, n_pos)
+    np.testing.assert_allclose(new_reference, reference + 0.25 * (n_pos - n_neg))
+    moved = (n_pos + n_neg) > 0  # last event time recorded exactly where events happened
+    np.testing.assert_array_equal(last != never, moved)
 
 
 def test_static_scene_no_events():
