@@ -148,3 +148,93 @@ def test_conditions_grid_renders_one_scene_under_all_sixteen_conditions():
     assert len(images) == 4 * 4 * 2  # times × weathers × (RGB, DVS)
     rgb_noon, rgb_night = np.asarray(images[8], float), np.asarray(images[24], float)  # sunny, rows noon / night
     assert rgb_night.mean() < rgb_noon.mean()
+
+
+# ---- the shading helpers of render._shade, on hand-built hits ---------------------------
+from rgbdvs.synthetic import render  # noqa: E402
+from rgbdvs.synthetic.lighting import make_lighting  # noqa: E402
+from rgbdvs.synthetic.scene import TEXTURE_WINDOWS, BoxArray  # noqa: E402
+
+
+def test_first_surface_adds_the_ground_where_nothing_is_nearer():
+    origin = np.array([0.0, 0.0, 2.0])
+    d = np.array([[1, 0, -0.5], [1, 0, -0.5], [1, 0, -0.5], [1, 0, 0.5], [1, 0, -0.001]])
+    t_box = np.array([np.inf, 3.0, 5.0, np.inf, np.inf])  # box hits: none, nearer, farther
+    t, box_id, sky, is_box, is_ground = render._first_surface(origin, d, t_box, np.array([-1, 7, 7, -1, -1]))
+    # The ground is 2 m down at 0.5 m per unit of t: t = 4; the last ray meets it at 2000 m.
+    np.testing.assert_array_equal(t, [4.0, 3.0, 4.0, np.inf, 2000.0])
+    np.testing.assert_array_equal(box_id, [-1, 7, -1, -1, -1])
+    np.testing.assert_array_equal(sky, [False, False, False, True, True])  # beyond SKY_DEPTH_M
+    np.testing.assert_array_equal(is_box, [False, True, False, False, False])
+    np.testing.assert_array_equal(is_ground, [True, False, True, False, False])
+
+
+def _one_box(center_xyz, half, yaw=0.0, texture=0, cls="vehicle"):
+    return BoxArray(center=np.array([center_xyz], float), half=np.array([half], float), yaw=np.array([yaw]),
+                    cls=np.array([CLASS_ID[cls]], np.int16), albedo=np.full((1, 3), 0.5, np.float32),
+                    velocity=np.zeros((1, 2)), texture=np.array([texture], np.int8),
+                    emission=np.zeros((1, 3), np.float32))
+
+
+def test_box_hits_frame_normal_and_height():
+    boxes = _one_box((10.0, 0.0, 1.0), (2.0, 1.0, 1.0), yaw=np.pi / 2)  # turned to face +y
+    hits = render._BoxHits.at(boxes, np.array([0]), np.array([1], np.int8), np.array([[10.0, 2.0, 1.5]]))
+    np.testing.assert_allclose(hits.local, [[2.0, 0.0, 0.5]], atol=1e-12)  # on its +x (front) face
+    assert hits.axis[0] == 0 and hits.positive[0] and hits.height[0] == 1.5
+    np.testing.assert_allclose(hits.normal(boxes), [[0.0, 1.0, 0.0]], atol=1e-12)
+
+
+def test_windows_sit_on_the_wall_grid_and_some_are_lit():
+    wall = _one_box((0.0, 0.0, 5.0), (10.0, 10.0, 5.0), texture=TEXTURE_WINDOWS, cls="building")
+    # Points in the box frame (yaw 0: world = local + centre). On the +x wall u = local y + 10 m
+    # along it, and the height above the bottom is local z + 5 m.
+    local = np.array([[10.0, -8.0, -3.0],  # u = 2, height 2: inside the cell (1.2..2.8, 1.2..2.6)
+                      [10.0, -9.5, -3.0],  # u = 0.5: between windows
+                      [10.0, -8.0, -4.5],  # height 0.5: below the first row
+                      [3.0, -8.0, 5.0]])  # on the roof
+    face = np.array([1, 1, 1, 5], np.int8)
+    hits = render._BoxHits.at(wall, np.zeros(4, np.int64), face, local + wall.center)
+    win, lit = render._windows(hits, wall, texture_seed=0)
+    np.testing.assert_array_equal(win, [True, False, False, False])
+    # A whole wall of window centres: about a fifth lit, and only windows.
+    u, z = np.meshgrid(np.arange(5) * 4.0 + 2.0, np.arange(2) * 3.5 + 2.0)
+    grid = np.stack([np.full(u.size, 10.0), u.ravel() - 10.0, z.ravel() - 5.0], 1)
+    hits = render._BoxHits.at(wall, np.zeros(len(grid), np.int64), np.ones(len(grid), np.int8),
+                              grid + wall.center)
+    win, lit = render._windows(hits, wall, texture_seed=0)
+    assert win.all() and not np.any(lit & ~win)
+    many = [render._windows(hits, wall, texture_seed=s)[1].mean() for s in range(40)]
+    assert 0.1 < np.mean(many) < 0.3
+
+
+def test_vehicle_lamps_on_front_and_back_faces():
+    car = _one_box((0.0, 0.0, 0.65), (2.2, 0.9, 0.4), texture=TEXTURE_VEHICLE)  # bottom at 0.25 m
+    # Height 0.4 m above the bottom, 0.6 m off the centre line: a lamp; the centre line is not.
+    local = np.array([[2.2, 0.6, 0.0], [-2.2, -0.6, 0.0], [2.2, 0.0, 0.0], [0.0, 0.9, 0.0]])
+    face = np.array([1, 0, 1, 3], np.int8)  # front, back, front, side
+    hits = render._BoxHits.at(car, np.zeros(4, np.int64), face, local + car.center)  # yaw 0: a shift
+    head, tail = render._vehicle_lamps(hits, car)
+    np.testing.assert_array_equal(head, [True, False, False, False])
+    np.testing.assert_array_equal(tail, [False, True, False, False])
+
+
+def test_point_light_hand_worked():
+    light = make_lighting("sunny", "night")
+    up = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    points = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    lamp = np.array([0.0, 0.0, 3.0])
+    got = render._point_light(points, up, lamp, 2.0, None, light)
+    # Below the lamp: I / (d² + 1) = 2 / 10. At 45°: cos 45° · 2 / 19, times cos² 45° from the nadir.
+    np.testing.assert_allclose(got, [2.0 / 10.0, np.sqrt(0.5) * 2.0 / 19.0 * 0.5], rtol=1e-8)
+    # A headlight pointing down lights the point on its axis fully, the one 45° off not at all.
+    spot = render._point_light(points, up, lamp, 40.0, np.array([0.0, 0.0, -1.0]), light)
+    np.testing.assert_allclose(spot, [40.0 / 10.0, 0.0], rtol=1e-8)
+
+
+def test_irradiance_walls_see_sixty_percent_of_the_sky():
+    light = make_lighting("cloudy", "noon")
+    away = -np.array([light.sun_dir[0], light.sun_dir[1], 0.0])  # a wall facing away from the sun
+    normals = np.array([away / np.linalg.norm(away), [0.0, 0.0, 1.0]])
+    irr = render._irradiance(normals, np.zeros((2, 3)), light, None)
+    np.testing.assert_allclose(irr[0], 0.6 * light.sky_rgb)
+    np.testing.assert_allclose(irr[1], max(light.sun_dir[2], 0.0) * light.sun_rgb + light.sky_rgb)

@@ -143,104 +143,173 @@ def _local_lights(scene: Scene, boxes: BoxArray, ego: np.ndarray, light: Lightin
     return lamps, pos, fwd
 
 
-def _shade(scene: Scene, boxes: BoxArray, light: Lighting, origin: np.ndarray, dirs: np.ndarray,
-           t: np.ndarray, box_id: np.ndarray, face: np.ndarray, ego: np.ndarray, time_s: float):
-    """Flat arrays over all rays → (M, 3) linear radiance and (M,) class ids."""
-    d = dirs.reshape(-1, 3)
-    t, box_id, face = t.ravel(), box_id.ravel(), face.ravel()
-    # The ground plane z = 0 is hit where nothing nearer was.
+def _first_surface(origin: np.ndarray, d: np.ndarray, t: np.ndarray, box_id: np.ndarray):
+    """Flat (M,) ray hits with the ground plane z = 0 added where nothing nearer was hit.
+
+    Returns planar depth t, box index (-1: none), and the sky / box / ground masks.
+    """
     with np.errstate(divide="ignore", invalid="ignore"):
         tg = np.where(d[:, 2] < -1e-9, -origin[2] / d[:, 2], np.inf)
     on_ground = tg < t
     t = np.where(on_ground, tg, t)
     box_id = np.where(on_ground, -1, box_id)
-    sky = ~(t <= SKY_DEPTH_M)
-    is_box = (box_id >= 0) & ~sky
-    is_ground = on_ground & ~sky
+    sky = ~(t <= SKY_DEPTH_M)  # also catches inf: rays that hit nothing
+    return t, box_id, sky, (box_id >= 0) & ~sky, on_ground & ~sky
+
+
+@dataclass
+class _BoxHits:
+    """The rays that hit a box, as flat (K,) arrays, in the hit box's own frame."""
+
+    box: np.ndarray  # (K,) box index
+    face: np.ndarray  # (K,) face code, 2·axis + (1 if the outward normal is +axis)
+    axis: np.ndarray  # (K,) axis of the hit face (0: x along the box's yaw, 2: z)
+    positive: np.ndarray  # (K,) bool, the face's outward normal is +axis
+    local: np.ndarray  # (K, 3) hit point relative to the box centre, box frame
+    half: np.ndarray  # (K, 3) the box's half extents
+    height: np.ndarray  # (K,) hit height above the box's bottom
+
+    @classmethod
+    def at(cls, boxes: BoxArray, box: np.ndarray, face: np.ndarray, points: np.ndarray) -> "_BoxHits":
+        local = _rot_z(points - boxes.center[box], -boxes.yaw[box])  # (K, 3)
+        half = boxes.half[box]
+        return cls(box=box, face=face, axis=face // 2, positive=face % 2 == 1, local=local,
+                   half=half, height=local[:, 2] + half[:, 2])
+
+    def normal(self, boxes: BoxArray) -> np.ndarray:
+        """(K, 3) world-frame outward normals of the hit faces."""
+        n_loc = np.zeros((len(self.box), 3))
+        n_loc[np.arange(len(self.box)), self.axis] = np.where(self.positive, 1.0, -1.0)
+        return _rot_z(n_loc, boxes.yaw[self.box])
+
+
+def _windows(hits: _BoxHits, boxes: BoxArray, texture_seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Building windows on the vertical faces: (K,) masks of window pixels and of lit ones.
+
+    Windows are cells of a 4 m x 3.5 m grid along each wall; a fifth of them (by a hash of
+    box, cell and face, so the same windows stay lit from frame to frame) are lit at night.
+    """
+    k = np.arange(len(hits.box))
+    on_wall = (boxes.texture[hits.box] == TEXTURE_WINDOWS) & (hits.axis < 2)
+    if not on_wall.any():
+        return on_wall, on_wall
+    other = np.where(hits.axis == 0, 1, 0)  # the wall's horizontal axis
+    u = hits.local[k, other] + hits.half[k, other]  # metres along the wall
+    zb = hits.height
+    um, zm = np.mod(u, 4.0), np.mod(zb, 3.5)
+    win = (on_wall & (um > 1.2) & (um < 2.8) & (zm > 1.2) & (zm < 2.6) & (zb > 1.0)
+           & (zb < 2 * hits.half[:, 2] - 0.8) & (u > 1.0) & (u < 2 * hits.half[k, other] - 1.0))
+    lit = win & (hash01(hits.box, np.floor(u / 4), np.floor(zb / 3.5), hits.face, texture_seed) < 0.2)
+    return win, lit
+
+
+def _vehicle_lamps(hits: _BoxHits, boxes: BoxArray) -> tuple[np.ndarray, np.ndarray]:
+    """(K,) masks of head-lamp (front face) and tail-lamp (back face) pixels of vehicles."""
+    on_end = (boxes.texture[hits.box] == TEXTURE_VEHICLE) & (hits.axis == 0)
+    if not on_end.any():
+        return on_end, on_end
+    across, zb, half = np.abs(hits.local[:, 1]), hits.height, hits.half
+    lamp = on_end & (across > half[:, 1] - 0.55) & (across < half[:, 1] - 0.1) & (zb > 0.25) & (zb < 0.55)
+    return lamp & hits.positive, lamp & ~hits.positive
+
+
+def _box_materials(hits: _BoxHits, boxes: BoxArray, light: Lighting, texture_seed: int):
+    """(K, 3) float32 albedo and emission of box hits: base paint, windows, vehicle lamps."""
+    albedo = boxes.albedo[hits.box].copy()
+    emission = np.zeros((len(hits.box), 3), np.float32)
+    win, lit = _windows(hits, boxes, texture_seed)
+    albedo[win] = (0.04, 0.05, 0.07)
+    head, tail = _vehicle_lamps(hits, boxes)
+    albedo[head], albedo[tail] = (0.8, 0.8, 0.8), (0.5, 0.05, 0.05)
+    if light.lights_on:
+        emission[lit] = (0.15, 0.12, 0.08)
+        emission[head], emission[tail] = (3.0, 3.0, 2.7), (1.5, 0.05, 0.05)
+        emission += boxes.emission[hits.box]
+    return albedo, emission
+
+
+def _point_light(points: np.ndarray, normal: np.ndarray, position: np.ndarray, intensity: float,
+                 spot: np.ndarray | None, light: Lighting) -> np.ndarray:
+    """(K,) irradiance of one light at (K, 3) points: cosine law, 1/(d² + 1) falloff.
+
+    A street lamp (``spot`` None) is shielded: its light goes down, cos² from the nadir;
+    a headlight shines into a cone around ``spot``, squared linear ramp to the outer cosine.
+    """
+    lv = position - points  # (K, 3) towards the light
+    d2 = np.einsum("ij,ij->i", lv, lv)
+    inv = 1.0 / np.sqrt(d2 + 1e-9)
+    cosn = np.maximum(np.einsum("ij,ij->i", normal, lv) * inv, 0.0)
+    fall = intensity * cosn / (d2 + 1.0)
+    if spot is None:
+        return fall * np.clip(lv[:, 2] * inv, 0.0, 1.0) ** 2
+    cosang = -(lv @ spot) * inv
+    cone = np.clip((cosang - light.headlight_cos_outer) / (1 - light.headlight_cos_outer), 0, 1)
+    return fall * cone * cone
+
+
+def _irradiance(normal: np.ndarray, points: np.ndarray, light: Lighting,
+                local: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """(K, 3) irradiance at surface points: sun + sky, then each lamp and headlight in turn.
+
+    ``local`` is ``_local_lights``' (lamps, headlight positions, headlight directions), or
+    None when the lights are off.
+    """
+    # Hemispherical sky: walls see half the sky of a roof.
+    irr = np.maximum(normal @ light.sun_dir, 0.0)[:, None] * light.sun_rgb \
+        + (0.6 + 0.4 * normal[:, 2:3]) * light.sky_rgb
+    if local is None:
+        return irr
+    lamps, head_pos, head_dir = local
+    for position in lamps:
+        irr += _point_light(points, normal, position, light.lamp_intensity, None, light)[:, None] \
+            * np.asarray(light.lamp_rgb)
+    for position, spot in zip(head_pos, head_dir):
+        irr += _point_light(points, normal, position, light.headlight_intensity, spot, light)[:, None] \
+            * np.asarray((1.0, 0.95, 0.85))
+    return irr
+
+
+def _sky_and_haze(rad: np.ndarray, d: np.ndarray, t: np.ndarray, sky: np.ndarray,
+                  light: Lighting) -> np.ndarray:
+    """Fill sky rays of (M, 3) radiance ``rad`` in place, then fog over each ray's range."""
+    # Sky: a little brighter toward the horizon.
+    ds = d[sky] / np.linalg.norm(d[sky], axis=1, keepdims=True)
+    rad[sky] = light.sky_radiance * (1.25 - 0.5 * np.clip(ds[:, 2:3], 0, 1))
+    # Haze over the Euclidean range of each hit (t is planar depth along the unnormalised ray).
+    rng_m = np.where(sky, SKY_DEPTH_M, t) * np.linalg.norm(d, axis=1)
+    keep = np.exp(-rng_m / light.visibility_m)[:, None]
+    return rad * keep + light.fog_rgb * (1.0 - keep)
+
+
+def _shade(scene: Scene, boxes: BoxArray, light: Lighting, origin: np.ndarray, dirs: np.ndarray,
+           t: np.ndarray, box_id: np.ndarray, face: np.ndarray, ego: np.ndarray, time_s: float):
+    """Flat arrays over all M rays → (M, 3) linear radiance, (M,) class ids, (M,) depth."""
+    d = dirs.reshape(-1, 3)  # (M, 3)
+    t, box_id, sky, is_box, is_ground = _first_surface(origin, d, t.ravel(), box_id.ravel())
     M = len(t)
     cls = np.full(M, CLASS_ID["sky"], np.int16)
     albedo = np.zeros((M, 3), np.float32)
     emission = np.zeros((M, 3), np.float32)
     normal = np.zeros((M, 3))
-    normal[:, 2] = 1.0
-    p = origin[None] + np.where(sky, 0.0, t)[:, None] * d
+    normal[:, 2] = 1.0  # the ground's
+    p = origin[None] + np.where(sky, 0.0, t)[:, None] * d  # (M, 3) hit points
 
     gi = np.flatnonzero(is_ground)
     if len(gi):
         cls[gi], albedo[gi] = scene.ground.shade(p[gi, 0], p[gi, 1])
-
     bi = np.flatnonzero(is_box)
     if len(bi):
-        b = box_id[bi]
-        cls[bi] = boxes.cls[b]
-        alb = boxes.albedo[b].copy()
-        axis, pos = face[bi] // 2, face[bi] % 2 == 1
-        sgn = np.where(pos, 1.0, -1.0)
-        n_loc = np.zeros((len(bi), 3))
-        n_loc[np.arange(len(bi)), axis] = sgn
-        normal[bi] = _rot_z(n_loc, boxes.yaw[b])
-        loc = _rot_z(p[bi] - boxes.center[b], -boxes.yaw[b])
-        half = boxes.half[b]
-        zb = loc[:, 2] + half[:, 2]  # height above the box's bottom
-        em = np.zeros((len(bi), 3), np.float32)
-        # Building windows on the vertical faces; some lit at night.
-        wi = (boxes.texture[b] == TEXTURE_WINDOWS) & (axis < 2)
-        if wi.any():
-            other = np.where(axis == 0, 1, 0)
-            u = loc[np.arange(len(bi)), other] + half[np.arange(len(bi)), other]
-            um, zm = np.mod(u, 4.0), np.mod(zb, 3.5)
-            win = (wi & (um > 1.2) & (um < 2.8) & (zm > 1.2) & (zm < 2.6) & (zb > 1.0)
-                   & (zb < 2 * half[:, 2] - 0.8) & (u > 1.0)
-                   & (u < 2 * half[np.arange(len(bi)), other] - 1.0))
-            alb[win] = (0.04, 0.05, 0.07)
-            if light.lights_on:
-                lit = win & (hash01(b, np.floor(u / 4), np.floor(zb / 3.5), face[bi], scene.texture_seed) < 0.2)
-                em[lit] = (0.15, 0.12, 0.08)
-        # Vehicle head- (front face) and tail-lights (back face).
-        vi = (boxes.texture[b] == TEXTURE_VEHICLE) & (axis == 0)
-        if vi.any():
-            lamp = vi & (np.abs(loc[:, 1]) > half[:, 1] - 0.55) & (np.abs(loc[:, 1]) < half[:, 1] - 0.1) \
-                & (zb > 0.25) & (zb < 0.55)
-            head, tail = lamp & pos, lamp & ~pos
-            alb[head], alb[tail] = (0.8, 0.8, 0.8), (0.5, 0.05, 0.05)
-            if light.lights_on:
-                em[head], em[tail] = (3.0, 3.0, 2.7), (1.5, 0.05, 0.05)
-        if light.lights_on:
-            em += boxes.emission[b]
-        albedo[bi], emission[bi] = alb, em
+        hits = _BoxHits.at(boxes, box_id[bi], face.ravel()[bi], p[bi])
+        cls[bi] = boxes.cls[hits.box]
+        normal[bi] = hits.normal(boxes)
+        albedo[bi], emission[bi] = _box_materials(hits, boxes, light, scene.texture_seed)
 
-    # Sun + sky (hemispherical: walls see half the sky of a roof).
     hit = ~sky
-    nh = normal[hit]
-    irr = np.maximum(nh @ light.sun_dir, 0.0)[:, None] * light.sun_rgb \
-        + (0.6 + 0.4 * nh[:, 2:3]) * light.sky_rgb
-    if light.lights_on:
-        lamps, hpos, hdir = _local_lights(scene, boxes, ego, light, time_s)
-        ph = p[hit]
-        for pos_arr, intensity, colour, spot in ((lamps, light.lamp_intensity, light.lamp_rgb, None),
-                                                 (hpos, light.headlight_intensity, (1.0, 0.95, 0.85), hdir)):
-            for j in range(len(pos_arr)):
-                lv = pos_arr[j] - ph
-                d2 = np.einsum("ij,ij->i", lv, lv)
-                inv = 1.0 / np.sqrt(d2 + 1e-9)
-                cosn = np.maximum(np.einsum("ij,ij->i", nh, lv) * inv, 0.0)
-                fall = intensity * cosn / (d2 + 1.0)
-                if spot is None:  # shielded street lamp: light goes down, cos² from the nadir
-                    fall = fall * np.clip(lv[:, 2] * inv, 0.0, 1.0) ** 2
-                else:
-                    cosang = -(lv @ spot[j]) * inv
-                    cone = np.clip((cosang - light.headlight_cos_outer) / (1 - light.headlight_cos_outer), 0, 1)
-                    fall = fall * cone * cone
-                irr += fall[:, None] * np.asarray(colour)
+    local = _local_lights(scene, boxes, ego, light, time_s) if light.lights_on else None
+    irr = _irradiance(normal[hit], p[hit], light, local)
     rad = np.zeros((M, 3))
     rad[hit] = albedo[hit] * irr + emission[hit]
-    # Sky: a little brighter toward the horizon.
-    ds = d[sky] / np.linalg.norm(d[sky], axis=1, keepdims=True)
-    rad[sky] = light.sky_radiance * (1.25 - 0.5 * np.clip(ds[:, 2:3], 0, 1))
-    # Haze over the Euclidean range of each hit.
-    rng_m = np.where(sky, SKY_DEPTH_M, t) * np.linalg.norm(d, axis=1)
-    keep = np.exp(-rng_m / light.visibility_m)[:, None]
-    rad = rad * keep + light.fog_rgb * (1.0 - keep)
+    rad = _sky_and_haze(rad, d, t, sky, light)
     depth = np.where(sky, SKY_DEPTH_M, t)
     return rad.astype(np.float32), cls, depth.astype(np.float32)
 
