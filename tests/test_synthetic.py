@@ -238,3 +238,56 @@ def test_irradiance_walls_see_sixty_percent_of_the_sky():
     irr = render._irradiance(normals, np.zeros((2, 3)), light, None)
     np.testing.assert_allclose(irr[0], 0.6 * light.sky_rgb)
     np.testing.assert_allclose(irr[1], max(light.sun_dir[2], 0.0) * light.sun_rgb + light.sky_rgb)
+
+
+# ---- the scene-sampling helpers of generate.sample_scene -------------------------------
+from rgbdvs.synthetic import generate  # noqa: E402
+from rgbdvs.synthetic.towns import get_town  # noqa: E402
+
+
+def test_road_users_keep_their_gaps():
+    users = generate._RoadUsers(ego_xy=np.array([0.0, 0.0]))
+    assert not users.free(np.array([8.0, 0.0]), 7.0)  # vehicles stay 10 m from the ego, not 7
+    assert users.free(np.array([10.5, 0.0]), 7.0)
+    assert users.free(np.array([3.0, 0.0]), 2.5)  # pedestrians only their own gap
+    users.add([("row",)] * 2, np.array([20.0, 0.0]), yaw=np.pi / 2, speed=3.0)
+    assert not users.free(np.array([26.0, 0.0]), 7.0) and users.free(np.array([27.5, 0.0]), 7.0)
+    np.testing.assert_allclose(users.velocities, [(0.0, 3.0)] * 2, atol=1e-12)  # one per row
+
+
+def test_ego_drives_on_the_right_lane_and_traffic_keeps_clear():
+    town = get_town("town01")
+    x_range = generate._region_x(town, "all")
+    for i in range(8):
+        rng = np.random.default_rng(i)
+        ego = generate._sample_ego(rng, town, x_range)
+        right = np.array([np.sin(ego.yaw), -np.cos(ego.yaw)])
+        np.testing.assert_allclose(ego.xy - ego.centre, right * town.half_road / 2, atol=1e-9)
+        assert ego.speed == 0.0 or 3.0 <= ego.speed <= 13.0
+        users = generate._RoadUsers(ego_xy=ego.xy)
+        generate._add_vehicles(rng, town, x_range, ego, users)
+        centres = np.array(users.centres)
+        assert len(centres) >= 1
+        assert np.hypot(*(centres - ego.xy).T).min() > 10.0
+        gaps = np.hypot(*(centres[:, None] - centres[None]).transpose(2, 0, 1))
+        assert (gaps[~np.eye(len(centres), dtype=bool)] > 7.0).all()
+
+
+def test_static_near_drops_far_small_things_only():
+    town = get_town("town02")
+    xy = np.array([150.0, 150.0])
+    static = generate._static_near(town, xy)
+    dist = np.hypot(static.center[:, 0] - xy[0], static.center[:, 1] - xy[1])
+    small = static.cls != CLASS_ID["building"]
+    assert small.any() and (dist[small] <= generate.SMALL_RADIUS_M).all()
+    assert (dist[~small] > generate.SMALL_RADIUS_M).any()  # buildings stay out to STATIC_RADIUS_M
+    near = town.near(xy, generate.STATIC_RADIUS_M)
+    assert (near.cls == CLASS_ID["building"]).sum() == (~small).sum()  # no building dropped
+
+
+def test_sample_seed_streams_differ_and_name_the_sample():
+    scene_seed = generate.sample_seed("B", "val", 7, 3)
+    assert scene_seed.entropy == [3, 1, 1, 7]
+    noise = generate.sample_seed("B", "val", 7, 3, 1)
+    assert noise.entropy == [3, 1, 1, 7, 1]
+    assert not np.array_equal(scene_seed.generate_state(4), noise.generate_state(4))

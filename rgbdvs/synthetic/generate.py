@@ -112,86 +112,150 @@ def _road_pose(rng, town: Town, x_lo: float, x_hi: float, near: np.ndarray | Non
     raise RuntimeError(f"_road_pose: no road found in x ∈ [{x_lo}, {x_hi}] of {town.cfg.name}")
 
 
+def sample_seed(set_name: str, split: str, index: int, seed: int, *stream: int) -> np.random.SeedSequence:
+    """The seed of sample ``index`` of (set, split): the scene draw, or with ``stream`` (1) its noise."""
+    return np.random.SeedSequence([seed, SETS.index(set_name), SPLITS.index(split), index, *stream])
+
+
+@dataclass(frozen=True)
+class _Ego:
+    """Where the ego car drives: on its lane beside a road centre line."""
+
+    centre: np.ndarray  # (2,) the point on the road's centre line it was placed by
+    axis_yaw: float  # the road's axis: 0 (east–west) or pi/2 (north–south)
+    yaw: float  # its heading, along the axis or against it
+    xy: np.ndarray  # (2,) its position on the right-hand lane
+    speed: float  # m/s along yaw
+
+    @property
+    def forward(self) -> np.ndarray:  # (2,) unit heading
+        return np.array([np.cos(self.yaw), np.sin(self.yaw)])
+
+
+def _sample_ego(rng: np.random.Generator, town: Town, x_range: tuple[float, float]) -> _Ego:
+    """Right-hand traffic, on its lane, either way along the road; a quarter stand still."""
+    centre, axis_yaw = _road_pose(rng, town, *x_range)
+    yaw = axis_yaw + (np.pi if rng.random() < 0.5 else 0.0)
+    right = np.array([np.sin(yaw), -np.cos(yaw)])
+    speed = 0.0 if rng.random() < 0.25 else float(rng.uniform(3.0, 13.0))
+    return _Ego(centre=centre, axis_yaw=axis_yaw, yaw=yaw, xy=centre + right * town.half_road / 2,
+                speed=speed)
+
+
+@dataclass
+class _RoadUsers:
+    """Vehicles and pedestrians placed so far: their box rows, velocities and centres."""
+
+    ego_xy: np.ndarray  # (2,)
+    rows: list[tuple] = field(default_factory=list)  # see _vehicle_rows
+    velocities: list[tuple[float, float]] = field(default_factory=list)  # one per row
+    centres: list[np.ndarray] = field(default_factory=list)  # (2,) each, the ego's excluded
+
+    def free(self, p: np.ndarray, gap: float) -> bool:
+        """Centre distances > gap; the ego keeps >= 10 m clear of vehicles so a bus cannot overlap it."""
+        return np.hypot(*(p - self.ego_xy)) > max(gap, 10.0 if gap > 5 else gap) and \
+            all(np.hypot(*(p - q)) > gap for q in self.centres)
+
+    def add(self, rows: list[tuple], p: np.ndarray, yaw: float, speed: float) -> None:
+        self.rows += rows
+        self.velocities += [(speed * np.cos(yaw), speed * np.sin(yaw))] * len(rows)
+        self.centres.append(p)
+
+    def boxes(self) -> BoxArray:
+        return _rows_to_boxes(self.rows, self.velocities)
+
+
+def _vehicle_pose(rng, town: Town, x_range: tuple[float, float], ego: _Ego, first: bool):
+    """Centre (2,), heading and whether it is parked, for one vehicle near the ego."""
+    if first and rng.random() < 0.6:  # a car in the oncoming lane beside the ego
+        c, ay = ego.centre + ego.forward * rng.uniform(-6, 6), ego.axis_yaw
+    else:
+        c, ay = _road_pose(rng, town, *x_range, near=ego.xy)
+    yaw = ay + (np.pi if rng.random() < 0.5 else 0.0)
+    right = np.array([np.sin(yaw), -np.cos(yaw)])
+    parked = rng.random() < 0.25  # at the curb rather than mid-lane
+    return c + right * ((town.half_road - 1.2) if parked else town.half_road / 2), yaw, parked
+
+
+def _add_vehicles(rng, town: Town, x_range: tuple[float, float], ego: _Ego, users: _RoadUsers) -> None:
+    """5 to 14 vehicle draws; those too close to another road user are dropped."""
+    for k in range(int(rng.integers(5, 15))):
+        p, yaw, parked = _vehicle_pose(rng, town, x_range, ego, first=k == 0)
+        if not users.free(p, 7.0):
+            continue
+        speed = 0.0 if parked or rng.random() < 0.2 else rng.uniform(2.0, 12.0)
+        users.add(_vehicle_rows(rng, p[0], p[1], yaw, speed), p, yaw, speed)
+
+
+def _pedestrian_pose(rng, town: Town, x_range: tuple[float, float], ego: _Ego):
+    """Centre (2,), heading and mode ("walk", "stand" on the pavement, or "cross" the road)."""
+    c, ay = _road_pose(rng, town, *x_range, near=ego.xy, radius=35.0)
+    side = 1 if rng.random() < 0.5 else -1
+    across = np.array([np.sin(ay), -np.cos(ay)]) * side
+    mode = rng.choice(["walk", "stand", "cross"], p=[0.7, 0.15, 0.15])
+    if mode == "cross":
+        return c + across * rng.uniform(-town.half_road, town.half_road), ay + side * np.pi / 2 + np.pi, mode
+    p = c + across * rng.uniform(town.half_road + 0.6, town.curb - 0.4)
+    return p, ay + (np.pi if rng.random() < 0.5 else 0.0), mode
+
+
+def _add_pedestrians(rng, town: Town, x_range: tuple[float, float], ego: _Ego, users: _RoadUsers) -> None:
+    """4 to 13 pedestrian draws; those too close to another road user are dropped."""
+    for _ in range(int(rng.integers(4, 14))):
+        p, yaw, mode = _pedestrian_pose(rng, town, x_range, ego)
+        if not users.free(p, 2.5):
+            continue
+        speed = 0.0 if mode == "stand" else rng.uniform(0.8, 1.8)
+        users.add(_pedestrian_rows(rng, p[0], p[1], yaw), p, yaw, speed)
+
+
+def _static_near(town: Town, xy: np.ndarray) -> BoxArray:
+    """The town's buildings within STATIC_RADIUS_M of xy, its poles and trees within SMALL_RADIUS_M."""
+    static = town.near(xy, STATIC_RADIUS_M)
+    small = static.cls != CLASS_ID["building"]
+    far = np.hypot(static.center[:, 0] - xy[0], static.center[:, 1] - xy[1]) > SMALL_RADIUS_M
+    return static.take(np.flatnonzero(~(small & far)))
+
+
+# Mean sun azimuth (radians) per time of day; each scene adds ±0.5 rad.
+_SUN_AZIMUTH = {"morning": 0.0, "noon": -np.pi / 2, "evening": np.pi, "night": 0.0}
+
+
+def _scene_meta(spec: SetSpec, index: int, seed: int, scene: Scene) -> dict:
+    meta = {"index": int(index), "set": spec.set_name, "split": spec.split, "town": spec.town,
+            "region": spec.region, "weather": scene.weather, "time_of_day": scene.time_of_day,
+            "ego_speed": round(scene.ego_speed, 4), "seed": int(seed)}
+    if scene.visibility_m is not None:
+        meta["visibility_m"] = scene.visibility_m
+    return meta
+
+
 def sample_scene(set_name: str, split: str, index: int, *, seed: int = 0) -> tuple[Scene, dict]:
-    """The random scene of sample `index` of (set, split) and its metadata."""
+    """The random scene of sample `index` of (set, split) and its metadata.
+
+    Every draw comes from one generator in a fixed order (conditions, ego, vehicles,
+    pedestrians, sun, texture seed): reordering the helpers changes every sample.
+    """
     spec = split_spec(set_name, split)
     if index < 0:
         raise ValueError(f"sample_scene: index must be ≥ 0, got {index}")
-    ss = np.random.SeedSequence([seed, SETS.index(set_name), SPLITS.index(split), index])
-    rng = np.random.default_rng(ss)
+    rng = np.random.default_rng(sample_seed(set_name, split, index, seed))
     town = get_town(spec.town)
-    x_lo, x_hi = _region_x(town, spec.region)
+    x_range = _region_x(town, spec.region)
     weather = WEATHERS[rng.integers(len(WEATHERS))]
     time_of_day = TIMES_OF_DAY[rng.integers(len(TIMES_OF_DAY))]
-    # Ego: right-hand traffic, on its lane, either way along the road; a quarter stand still.
-    centre, axis_yaw = _road_pose(rng, town, x_lo, x_hi)
-    ego_yaw = axis_yaw + (np.pi if rng.random() < 0.5 else 0.0)
-    right = np.array([np.sin(ego_yaw), -np.cos(ego_yaw)])
-    ego_xy = centre + right * town.half_road / 2
-    ego_speed = 0.0 if rng.random() < 0.25 else float(rng.uniform(3.0, 13.0))
-
-    rows, vels = [], []
-    taken = [ego_xy]
-
-    def free(p, gap):  # centre distances; the ego keeps ≥ 10 m clear so a bus cannot overlap it
-        return np.hypot(*(p - taken[0])) > max(gap, 10.0 if gap > 5 else gap) and \
-            all(np.hypot(*(p - q)) > gap for q in taken[1:])
-
-    n_veh = int(rng.integers(5, 15))
-    for k in range(n_veh):
-        if k == 0 and rng.random() < 0.6:  # a car in the oncoming lane beside the ego
-            c, ay = centre + np.array([np.cos(ego_yaw), np.sin(ego_yaw)]) * rng.uniform(-6, 6), axis_yaw
-        else:
-            c, ay = _road_pose(rng, town, x_lo, x_hi, near=ego_xy)
-        yaw = ay + (np.pi if rng.random() < 0.5 else 0.0)
-        r = np.array([np.sin(yaw), -np.cos(yaw)])
-        parked = rng.random() < 0.25
-        p = c + r * ((town.half_road - 1.2) if parked else town.half_road / 2)
-        if not free(p, 7.0):
-            continue
-        speed = 0.0 if parked or rng.random() < 0.2 else rng.uniform(2.0, 12.0)
-        new = _vehicle_rows(rng, p[0], p[1], yaw, speed)
-        rows += new
-        vels += [(speed * np.cos(yaw), speed * np.sin(yaw))] * len(new)
-        taken.append(p)
-
-    n_ped = int(rng.integers(4, 14))
-    for _ in range(n_ped):
-        c, ay = _road_pose(rng, town, x_lo, x_hi, near=ego_xy, radius=35.0)
-        side = 1 if rng.random() < 0.5 else -1
-        across = np.array([np.sin(ay), -np.cos(ay)]) * side
-        mode = rng.choice(["walk", "stand", "cross"], p=[0.7, 0.15, 0.15])
-        if mode == "cross":
-            p, yaw = c + across * rng.uniform(-town.half_road, town.half_road), ay + side * np.pi / 2 + np.pi
-        else:
-            p = c + across * rng.uniform(town.half_road + 0.6, town.curb - 0.4)
-            yaw = ay + (np.pi if rng.random() < 0.5 else 0.0)
-        if not free(p, 2.5):
-            continue
-        speed = 0.0 if mode == "stand" else rng.uniform(0.8, 1.8)
-        new = _pedestrian_rows(rng, p[0], p[1], yaw)
-        rows += new
-        vels += [(speed * np.cos(yaw), speed * np.sin(yaw))] * len(new)
-        taken.append(p)
-
-    static = town.near(ego_xy, STATIC_RADIUS_M)
-    small = static.cls != CLASS_ID["building"]
-    far = np.hypot(static.center[:, 0] - ego_xy[0], static.center[:, 1] - ego_xy[1]) > SMALL_RADIUS_M
-    static = static.take(np.flatnonzero(~(small & far)))
-    boxes = BoxArray.concat([static, _rows_to_boxes(rows, vels)])
-    scene = Scene(boxes=boxes, ground=town, ego_xy=tuple(ego_xy), ego_yaw=float(ego_yaw),
-                  ego_speed=ego_speed, weather=weather, time_of_day=time_of_day, lamps=town.lamps,
-                  sun_azimuth=float(rng.uniform(-0.5, 0.5) + {"morning": 0.0, "noon": -np.pi / 2,
-                                                               "evening": np.pi, "night": 0.0}[time_of_day]),
+    ego = _sample_ego(rng, town, x_range)
+    users = _RoadUsers(ego_xy=ego.xy)
+    _add_vehicles(rng, town, x_range, ego, users)
+    _add_pedestrians(rng, town, x_range, ego, users)
+    sun_azimuth = float(rng.uniform(-0.5, 0.5) + _SUN_AZIMUTH[time_of_day])
+    scene = Scene(boxes=BoxArray.concat([_static_near(town, ego.xy), users.boxes()]), ground=town,
+                  ego_xy=tuple(ego.xy), ego_yaw=float(ego.yaw), ego_speed=ego.speed, weather=weather,
+                  time_of_day=time_of_day, lamps=town.lamps, sun_azimuth=sun_azimuth,
                   texture_seed=int(rng.integers(2 ** 31)))
     if weather == "foggy":  # drawn from the texture seed, so the scene draw above is unchanged
         scene.visibility_m = round(float(np.random.default_rng(scene.texture_seed).uniform(30, 80)), 2)
-    meta = {"index": int(index), "set": set_name, "split": split, "town": spec.town,
-            "region": spec.region, "weather": weather, "time_of_day": time_of_day,
-            "ego_speed": round(ego_speed, 4), "seed": int(seed)}
-    if scene.visibility_m is not None:
-        meta["visibility_m"] = scene.visibility_m
-    return scene, meta
+    return scene, _scene_meta(spec, index, seed, scene)
 
 
 # ---- rendering a sample -----------------------------------------------------------------
@@ -262,7 +326,7 @@ def generate_sample(set_name: str, split: str, index: int, *, seed: int = 0,
                     image_size: int = 128) -> Sample:
     """Sample `index` of (set, split), generated alone from its own seed."""
     scene, meta = sample_scene(set_name, split, index, seed=seed)
-    noise = np.random.SeedSequence([seed, SETS.index(set_name), SPLITS.index(split), index, 1])
+    noise = sample_seed(set_name, split, index, seed, 1)
     return render_sample(scene, meta, image_size=image_size, noise_seed=noise)
 
 
