@@ -13,6 +13,7 @@ import platform
 import statistics
 import time
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ from tqdm.auto import tqdm
 from rgbdvs.constants import CLASSES, METRICS, SEG_THRESHOLD
 from rgbdvs.metrics import iou_counts, per_sample_metrics, total_metric
 from rgbdvs.batching import collate, model_inputs, to_device
+from rgbdvs.fileio import atomic_write
 
 CONDITIONS = ("time_of_day", "weather")
 
@@ -37,15 +39,15 @@ class Evaluation:
     summary: dict[str, float]  # mean and variance of mae, iou, tm over samples; n
 
     def save(self, directory: str | Path, *, prefix: str = "") -> dict[str, Path]:
-        """Write the three tables as CSV (and the summary as a one-row CSV); return the paths."""
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        paths = {name: directory / f"{prefix}{name}.csv" for name in ("per_sample", "per_class", "by_condition", "summary")}
-        self.per_sample.to_csv(paths["per_sample"], index=False)
-        self.per_class.to_csv(paths["per_class"], index=False)
-        self.by_condition.to_csv(paths["by_condition"], index=False)
-        pd.DataFrame([self.summary]).to_csv(paths["summary"], index=False)
-        return paths
+        """Write the three tables as CSV (and the summary as a one-row CSV); return the paths.
+
+        Each file is written through ``fileio.atomic_write``: a reader (or a crash mid-way) sees
+        the old file or the new one, never half a table.
+        """
+        tables = {"per_sample": self.per_sample, "per_class": self.per_class,
+                  "by_condition": self.by_condition, "summary": pd.DataFrame([self.summary])}
+        return {name: atomic_write(Path(directory) / f"{prefix}{name}.csv", partial(table.to_csv, index=False))
+                for name, table in tables.items()}
 
 
 def summarize(per_sample: pd.DataFrame) -> dict[str, float]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -40,6 +42,26 @@ def test_evaluate_scores_each_sample_alone(model):
     nights = ev.by_condition.query("condition == 'time_of_day' and value == 'noon'")
     assert nights["n"].item() == 4
     assert nights["tm"].item() == pytest.approx(ev.per_sample.query("time_of_day == 'noon'")["tm"].mean())
+
+
+def test_evaluation_save_round_trips_and_never_leaves_half_a_file(model, tmp_path, monkeypatch):
+    ev = evaluate(model, RandomSamples(4, seed=2), progress=False)
+    paths = ev.save(tmp_path / "eval", prefix="A_")
+    assert sorted(p.name for p in (tmp_path / "eval").iterdir()) == sorted(
+        f"A_{n}.csv" for n in ("per_sample", "per_class", "by_condition", "summary"))
+    pd.testing.assert_frame_equal(pd.read_csv(paths["per_class"]), ev.per_class)
+    assert pd.read_csv(paths["summary"]).iloc[0]["tm"] == pytest.approx(ev.summary["tm"], rel=1e-12)
+    before = paths["per_sample"].read_bytes()
+
+    def crash_midway(self, path, **kwargs):  # a writer that dies after writing a few bytes
+        Path(path).write_text("index,ma")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(pd.DataFrame, "to_csv", crash_midway)
+    with pytest.raises(OSError, match="disk full"):
+        ev.save(tmp_path / "eval", prefix="A_")
+    assert paths["per_sample"].read_bytes() == before  # the old table, whole
+    assert not [p for p in (tmp_path / "eval").iterdir() if p.suffix == ".tmp"]
 
 
 def test_measure_fps_names_device_and_threads(model):
