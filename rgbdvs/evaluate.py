@@ -13,7 +13,6 @@ import platform
 import statistics
 import time
 from dataclasses import asdict, dataclass
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -39,15 +38,15 @@ class Evaluation:
     summary: dict[str, float]  # mean and variance of mae, iou, tm over samples; n
 
     def save(self, directory: str | Path, *, prefix: str = "") -> dict[str, Path]:
-        """Write the three tables as CSV (and the summary as a one-row CSV); return the paths.
-
-        Each file is written through ``fileio.atomic_write``: a reader (or a crash mid-way) sees
-        the old file or the new one, never half a table.
-        """
-        tables = {"per_sample": self.per_sample, "per_class": self.per_class,
-                  "by_condition": self.by_condition, "summary": pd.DataFrame([self.summary])}
-        return {name: atomic_write(Path(directory) / f"{prefix}{name}.csv", partial(table.to_csv, index=False))
-                for name, table in tables.items()}
+        """Write the three tables as CSV (and the summary as a one-row CSV); return the paths."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        paths = {name: directory / f"{prefix}{name}.csv" for name in ("per_sample", "per_class", "by_condition", "summary")}
+        tables = {"per_sample": self.per_sample, "per_class": self.per_class, "by_condition": self.by_condition,
+                  "summary": pd.DataFrame([self.summary])}
+        for name, table in tables.items():  # each atomically: a kill mid-write leaves no half CSV
+            atomic_write(paths[name], lambda tmp, t=table: t.to_csv(tmp, index=False))
+        return paths
 
 
 def summarize(per_sample: pd.DataFrame) -> dict[str, float]:

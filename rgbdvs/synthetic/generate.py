@@ -326,7 +326,7 @@ def generate_sample(set_name: str, split: str, index: int, *, seed: int = 0,
                     image_size: int = 128) -> Sample:
     """Sample `index` of (set, split), generated alone from its own seed."""
     scene, meta = sample_scene(set_name, split, index, seed=seed)
-    noise = sample_seed(set_name, split, index, seed, 1)
+    noise = np.random.SeedSequence([seed, SETS.index(set_name), SPLITS.index(split), index, 1])
     return render_sample(scene, meta, image_size=image_size, noise_seed=noise)
 
 
