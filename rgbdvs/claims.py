@@ -6,7 +6,7 @@ side, "refuted" where it excludes 0 on the other side, "undecided" otherwise; "A
 are comparable" is an equivalence claim and is judged against the margin ±COMPARABLE_TM
 instead of 0 (held: the CI lies inside it; refuted: outside it; undecided: across a bound).
 The speed claims keep their point verdicts. Scales whose runs stopped before converging are
-labelled (UNDERTRAINED: medium is the "under-trained baseline").
+labelled from their logs (training_basis: medium is the "under-trained baseline").
 
 `check_claims(results)` (the descriptive first version, kept for notebook 05) turns what `reproduce` wrote (Table 1 rows, per-class IoU, the
 breakdown by condition) into one row per claim: the paper's evidence, ours, and a verdict.
@@ -127,9 +127,24 @@ def check_claims(results: Results) -> pd.DataFrame:
 
 # --- verdicts from confidence intervals -----------------------------------------------------
 
-# Scales whose runs had not converged: their verdicts are reported, but as a baseline.
-UNDERTRAINED = {"medium": "under-trained baseline (12-epoch cap; best epoch the last in 11 of 12 runs)",
-                "ci": "smoke test (4 epochs, one seed)"}
+LATE_BEST_SHARE = 0.2  # issue 9's rule: a run whose best epoch lies in its last 20 % had not converged
+
+
+def training_basis(logs: dict) -> str:
+    """How far a scale's A0/A1 runs trained, from their logs: "converged" only when no run's best
+    epoch (lowest validation TM) falls in the last LATE_BEST_SHARE of its epochs."""
+    runs = [(tag, log) for tag, log in logs.items() if tag.model in ("A0", "A1") and len(log)]
+    if not runs:
+        return "no training logs"
+    late = sum(int(log["val_tm"].idxmin()) >= (1 - LATE_BEST_SHARE) * len(log) for _, log in runs)
+    at_last = sum(int(log["val_tm"].idxmin()) == len(log) - 1 for _, log in runs)
+    epochs = sorted({len(log) for _, log in runs})
+    span = f"{epochs[0]}" if len(epochs) == 1 else f"{epochs[0]}-{epochs[-1]}"
+    label = "converged" if late == 0 else "under-trained baseline"
+    return (f"{label} ({span} epochs; best epoch in the last {LATE_BEST_SHARE:.0%} in {late} of {len(runs)} runs, "
+            f"the last one in {at_last})")
+
+
 CI_VERDICTS = stats.VERDICTS
 
 
@@ -215,11 +230,11 @@ def decide_claims(results: Results, *, n_boot: int = 2000, seed: int = 0,
     """Every claim of the paper on one scale's results, comparative ones decided by CIs.
 
     Reads the per-sample tables under ``eval_dir`` (default ``results.path / "eval"``); the
-    ``basis`` column labels scales that had not converged (UNDERTRAINED).
+    ``basis`` column says, from the logs, whether the runs had converged (training_basis).
     """
     table = stats.load_per_sample(Path(eval_dir) if eval_dir is not None else Path(results.path) / "eval")
     frame = claim_rows(table, n_boot=n_boot, seed=seed)
     if results.table1 is not None:
         frame = pd.concat([frame, pd.DataFrame(_speed_rows(results))], ignore_index=True)
-    frame.insert(0, "basis", UNDERTRAINED.get(results.scale, f"scale {results.scale}"))
+    frame.insert(0, "basis", training_basis(results.logs))
     return frame

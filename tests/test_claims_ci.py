@@ -82,13 +82,34 @@ def test_equivalence_verdict_bounds():
     assert equivalence_verdict(0.0, 0.05, 0.035) == "undecided"
 
 
+def _log(val_tm):
+    return pd.DataFrame({"epoch": range(1, len(val_tm) + 1), "val_tm": val_tm})
+
+
+def test_training_basis_counts_runs_whose_best_epoch_is_late():
+    from rgbdvs.claims import training_basis
+    from rgbdvs.runs import RunTag
+
+    early = _log([0.5, 0.3, 0.2, 0.25, 0.26, 0.27, 0.28, 0.29, 0.3, 0.31])  # best at epoch 3 of 10
+    late = _log([0.5, 0.4, 0.3, 0.2, 0.19, 0.18, 0.17, 0.16, 0.15, 0.14])  # best at the last epoch
+    ninth = _log([0.5, 0.4, 0.3, 0.2, 0.19, 0.18, 0.17, 0.16, 0.10, 0.14])  # best at epoch 9: in the last 20 %
+    assert training_basis({RunTag("A", "A0", 0): early}).startswith("converged (10 epochs; ")
+    text = training_basis({RunTag("A", "A0", 0): early, RunTag("A", "A1", 0): late, RunTag("B", "A1", 0): ninth,
+                           RunTag("A", "W-Net", 0): late})  # W-Net is not counted
+    assert text == "under-trained baseline (10 epochs; best epoch in the last 20% in 2 of 3 runs, the last one in 1)"
+
+
 def test_decide_claims_labels_the_medium_baseline(tmp_path):
+    from rgbdvs.runs import load_results
+
+    medium = load_results("medium")  # the committed under-trained runs: 12 epochs, best mostly at the last
     table = _table(day=-0.02, night=-0.08)
     for (s, m, seed), rows in table.groupby(["set", "model", "run_seed"]):
         rows.drop(columns=["set", "model", "run_seed"]).to_csv(tmp_path / f"{s}_{m}_seed{seed}_per_sample.csv",
                                                               index=False)
-    results = Results(scale="medium", path=tmp_path, table1=None, test_results=None, logs={}, eval={},
+    results = Results(scale="medium", path=tmp_path, table1=None, test_results=None, logs=medium.logs, eval={},
                       provenance=None)
     frame = decide_claims(results, n_boot=200, eval_dir=tmp_path)
-    assert set(frame["basis"]) == {"under-trained baseline (12-epoch cap; best epoch the last in 11 of 12 runs)"}
+    (basis,) = set(frame["basis"])
+    assert basis.startswith("under-trained baseline (12 epochs; best epoch in the last 20% in ")
     assert set(frame["verdict"]) <= set(stats.VERDICTS)
