@@ -34,6 +34,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--force", nargs="?", const="all", default=None, metavar="STAGES",
                    help="ignore the stage cache: all stages, or the comma-separated ones (e.g. figure3,figure4) "
                         "after changing their code")
+    r.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
+                   help="fp32, or bf16 autocast (fast on CPUs with AMX/AVX512-BF16 and recent GPUs)")
     r.add_argument("--quiet", action="store_true", help="no progress bars or per-epoch lines (stage lines stay)")
     return p
 
@@ -47,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         paths = {k: v for k, v in (("out", args.out), ("runs", args.runs), ("data_root", args.data)) if v is not None}
         force = True if args.force == "all" else _names(args.force) if args.force else False
         reproduce.run(args.scale, seeds=args.seeds, models=args.only, sets=args.sets, stages=args.stages,
-                      device=args.device, force=force, progress=not args.quiet,
+                      device=args.device, force=force, progress=not args.quiet, precision=args.precision,
                       command=["python", "-m", "rgbdvs", *argv], **paths)
     return 0
 

@@ -24,6 +24,7 @@ from tqdm.auto import tqdm
 
 from rgbdvs.constants import CLASSES
 from rgbdvs.metrics import iou_counts, per_sample_metrics, total_metric
+from rgbdvs.precision import autocast
 from rgbdvs.train import collate, model_inputs, to_device
 
 METRICS = ("mae", "iou", "tm")
@@ -82,8 +83,11 @@ def evaluate(
     device: str | torch.device = "cpu",
     limit: int | None = None,
     progress: bool = True,
+    precision: str = "fp32",
 ) -> Evaluation:
-    """Score every sample of ``dataset`` (the first ``limit`` when given) alone, at batch size 1."""
+    """Score every sample of ``dataset`` (the first ``limit`` when given) alone, at batch size 1.
+
+    ``precision`` "bf16" runs the forward pass under bfloat16 autocast; metrics are float32."""
     device = torch.device(device)
     model = model.to(device).eval()
     n = len(dataset) if limit is None else min(limit, len(dataset))
@@ -93,7 +97,9 @@ def evaluate(
     union = torch.zeros(len(CLASSES), dtype=torch.float64)
     for batch in tqdm(loader, desc="evaluate", leave=False, disable=not progress):
         batch = to_device(batch, device)
-        outputs = model(model_inputs(batch))
+        with autocast(device, precision):
+            outputs = model(model_inputs(batch))
+        outputs = {k: v.float() for k, v in outputs.items()}
         scores = per_sample_metrics(outputs, batch)
         i_c, u_c = (c.double().cpu() for c in  # per class, (6,)
                     iou_counts(outputs["seg"], batch["seg"], threshold=THRESHOLD, dims=(0, 1, 3, 4)))
@@ -130,6 +136,7 @@ class FPSResult:
     device: str  # CPU model string or GPU name
     threads: int
     synchronized: bool  # CUDA timings wait for the GPU (the authors' predict.py did not)
+    precision: str = "fp32"  # rgbdvs.precision: "fp32" or "bf16" autocast
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -161,6 +168,7 @@ def measure_fps(
     device: str | torch.device = "cpu",
     warmup: int = 10,
     repeats: int = 50,
+    precision: str = "fp32",
 ) -> FPSResult:
     """Frames (4-view samples) per second at batch size 1: median of ``repeats`` timed forward
     passes after ``warmup`` untimed ones, eval mode, inference mode."""
@@ -170,16 +178,17 @@ def measure_fps(
     model = model.to(device).eval()
     inputs = to_device(model_inputs(collate([sample])), device)
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
-    for _ in range(warmup):
-        model(inputs)
-    sync()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        model(inputs)
+    with autocast(device, precision):
+        for _ in range(warmup):
+            model(inputs)
         sync()
-        times.append(time.perf_counter() - start)
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            model(inputs)
+            sync()
+            times.append(time.perf_counter() - start)
     median = statistics.median(times)
     return FPSResult(fps=1.0 / median, median_s=median, repeats=repeats, warmup=warmup,
                      device=device_description(device), threads=torch.get_num_threads(),
-                     synchronized=device.type == "cuda")
+                     synchronized=device.type == "cuda", precision=precision)

@@ -181,10 +181,11 @@ class Plan:
     runs: Path  # runs/<scale>
     out: Path  # results/<scale>
     data_root: Path | None = None  # an existing set in the authors' layout (e.g. their release)
+    precision: str = "fp32"  # rgbdvs.precision; in every TrainConfig, hence in the stage-cache keys
 
     def train_config(self, model: str, seed: int) -> TrainConfig:
         s = self.scale
-        common = dict(seed=seed, device=self.device, num_workers=s.workers)
+        common = dict(seed=seed, device=self.device, num_workers=s.workers, precision=self.precision)
         if model == "W-Net":
             return TrainConfig.for_wnet(model_options={"width": s.wnet_width}, batch_size=s.wnet_batch_size,
                                         max_epochs=s.wnet_max_epochs, **common)
@@ -249,6 +250,7 @@ def run(
     progress: bool = True,
     verbose: bool = True,
     command: Sequence[str] | None = None,
+    precision: str = "fp32",
 ) -> ReproduceResult:
     """Run (or reuse from the cache) the requested stages and those they need; return the paths.
 
@@ -276,7 +278,7 @@ def run(
                 models=tuple(m for m in MODELS if m in models), sets=tuple(s for s in SETS if s in sets),
                 device=device or ("cuda" if torch.cuda.is_available() else "cpu"),
                 runs=Path(runs) / scale.name, out=Path(out) / scale.name,
-                data_root=Path(data_root).resolve() if data_root else None)
+                data_root=Path(data_root).resolve() if data_root else None, precision=precision)
     plan.out.mkdir(parents=True, exist_ok=True)
     cache = StageCache(plan.runs / "stages", force=force, verbose=verbose)
     data = _Data(plan)
@@ -347,7 +349,7 @@ def run(
         for set_name, model, seed in plan.run_list():
             tag = _tag(set_name, model, seed)
             key = {"train": train_hash[tag], "data": data_hash[set_name], "limit": scale.eval_samples,
-                   "fps": [scale.fps_warmup, scale.fps_repeats], "device": plan.device}
+                   "fps": [scale.fps_warmup, scale.fps_repeats], "device": plan.device, "precision": plan.precision}
             eval_dir = plan.runs / "eval" / tag
 
             def score(tag=tag, set_name=set_name, eval_dir=eval_dir):
@@ -431,9 +433,10 @@ def _evaluate_run(checkpoint: Path, test_set, eval_dir: Path, *, plan: Plan, pro
     from rgbdvs.train import load_checkpoint_model
 
     model = load_checkpoint_model(checkpoint, device=plan.device)
-    evaluation = evaluate(model, test_set, device=plan.device, limit=plan.scale.eval_samples, progress=progress)
+    evaluation = evaluate(model, test_set, device=plan.device, limit=plan.scale.eval_samples, progress=progress,
+                          precision=plan.precision)
     fps = measure_fps(model, test_set[0], device=plan.device, warmup=plan.scale.fps_warmup,
-                      repeats=plan.scale.fps_repeats)
+                      repeats=plan.scale.fps_repeats, precision=plan.precision)
     eval_dir.mkdir(parents=True, exist_ok=True)
     evaluation.save(eval_dir)
     best = torch.load(checkpoint, map_location="cpu", weights_only=False)
@@ -460,7 +463,7 @@ def write_provenance(plan: Plan, records: list[StageRecord], *, seconds: float, 
         "command": list(command),
         "scale": plan.scale.to_dict(),
         "seeds": list(plan.seeds), "wnet_seeds": list(plan.wnet_seeds),
-        "models": list(plan.models), "sets": list(plan.sets), "device": plan.device,
+        "models": list(plan.models), "sets": list(plan.sets), "device": plan.device, "precision": plan.precision,
         "data": str(plan.data_root) if plan.data_root else "synthetic (rgbdvs.synthetic)",
         "train_configs": {_tag(*r): plan.train_config(r[1], r[2]).to_dict() for r in plan.run_list()},
         "git": git_state(),

@@ -39,6 +39,7 @@ from tqdm.auto import tqdm
 
 from rgbdvs.constants import MODALITY_CHANNELS
 from rgbdvs.losses import bce_dice_loss, multitask_loss
+from rgbdvs.precision import PRECISIONS, autocast
 
 LOSS_TASKS = ("seg", "depth", "total")
 METRICS = ("mae", "iou", "tm")
@@ -71,6 +72,7 @@ class TrainConfig:
     num_workers: int = 0
     deterministic: bool = True
     progress: bool = True  # tqdm bars and one line per epoch
+    precision: str = "fp32"  # "fp32" | "bf16" (autocast; float32 weights, losses, metrics: rgbdvs.precision)
 
     def __post_init__(self) -> None:
         if self.optimizer not in ("sgd", "adam"):
@@ -79,6 +81,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.loss must be one of {LOSSES}, got {self.loss!r}")
         if self.metric_reduction not in ("batch_mean", "exact"):
             raise ValueError(f"TrainConfig.metric_reduction must be 'batch_mean' or 'exact', got {self.metric_reduction!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"TrainConfig.precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.max_epochs is not None and self.max_epochs < 1:
             raise ValueError(f"TrainConfig.max_epochs must be ≥ 1 or None, got {self.max_epochs}")
 
@@ -324,7 +328,9 @@ def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, optimizer=None
     with torch.set_grad_enabled(training):
         for i, batch in enumerate(bar):
             batch = to_device(batch, device)
-            outputs = model(model_inputs(batch))
+            with autocast(device, config.precision):
+                outputs = model(model_inputs(batch))
+            outputs = {k: v.float() for k, v in outputs.items()}  # losses and metrics in float32
             losses = compute_losses(outputs, batch, config)
             _check_finite(losses, epoch=epoch, batch_index=i, phase=phase, lr=lr)
             if training:

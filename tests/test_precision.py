@@ -1,0 +1,107 @@
+"""rgbdvs.precision: bf16 autocast with float32 master weights; fp32 leaves everything alone."""
+
+from __future__ import annotations
+
+import warnings
+
+import pytest
+import torch
+from torch import nn
+
+from rgbdvs import precision
+from rgbdvs.models import build_model
+from rgbdvs.train import TrainConfig
+
+
+def _inputs(batch: int = 2, size: int = 32, seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return {"rgb": torch.rand(batch, 4, 3, size, size, generator=g),
+            "dvs": (torch.rand(batch, 4, 2, size, size, generator=g) > 0.9).float()}
+
+
+def test_bf16_conv_outputs_are_bfloat16_and_master_weights_stay_float32():
+    torch.manual_seed(0)
+    conv = nn.Conv2d(3, 8, 3, padding=1)
+    x = torch.rand(2, 3, 16, 16)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # on CPUs without fast bf16
+        with precision.autocast("cpu", "bf16"):
+            y = conv(x)
+    assert y.dtype == torch.bfloat16
+    assert conv.weight.dtype == torch.float32 and conv.bias.dtype == torch.float32
+    # The bf16 result is the float32 conv to bfloat16 accuracy (8 bits of mantissa).
+    torch.testing.assert_close(y.float(), conv(x), rtol=3e-2, atol=3e-2)
+
+
+def test_bf16_training_step_keeps_float32_weights_grads_and_optimizer_state():
+    torch.manual_seed(0)
+    model = build_model("A1", widths=(4, 4, 4, 8, 8)).train()
+    optimizer = torch.optim.SGD(model.parameters(), lr=0.1, momentum=0.9)
+    with precision.autocast("cpu", "bf16"):
+        out = model(_inputs())
+    assert out["seg"].dtype == torch.bfloat16
+    loss = out["seg"].float().mean() + out["depth"].float().mean()
+    assert loss.dtype == torch.float32
+    loss.backward()
+    optimizer.step()
+    for name, p in model.named_parameters():
+        assert p.dtype == torch.float32, name
+        assert p.grad.dtype == torch.float32, name
+        assert optimizer.state[p]["momentum_buffer"].dtype == torch.float32, name
+    for name, b in model.named_buffers():
+        assert b.dtype in (torch.float32, torch.int64), name
+
+
+def test_fp32_context_gives_exactly_the_outputs_of_no_context():
+    torch.manual_seed(0)
+    model = build_model("A1", widths=(4, 4, 4, 8, 8)).eval()
+    x = _inputs()
+    with torch.no_grad():
+        plain = model(x)
+        with precision.autocast("cpu", "fp32"):
+            inside = model(x)
+    for key in plain:
+        assert inside[key].dtype == torch.float32
+        assert torch.equal(plain[key], inside[key]), key
+
+
+@pytest.mark.parametrize("name", ["fp16", "bfloat16", "FP32", ""])
+def test_bad_precision_names_raise_listing_the_allowed_ones(name):
+    with pytest.raises(ValueError, match=r"fp32.*bf16"):
+        precision.autocast("cpu", name)
+    with pytest.raises(ValueError, match=r"fp32.*bf16"):
+        TrainConfig(precision=name)
+
+
+def test_has_fast_bf16_follows_the_cpu_flags(monkeypatch):
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: frozenset({"sse2", "avx2"}))
+    assert precision.has_fast_bf16("cpu") is False
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: frozenset({"sse2", "amx_bf16"}))
+    assert precision.has_fast_bf16("cpu") is True
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: frozenset({"avx512_bf16"}))
+    assert precision.has_fast_bf16("cpu") is True
+
+
+def test_bf16_without_fast_hardware_warns_once_in_one_line(monkeypatch):
+    monkeypatch.setattr(precision, "has_fast_bf16", lambda device="cpu": False)
+    monkeypatch.setattr(precision, "_warned", set())
+    with pytest.warns(RuntimeWarning, match="no fast bfloat16") as record:
+        with precision.autocast("cpu", "bf16"):
+            pass
+    assert len(record) == 1 and "\n" not in str(record[0].message)
+    with _no_warning():
+        with precision.autocast("cpu", "bf16"):
+            pass
+
+
+class _no_warning:
+    """Fail if a warning is raised inside the block."""
+
+    def __enter__(self):
+        self._catch = warnings.catch_warnings()
+        self._catch.__enter__()
+        warnings.simplefilter("error")
+        return self
+
+    def __exit__(self, *exc):
+        return self._catch.__exit__(*exc)
