@@ -225,3 +225,50 @@ def test_weight_init_is_kaiming_with_zero_biases():
     assert torch.count_nonzero(head.bias) == 0
     fan_in = head.weight.shape[1]  # per-view fan-in of the grouped 1×1 conv
     assert abs(head.weight.std().item() - (2 / fan_in) ** 0.5) < 0.15 * (2 / fan_in) ** 0.5
+
+
+# --- BatchNorm folded for inference ------------------------------------------------------------
+
+
+def test_fold_batchnorm_hand_worked_1x1():
+    # conv: y = 2x + 1; BN (eval): γ = 3, β = 0.5, μ = 1, var = 4 - ε, so √(var + ε) = 2.
+    from rgbdvs.models.blocks import fold_batchnorm
+
+    conv = nn.Conv2d(1, 1, kernel_size=1)
+    bn = nn.BatchNorm2d(1).eval()
+    with torch.no_grad():
+        conv.weight.fill_(2.0)
+        conv.bias.fill_(1.0)
+        bn.weight.fill_(3.0)
+        bn.bias.fill_(0.5)
+        bn.running_mean.fill_(1.0)
+        bn.running_var.fill_(4.0 - bn.eps)
+    fused = fold_batchnorm(conv, bn)
+    # 3·(2x + 1 − 1)/2 + 0.5 = 3x + 0.5
+    assert fused.weight.item() == pytest.approx(3.0) and fused.bias.item() == pytest.approx(0.5)
+    x = torch.tensor([[[[0.0, 1.0, -2.0]]]])
+    torch.testing.assert_close(fused(x), torch.tensor([[[[0.5, 3.5, -5.5]]]]))
+
+
+@pytest.mark.parametrize("name", ["A0", "A1"])
+@pytest.mark.parametrize("channels_last", [True, False])
+def test_fused_model_equals_unfused_and_reference_in_eval(name, channels_last):
+    fast, reference = fast_and_reference(name)
+    fast.channels_last = channels_last
+    fast.eval()
+    reference.eval()
+    fused = fast.fuse_for_inference()
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in fused.modules())
+    assert any(isinstance(m, nn.BatchNorm2d) for m in fast.modules())  # the original is untouched
+    x = make_inputs(seed=3)
+    with torch.no_grad():
+        expected, unfused, ref = fused(x), fast(x), reference(x)
+    for task in ("depth", "seg"):
+        assert_close(expected[task], unfused[task], f"{name} fused vs unfused {task}")
+        assert_close(expected[task], ref[task], f"{name} fused vs reference {task}")
+
+
+def test_fused_model_refuses_to_train():
+    fused = build_model("A1", widths=(4, 4, 4, 8, 8)).fuse_for_inference()
+    with pytest.raises(RuntimeError, match="fuse_for_inference"):
+        fused.train()

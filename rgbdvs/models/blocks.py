@@ -23,6 +23,7 @@ from rgbdvs.constants import MODALITY_CHANNELS, VIEWS
 __all__ = [
     "ConvBlock",
     "conv_bn_relu",
+    "fold_batchnorm",
     "init_weights",
     "check_multiview_inputs",
     "view_names",
@@ -68,6 +69,37 @@ class ConvBlock(nn.Sequential):
     @property
     def out_channels(self) -> int:
         return self.groups * self.channels[-1]
+
+    def fuse_batchnorm_(self) -> "ConvBlock":
+        """Fold every BatchNorm into the conv before it (inference only: uses the running
+        statistics), leaving ``nn.Identity`` in its place; in place, returns self."""
+        for i in range(0, len(self), 3):
+            conv, bn = self[i], self[i + 1]
+            if isinstance(bn, nn.BatchNorm2d):
+                self[i], self[i + 1] = fold_batchnorm(conv, bn), nn.Identity()
+        return self
+
+
+@torch.no_grad()
+def fold_batchnorm(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> nn.Conv2d:
+    """The conv that computes ``bn(conv(x))`` with ``bn`` in eval mode (running statistics).
+
+    Per output channel o: scale = γ_o / √(var_o + ε); W'_o = scale·W_o, b'_o = scale·(b_o − μ_o) + β_o.
+    Grouped convs fold the same way (BatchNorm is per output channel either way). Computed in
+    float64 so that the folded weights round once.
+    """
+    if bn.running_mean is None or bn.running_var is None:
+        raise ValueError(f"fold_batchnorm: {bn} tracks no running statistics, so there is nothing to fold")
+    if conv.out_channels != bn.num_features:
+        raise ValueError(f"fold_batchnorm: conv has {conv.out_channels} output channels, BatchNorm {bn.num_features}")
+    scale = bn.weight.double() / torch.sqrt(bn.running_var.double() + bn.eps)  # (out,)
+    bias = conv.bias.double() if conv.bias is not None else torch.zeros_like(scale)
+    fused = nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size, stride=conv.stride,
+                      padding=conv.padding, dilation=conv.dilation, groups=conv.groups, bias=True,
+                      device=conv.weight.device, dtype=conv.weight.dtype)
+    fused.weight.copy_(conv.weight.double() * scale.view(-1, 1, 1, 1))
+    fused.bias.copy_((bias - bn.running_mean.double()) * scale + bn.bias.double())
+    return fused
 
 
 def init_weights(module: nn.Module) -> None:

@@ -20,6 +20,7 @@ tasks, ``w0..w4`` the widths (8, 16, 32, 64, 128), ``h = H/8``.
 
 from __future__ import annotations
 
+import copy
 from typing import Mapping, Sequence
 
 import torch
@@ -187,5 +188,22 @@ class MultiViewNet(nn.Module):
             outputs[task] = y.reshape(B, V, -1, H, W).contiguous()  # (B, V, C_task, H, W)
         return outputs
 
+    def fuse_for_inference(self) -> "MultiViewNet":
+        """A copy for inference with every BatchNorm folded into its conv (same outputs in
+        eval mode, one op fewer per layer); the copy cannot train (``train()`` raises)."""
+        fused = copy.deepcopy(self).eval()
+        for block in fused.modules():
+            if isinstance(block, ConvBlock):
+                block.fuse_batchnorm_()
+        fused.fused = True
+        return fused
+
+    def train(self, mode: bool = True) -> "MultiViewNet":
+        if mode and getattr(self, "fused", False):
+            raise RuntimeError("MultiViewNet: this copy has its BatchNorm folded (fuse_for_inference); "
+                               "train the unfused model instead")
+        return super().train(mode)
+
     def extra_repr(self) -> str:
-        return f"modalities={self.modalities}, widths={self.widths}, num_views={self.num_views}"
+        fused = ", BatchNorm folded" if getattr(self, "fused", False) else ""
+        return f"modalities={self.modalities}, widths={self.widths}, num_views={self.num_views}{fused}"
