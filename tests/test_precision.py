@@ -105,3 +105,43 @@ class _no_warning:
 
     def __exit__(self, *exc):
         return self._catch.__exit__(*exc)
+
+
+def test_bf16_training_run_records_precision_and_keeps_float32_checkpoints(tmp_path):
+    from standins import RandomSamples, tiny_config
+
+    from rgbdvs.train import train
+
+    config = tiny_config(precision="bf16", max_epochs=2)
+    result = train(config, RandomSamples(8, seed=0), RandomSamples(4, seed=1), tmp_path)
+    for path in (result.best_checkpoint, result.last_checkpoint):
+        ckpt = torch.load(path, weights_only=False)
+        assert ckpt["config"]["precision"] == "bf16"
+        assert all(t.dtype == torch.float32 for t in ckpt["model"].values() if t.is_floating_point())
+    assert result.log["train_total"].notna().all() and result.log["val_tm"].notna().all()
+
+
+def test_reproduce_precision_reaches_every_train_config_and_the_cache_key():
+    from rgbdvs.reproduce import Plan, _train_key
+    from rgbdvs.scales import get_scale
+
+    def plan(p):
+        return Plan(scale=get_scale("ci"), seeds=(0,), wnet_seeds=(0,), models=("A0", "A1", "W-Net"), sets=("A",),
+                    device="cpu", runs=None, out=None, precision=p)
+
+    for model in ("A0", "A1", "W-Net"):
+        fp32, bf16 = plan("fp32").train_config(model, 0), plan("bf16").train_config(model, 0)
+        assert (fp32.precision, bf16.precision) == ("fp32", "bf16")
+        assert _train_key(fp32) != _train_key(bf16)
+        assert {k: v for k, v in _train_key(bf16).items() if k != "precision"} == {
+            k: v for k, v in _train_key(fp32).items() if k != "precision"}
+
+
+def test_cli_passes_precision():
+    from rgbdvs.__main__ import parser
+
+    args = parser().parse_args(["reproduce", "--precision", "bf16"])
+    assert args.precision == "bf16"
+    assert parser().parse_args(["reproduce"]).precision == "fp32"
+    with pytest.raises(SystemExit):
+        parser().parse_args(["reproduce", "--precision", "fp16"])
