@@ -14,7 +14,8 @@ step spent waiting for data with the real DataLoader on a ci-sized set.
 Variants: ``ref`` = ReferenceMultiViewNet (Python loops over views); ``nhwc``/``nchw`` = the
 grouped MultiViewNet with channels-last or NCHW activations; ``fused`` = BatchNorm folded
 into the convs (``fuse_for_inference``); ``compiled`` = torch.compile (``--compile``; falls
-back to eager with a warning when it fails).
+back to eager with a warning when it fails). ``--profile bf16 --sizes 64`` prints which
+operators take the training time instead.
 """
 
 from __future__ import annotations
@@ -212,6 +213,20 @@ def data_wait_share(args) -> None:
                   f"{100 * waiting / total:.1f}% of {total:.2f} s (DataLoader, num_workers=0)", flush=True)
 
 
+def profile_training(size: int, precision: str, args) -> None:
+    """torch.profiler table of two training steps of the grouped NHWC model: which ops take the time."""
+    from torch.profiler import ProfilerActivity, profile
+
+    model = models()[0]["nhwc"].train()
+    step = training_step(model, make_inputs(args.train_batch, size), make_targets(args.train_batch, size), precision)
+    step()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        step()
+        step()
+    print(f"\nprofile: A1 nhwc training, batch {args.train_batch}, {size} px, {precision}, 2 steps")
+    print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15, max_name_column_width=40))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--threads", type=int, default=2)
@@ -224,8 +239,13 @@ def main() -> None:
     parser.add_argument("--data-root", default=None, help="an authors'-layout set A for the data-wait share "
                         "(default: write a ci-sized one to a temporary folder)")
     parser.add_argument("--skip-data", action="store_true")
+    parser.add_argument("--profile", choices=["fp32", "bf16"], default=None,
+                        help="only print a torch.profiler table of training at the first size, in this precision")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if args.profile:
+        profile_training(args.sizes[0], args.profile, args)
+        return
     ceilings = {"fp32": matmul_ceiling(torch.float32), "bf16": matmul_ceiling(torch.bfloat16)}
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, fast bf16: {has_fast_bf16('cpu')}, "
           f"cpu capability {torch.backends.cpu.get_cpu_capability()}")
