@@ -36,6 +36,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--force", nargs="?", const="all", default=None, metavar="STAGES",
                    help="ignore the stage cache: all stages, or the comma-separated ones (e.g. figure3,figure4) "
                         "after changing their code")
+    r.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
+                   help="fp32, or bf16 autocast (fast on CPUs with AMX/AVX512-BF16 and recent GPUs)")
     r.add_argument("--quiet", action="store_true", help="no progress bars or per-epoch lines (stage lines stay)")
     r.add_argument("--wait", action="store_true",
                    help="when another run holds the runs folder, wait for it instead of stopping")
@@ -60,6 +62,7 @@ def _reproduce_arguments(args: argparse.Namespace) -> dict:
         args.usage_error(str(exc))
     paths = {k: v for k, v in (("out", args.out), ("runs", args.runs), ("data_root", args.data)) if v is not None}
     return dict(seeds=args.seeds, models=args.only, sets=args.sets, stages=args.stages, device=args.device,
+                precision=args.precision,
                 force=force, progress=not args.quiet, wait=args.wait, **paths)
 
 

@@ -46,6 +46,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--loss", default="paper", choices=("paper", "code"))
     p.add_argument("--dtype", default="float32", choices=list(DTYPES),
                    help="parameter dtype (float64 as the authors' code)")
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"),
+                   help="bf16: autocast (AMX on CPU, tensor cores on CUDA) with float32 weights and losses")
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     p.add_argument("--workers", type=int, default=None, help="DataLoader workers (default: the scale's)")
     p.add_argument("--sync-bn", action="store_true", help="multi-process: BatchNorm over the global batch")
@@ -83,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     options = {} if dtype is torch.float32 else {"dtype": dtype}
     epochs = scale.wnet_max_epochs if args.model == "W-Net" else scale.max_epochs
     epochs = (None if args.epochs == 0 else args.epochs) if args.epochs is not None else epochs
-    common = dict(seed=args.seed, device=device, max_epochs=epochs, progress=not args.quiet,
+    common = dict(seed=args.seed, device=device, max_epochs=epochs, progress=not args.quiet, precision=args.precision,
                   num_workers=scale.workers if args.workers is None else args.workers)
     if args.model == "W-Net":
         config = TrainConfig.for_wnet(model_options={"width": scale.wnet_width, **options},

@@ -50,6 +50,7 @@ import torch
 from rgbdvs import provenance
 from rgbdvs.constants import PAPER_MODELS
 from rgbdvs.fileio import atomic_write, write_text
+from rgbdvs.precision import PRECISIONS
 from rgbdvs.locking import RunsLock
 from rgbdvs.runs import ROOT, RunTag, collect_test_results, group_logs, load_results  # noqa: F401 (load_results: old home)
 from rgbdvs.scales import Scale, get_scale
@@ -88,10 +89,11 @@ class Plan:
     out: Path  # results/<scale>
     data_root: Path | None = None  # an existing set in the authors' layout (e.g. their release)
     progress: bool = True
+    precision: str = "fp32"  # rgbdvs.precision; in every TrainConfig, hence in the stage-cache keys
 
     def train_config(self, model: str, seed: int) -> TrainConfig:
         s = self.scale
-        common = dict(seed=seed, device=self.device, num_workers=s.workers)
+        common = dict(seed=seed, device=self.device, num_workers=s.workers, precision=self.precision)
         if model == "W-Net":
             return TrainConfig.for_wnet(model_options={"width": s.wnet_width}, batch_size=s.wnet_batch_size,
                                         max_epochs=s.wnet_max_epochs, **common)
@@ -236,7 +238,8 @@ def best_checkpoint(ctx: Context, tag: RunTag) -> dict[str, Any]:
 def _eval_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
     s = ctx.plan.scale
     return {"train": ctx.hashes[_label("train", tag)], "data": ctx.hashes[f"data/{tag.set}"],
-            "limit": s.eval_samples, "fps": [s.fps_warmup, s.fps_repeats], "device": ctx.plan.device}
+            "limit": s.eval_samples, "fps": [s.fps_warmup, s.fps_repeats], "device": ctx.plan.device,
+            **({"precision": ctx.plan.precision} if ctx.plan.precision != "fp32" else {})}  # fp32 keys as before
 
 
 def _eval_outputs(ctx: Context, tag: RunTag) -> list[Path]:
@@ -252,9 +255,10 @@ def run_evaluate(ctx: Context, tag: RunTag) -> None:
     plan, test_set = ctx.plan, ctx.dataset(tag.set, "test")
     best = best_checkpoint(ctx, tag)
     model = model_from_checkpoint(best, device=plan.device)
-    evaluation = evaluate(model, test_set, device=plan.device, limit=plan.scale.eval_samples, progress=plan.progress)
+    evaluation = evaluate(model, test_set, device=plan.device, limit=plan.scale.eval_samples, progress=plan.progress,
+                          precision=plan.precision)
     fps = measure_fps(model, test_set[0], device=plan.device, warmup=plan.scale.fps_warmup,
-                      repeats=plan.scale.fps_repeats)
+                      repeats=plan.scale.fps_repeats, precision=plan.precision)
     folder = _eval_outputs(ctx, tag)[0].parent
     evaluation.save(folder)
     write_text(folder / "fps.json", json.dumps({**fps.to_dict(), "best_epoch": best["epoch"],
@@ -786,10 +790,12 @@ def check_arguments(*, seeds: Sequence[int] | None = None, models: Sequence[str]
 
 def make_plan(scale: str | Scale | None, *, seeds: Sequence[int] | None, models: Sequence[str],
               sets: Sequence[str], device: str | None, out: str | Path, runs: str | Path,
-              data_root: str | Path | None, progress: bool) -> Plan:
+              data_root: str | Path | None, progress: bool, precision: str = "fp32") -> Plan:
     """Resolve a scale and the overrides of ``run`` into a Plan; bad arguments raise (``check_arguments``)."""
     scale = scale if isinstance(scale, Scale) else get_scale(scale)
     check_arguments(seeds=seeds, models=models, sets=sets, device=device)
+    if precision not in PRECISIONS:
+        raise ValueError(f"reproduce: precision must be one of {PRECISIONS}, got {precision!r}")
     if data_root is not None and not Path(data_root).is_dir():
         raise ValueError(f"--data {data_root}: no such folder")
     return Plan(scale=scale, seeds=tuple(seeds) if seeds else scale.seeds,
@@ -797,7 +803,7 @@ def make_plan(scale: str | Scale | None, *, seeds: Sequence[int] | None, models:
                 models=tuple(m for m in PAPER_MODELS if m in models), sets=tuple(s for s in SETS if s in sets),
                 device=device or ("cuda" if torch.cuda.is_available() else "cpu"),
                 runs=Path(runs) / scale.name, out=Path(out) / scale.name,
-                data_root=Path(data_root).resolve() if data_root else None, progress=progress)
+                data_root=Path(data_root).resolve() if data_root else None, progress=progress, precision=precision)
 
 
 def validate_data_root(ctx: Context, *, again: bool = False) -> None:
@@ -833,7 +839,7 @@ def _result_paths(ctx: Context, wanted: Sequence[str]) -> dict[str, Any]:
 def _provenance_settings(plan: Plan) -> dict[str, Any]:
     return {"scale": plan.scale.to_dict(), "seeds": list(plan.seeds), "wnet_seeds": list(plan.wnet_seeds),
             "models": list(plan.models), "sets": list(plan.sets), "device": plan.device,
-            "data": str(plan.data_root) if plan.data_root else "synthetic (rgbdvs.synthetic)",
+            "precision": plan.precision, "data": str(plan.data_root) if plan.data_root else "synthetic (rgbdvs.synthetic)",
             "train_configs": {str(t): plan.train_config(t.model, t.seed).to_dict() for t in plan.run_list()}}
 
 
@@ -853,6 +859,7 @@ def run(
     verbose: bool = True,
     command: Sequence[str] | None = None,
     wait: bool = False,
+    precision: str = "fp32",
 ) -> ReproduceResult:
     """Run (or reuse from the cache) the requested stages and those they need; return the paths.
 
@@ -868,7 +875,7 @@ def run(
     start = time.perf_counter()
     check_arguments(stages=stages, force=force)
     plan = make_plan(scale, seeds=seeds, models=models, sets=sets, device=device, out=out, runs=runs,
-                     data_root=data_root, progress=progress)
+                     data_root=data_root, progress=progress, precision=precision)
     wanted = _with_needs(stages)
     cache, ctx = StageCache(plan.runs / "stages", force=force, verbose=verbose), Context(plan)
     ctx.say = cache.say

@@ -40,6 +40,7 @@ from rgbdvs.constants import METRICS
 from rgbdvs.fileio import atomic_write
 from rgbdvs.losses import LOSSES, get_loss
 from rgbdvs.rng import epoch_generator, rng_state, seed_everything, set_rng_state
+from rgbdvs.precision import PRECISIONS, autocast, full_precision
 
 LOSS_TASKS = ("seg", "depth", "total")
 # Settings that may differ between an interrupted run and its continuation.
@@ -70,6 +71,7 @@ class TrainConfig:
     num_workers: int = 0
     deterministic: bool = True
     progress: bool = True  # tqdm bars and one line per epoch
+    precision: str = "fp32"  # "fp32" | "bf16" (autocast; float32 weights, losses, metrics: rgbdvs.precision)
 
     def __post_init__(self) -> None:
         if self.optimizer not in ("sgd", "adam"):
@@ -78,6 +80,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.loss must be one of {tuple(LOSSES)}, got {self.loss!r}")
         if self.metric_reduction not in ("batch_mean", "exact"):
             raise ValueError(f"TrainConfig.metric_reduction must be 'batch_mean' or 'exact', got {self.metric_reduction!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"TrainConfig.precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.max_epochs is not None and self.max_epochs < 1:
             raise ValueError(f"TrainConfig.max_epochs must be ≥ 1 or None, got {self.max_epochs}")
 
@@ -220,9 +224,10 @@ def _check_finite_losses(losses: dict[str, torch.Tensor], *, epoch: int, batch_i
 
 
 def _config_mismatch(saved: dict[str, Any], config: TrainConfig) -> list[str]:
-    now = config.to_dict()
-    return [f"{k}: saved {saved.get(k)!r}, now {now[k]!r}" for k in now
-            if k not in RESUMABLE_CHANGES and saved.get(k) != now[k]]
+    now, defaults = config.to_dict(), TrainConfig().to_dict()
+    # a field added after the checkpoint was written (e.g. precision) counts as its default
+    return [f"{k}: saved {saved.get(k, defaults[k])!r}, now {now[k]!r}" for k in now
+            if k not in RESUMABLE_CHANGES and saved.get(k, defaults[k]) != now[k]]
 
 
 # --- the loop -------------------------------------------------------------------------------
@@ -243,10 +248,12 @@ def _run_epoch(model, loader, config: TrainConfig, *, epoch: int, lr: float, opt
     with torch.set_grad_enabled(training):
         for i, batch in enumerate(bar):
             batch = to_device(batch, device)
-            if parallel is None:
-                outputs = model(model_inputs(batch))
-            else:  # multi-process (rgbdvs.distributed): DDP forward, then the whole global batch
-                outputs, batch = parallel.gather(parallel.forward(model_inputs(batch)), batch)
+            with autocast(device, config.precision):
+                if parallel is None:
+                    outputs = model(model_inputs(batch))
+                else:  # multi-process (rgbdvs.distributed): DDP forward, then the whole global batch
+                    outputs, batch = parallel.gather(parallel.forward(model_inputs(batch)), batch)
+            outputs = full_precision(outputs)  # losses and metrics never in bf16
             _check_finite_outputs(outputs, epoch=epoch, batch_index=i, phase=phase, lr=lr)
             losses = loss_fn(outputs, batch)
             _check_finite_losses(losses, epoch=epoch, batch_index=i, phase=phase, lr=lr)
