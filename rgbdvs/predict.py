@@ -34,7 +34,7 @@ __all__ = ["add_parser", "load_any_checkpoint", "predict", "run"]
 def load_any_checkpoint(path: str | Path, *, device: str = "cpu") -> torch.nn.Module:
     """An rgbdvs checkpoint (dict with "model" and "config") or the authors' state dict, in eval mode."""
     from rgbdvs.models.authors import is_authors_state_dict, load_authors_checkpoint
-    from rgbdvs.checkpoint import load_checkpoint, model_from_checkpoint
+    from rgbdvs.checkpoint import COMPACT_FORMAT, load_checkpoint, load_compact, model_from_checkpoint
 
     path = Path(path)
     if not path.is_file():
@@ -46,8 +46,10 @@ def load_any_checkpoint(path: str | Path, *, device: str = "cpu") -> torch.nn.Mo
     if is_authors_state_dict(obj):
         return load_authors_checkpoint(path).to(device)
     if isinstance(obj, dict) and "model" in obj and "config" in obj:
+        # a committed run's float16 best.compact.pt, or a full best.pt / last.pt
+        read = load_compact if obj.get("format") == COMPACT_FORMAT else load_checkpoint
         try:
-            return model_from_checkpoint(load_checkpoint(path, map_location=device), device=device)
+            return model_from_checkpoint(read(path, map_location=device), device=device)
         except (RuntimeError, KeyError) as exc:  # load_state_dict mismatch, unknown model name
             raise ValueError(f"{path}: checkpoint does not fit its model {obj['config'].get('model')!r}: {exc}") from exc
     keys = list(obj)[:5] if isinstance(obj, dict) else type(obj).__name__

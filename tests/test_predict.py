@@ -69,3 +69,19 @@ def test_wrong_checkpoint_is_a_clear_error(tmp_path):
     torch.save(ckpt, tmp_path / "wrong.pt")
     with pytest.raises(ValueError, match=r"wrong\.pt: checkpoint does not fit its model 'A0'"):
         main(["predict", "--checkpoint", str(tmp_path / "wrong.pt"), "--data", str(STUB), "--out", str(tmp_path)])
+
+
+def test_predict_takes_a_committed_runs_compact_checkpoint(tmp_path):
+    from rgbdvs.checkpoint import load_checkpoint, save_compact
+    from rgbdvs.predict import load_any_checkpoint
+
+    full = rgbdvs_checkpoint(tmp_path / "best.pt")
+    save_compact(load_checkpoint(tmp_path / "best.pt"), tmp_path / "best.compact.pt")
+    compact = load_any_checkpoint(tmp_path / "best.compact.pt")
+    # float16 weights, rebuilt as a float32 model: equal to the full model's weights rounded to float16
+    for (name, a), b in zip(full.state_dict().items(), compact.state_dict().values()):
+        assert b.dtype == a.dtype, name
+        if a.is_floating_point():
+            torch.testing.assert_close(b, a.half().float(), rtol=0, atol=0)
+    assert main(["predict", "--checkpoint", str(tmp_path / "best.compact.pt"), "--data", str(STUB), "--set", "A",
+                 "--out", str(tmp_path / "pred"), "--quiet"]) == 0
