@@ -45,15 +45,22 @@ def save_checkpoint(checkpoint: Mapping[str, Any], path: str | Path) -> Path:
     return atomic_write(path, lambda tmp: torch.save(dict(checkpoint), tmp))
 
 
+def read_torch_file(path: str | Path, what: str = "checkpoint", *,
+                    map_location: str | torch.device = "cpu") -> Any:
+    """``torch.load`` of a file we or the authors wrote; a missing or damaged file raises an error naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"missing {what}: {path}")
+    try:
+        return torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as exc:  # torch raises several types for a damaged file
+        raise ValueError(f"could not read {what} {path} (truncated or corrupt): {exc}") from exc
+
+
 def load_checkpoint(path: str | Path, *, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read a checkpoint; a missing, unreadable or incomplete file raises an error naming ``path``."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"missing checkpoint: {path}")
-    try:
-        checkpoint = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as exc:  # torch raises several types for a damaged file
-        raise ValueError(f"could not read checkpoint {path} (truncated or corrupt): {exc}") from exc
+    checkpoint = read_torch_file(path, "checkpoint", map_location=map_location)
     missing = [k for k in REQUIRED if not isinstance(checkpoint, dict) or k not in checkpoint]
     if missing:
         raise ValueError(f"checkpoint {path} lacks the keys {missing}")
@@ -104,12 +111,7 @@ def load_compact(path: str | Path, *, map_location: str | torch.device = "cpu") 
     """A compact checkpoint as an ordinary checkpoint dict, its weights back in float32
     (``model_from_checkpoint`` then rebuilds a float32 model); errors name ``path``."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"missing compact checkpoint: {path}")
-    try:
-        compact = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as exc:  # torch raises several types for a damaged file
-        raise ValueError(f"could not read compact checkpoint {path} (truncated or corrupt): {exc}") from exc
+    compact = read_torch_file(path, "compact checkpoint", map_location=map_location)
     if not isinstance(compact, dict) or compact.get("format") != COMPACT_FORMAT:
         found = compact.get("format") if isinstance(compact, dict) else type(compact).__name__
         raise ValueError(f"{path} is not a compact checkpoint ({COMPACT_FORMAT}); found {found!r}")

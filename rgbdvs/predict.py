@@ -34,15 +34,10 @@ __all__ = ["add_parser", "load_any_checkpoint", "predict", "run"]
 def load_any_checkpoint(path: str | Path, *, device: str = "cpu") -> torch.nn.Module:
     """An rgbdvs checkpoint (dict with "model" and "config") or the authors' state dict, in eval mode."""
     from rgbdvs.models.authors import is_authors_state_dict, load_authors_checkpoint
-    from rgbdvs.checkpoint import COMPACT_FORMAT, load_checkpoint, load_compact, model_from_checkpoint
+    from rgbdvs.checkpoint import COMPACT_FORMAT, load_checkpoint, load_compact, model_from_checkpoint, read_torch_file
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:  # either format: an rgbdvs checkpoint dict or the authors' bare state dict
-        obj = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # torch raises several types for a damaged file
-        raise ValueError(f"could not read checkpoint {path} (truncated or corrupt): {exc}") from exc
+    obj = read_torch_file(path)  # either format: an rgbdvs checkpoint dict or the authors' bare state dict
     if is_authors_state_dict(obj):
         return load_authors_checkpoint(path).to(device)
     if isinstance(obj, dict) and "model" in obj and "config" in obj:
