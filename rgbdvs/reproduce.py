@@ -444,6 +444,19 @@ def committed_content(ctx: Context, tag: RunTag, stage: str) -> str | None:
     return _hash({"committed": stage, "files": {k: v["sha256"] for k, v in sorted(files.items())}})
 
 
+def _committed_hashes(ctx: Context) -> dict[str, dict[str, Any]]:
+    """For provenance: every run of the plan that has a committed form (taken as done here or
+    written by this run), with its manifest and the sha256 of its shipped weights."""
+    out = {}
+    for tag in ctx.plan.run_list():
+        path = committed_dir(ctx, tag) / MANIFEST
+        if path.is_file():
+            files = json.loads(path.read_text())["files"]
+            out[str(tag)] = {"manifest": str(path), "best_compact_sha256": files[COMPACT_NAME]["sha256"],
+                             "taken_as_done": tag in ctx.committed}
+    return out
+
+
 def commit_run(ctx: Context, tag: RunTag) -> Path:
     """Write ``tag``'s committed form from runs/ (after its evaluation): the manifest last, atomically."""
     from rgbdvs.checkpoint import load_checkpoint, save_compact, sha256_of
@@ -890,9 +903,7 @@ def run(
                 _run_unit(ctx, cache, stage, unit)
         result = ReproduceResult(out=plan.out, runs=plan.runs, paths=_result_paths(ctx, wanted),
                                  stages=cache.records, seconds=time.perf_counter() - start)
-        committed = {str(t): {"manifest": str(committed_dir(ctx, t) / MANIFEST),
-                              "best_compact_sha256": m["files"][COMPACT_NAME]["sha256"]}
-                     for t, m in ctx.committed.items()}
+        committed = _committed_hashes(ctx)
         result.paths["provenance"] = provenance.write_provenance(
             plan.out / "provenance.json", command=command if command is not None else sys.argv,
             stages=[vars(r) for r in cache.records], total_seconds=result.seconds, committed_runs=committed,

@@ -196,6 +196,8 @@ def test_a_committed_finished_run_is_taken_as_done(tmp_path, stand_ins, monkeypa
         "log.csv", "best.compact.pt", "eval/per_sample.csv", "eval/per_class.csv", "eval/by_condition.csv",
         "eval/summary.csv", "eval/fps.json"}
     table = (out / "table1.csv").read_bytes()
+    first = json.loads((out / "provenance.json").read_text())["committed_runs"]["A_A0_seed0"]
+    assert first["best_compact_sha256"] == sha256_of(tag_dir / "best.compact.pt") and not first["taken_as_done"]
 
     shutil.rmtree(tmp_path / "runs")  # a fresh clone: what is committed under results/ only
     clone = _run(tmp_path, **only)
@@ -205,6 +207,7 @@ def test_a_committed_finished_run_is_taken_as_done(tmp_path, stand_ins, monkeypa
     assert (out / "table1.csv").read_bytes() == table
     prov = json.loads((out / "provenance.json").read_text())
     assert prov["committed_runs"]["A_A0_seed0"]["best_compact_sha256"] == sha256_of(tag_dir / "best.compact.pt")
+    assert prov["committed_runs"]["A_A0_seed0"]["taken_as_done"]
 
     shutil.rmtree(tmp_path / "runs")  # a committed file that does not match its manifest: trained again
     (tag_dir / "log.csv").write_text((tag_dir / "log.csv").read_text() + "\n")
