@@ -42,7 +42,14 @@ def save_checkpoint(checkpoint: Mapping[str, Any], path: str | Path) -> Path:
     missing = [k for k in REQUIRED if k not in checkpoint]
     if missing:
         raise ValueError(f"save_checkpoint: {path}: checkpoint lacks {missing}")
-    return atomic_write(path, lambda tmp: torch.save(dict(checkpoint), tmp))
+    return atomic_write(path, lambda tmp: _torch_save(dict(checkpoint), tmp))
+
+
+def _torch_save(obj: Any, path: Path) -> None:
+    # Through a file object: given a path, torch names the zip archive after the (random) temp
+    # file, so the same weights would give different bytes and sha256 on every write.
+    with open(path, "wb") as f:
+        torch.save(obj, f)
 
 
 def read_torch_file(path: str | Path, what: str = "checkpoint", *,
@@ -103,7 +110,7 @@ def save_compact(checkpoint: Mapping[str, Any], path: str | Path, *, metadata: M
     compact = {"format": COMPACT_FORMAT, "model": weights, "config": dict(checkpoint["config"]),
                "epoch": int(checkpoint["epoch"]), "val_tm": float(checkpoint["val_tm"]),
                "metadata": dict(metadata or {})}
-    atomic_write(path, lambda tmp: torch.save(compact, tmp))
+    atomic_write(path, lambda tmp: _torch_save(compact, tmp))
     return sha256_of(path)
 
 

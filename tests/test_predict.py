@@ -85,3 +85,12 @@ def test_predict_takes_a_committed_runs_compact_checkpoint(tmp_path):
             torch.testing.assert_close(b, a.half().float(), rtol=0, atol=0)
     assert main(["predict", "--checkpoint", str(tmp_path / "best.compact.pt"), "--data", str(STUB), "--set", "A",
                  "--out", str(tmp_path / "pred"), "--quiet"]) == 0
+
+
+def test_the_same_weights_give_the_same_compact_file(tmp_path):
+    from rgbdvs.checkpoint import load_checkpoint, save_compact
+
+    rgbdvs_checkpoint(tmp_path / "best.pt")
+    checkpoint = load_checkpoint(tmp_path / "best.pt")
+    # the manifest's sha256 must not change when a committed run is written again
+    assert save_compact(checkpoint, tmp_path / "a.compact.pt") == save_compact(checkpoint, tmp_path / "b.compact.pt")
