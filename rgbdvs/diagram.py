@@ -12,7 +12,6 @@ matches raises instead of being drawn wrongly. ``draw(structure)`` lays it out w
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
 
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyBboxPatch

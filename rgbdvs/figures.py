@@ -22,6 +22,7 @@ from matplotlib.ticker import MaxNLocator
 
 from rgbdvs.constants import CLASSES, MODALITY_CHANNELS, VIEW_LETTER, VIEWS
 from rgbdvs.encoding import mask_to_palette
+from rgbdvs.fileio import atomic_write
 from rgbdvs.batching import collate, model_inputs, to_device
 
 DPI = 100
@@ -54,10 +55,11 @@ def _as_frame(log) -> pd.DataFrame:
     return log if isinstance(log, pd.DataFrame) else pd.read_csv(log)
 
 
-def _save(fig, path: str | Path | None) -> None:
-    if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=DPI, bbox_inches="tight")
+def save_png(fig: Figure, path: str | Path | None) -> Path | None:
+    """``fig`` as PNG at DPI, atomically (a kill mid-write leaves the old PNG or none); None: no file."""
+    if path is None:
+        return None
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI, bbox_inches="tight"))
 
 
 def figure3(logs: Mapping[tuple[str, str], Sequence[Any] | Any], *, path: str | Path | None = None):
@@ -92,7 +94,7 @@ def figure3(logs: Mapping[tuple[str, str], Sequence[Any] | Any], *, path: str | 
             ax.legend(fontsize=8)
     fig.suptitle("Figure 3: validation during training (× = best epoch by validation TM)", fontsize=10)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
     return fig
 
 
@@ -186,7 +188,7 @@ def figure4(
                     ax.set_ylabel(row_names[r], fontsize=8)
     fig.suptitle("Figure 4: inference on test samples (F front, L left, R right, B back; GT ground truth)", fontsize=9)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
     return fig
 
 
@@ -248,7 +250,7 @@ def conditions_grid(set_name: str = "A", split: str = "test", index: int = 1, *,
                     ax.set_ylabel(time_of_day, fontsize=8)
     fig.suptitle(f"Set {set_name} {split} #{index}, {view} view, under every weather and time of day", fontsize=9)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
     return fig
 
 
@@ -302,7 +304,7 @@ def image_grid(rows: Sequence[tuple[str, Sequence[np.ndarray]]], *, columns: Seq
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
     return fig
 
 

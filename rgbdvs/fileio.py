@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import shutil
 from pathlib import Path
 from typing import Callable
 
@@ -42,3 +43,8 @@ def atomic_write(path: str | Path, write_fn: Callable[[Path], object]) -> Path:
 def write_text(path: str | Path, text: str) -> Path:
     """``Path.write_text``, atomically."""
     return atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def copy_file(source: str | Path, dest: str | Path) -> Path:
+    """``shutil.copyfile``, atomically (a kill mid-copy leaves the old ``dest`` or none)."""
+    return atomic_write(dest, lambda tmp: shutil.copyfile(source, tmp))

@@ -17,10 +17,11 @@ from pathlib import Path
 import pandas as pd
 from matplotlib.figure import Figure
 
+from rgbdvs.figures import save_png
+
 __all__ = ["VERDICT_COLOURS", "gap_figure", "panel_rows"]
 
 VERDICT_COLOURS = {"held": "tab:green", "refuted": "tab:red", "undecided": "tab:gray", "": "black"}
-DPI = 100
 _NEEDED = ("set", "model_a", "model_b", "condition", "value", "metric", "difference", "ci_low", "ci_high")
 
 
@@ -74,7 +75,5 @@ def gap_figure(table: pd.DataFrame, *, condition_metric: str = "tm", path: str |
     fig.suptitle(f"Paired gaps with {level} hierarchical-bootstrap CIs; "
                  "green held, red refuted, grey undecided", fontsize=9)
     fig.tight_layout()
-    if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=DPI, bbox_inches="tight")
+    save_png(fig, path)
     return fig

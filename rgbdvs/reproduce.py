@@ -49,7 +49,7 @@ import torch
 
 from rgbdvs import provenance
 from rgbdvs.constants import PAPER_MODELS
-from rgbdvs.fileio import atomic_write, write_text
+from rgbdvs.fileio import copy_file, write_text
 from rgbdvs.precision import PRECISIONS
 from rgbdvs.locking import RunsLock
 from rgbdvs.runs import ROOT, RunTag, collect_test_results, group_logs, load_results  # noqa: F401 (load_results: old home)
@@ -292,7 +292,7 @@ def _figure3_runs(ctx: Context) -> list[RunTag]:
 
 
 def run_figure3(ctx: Context, _: None) -> None:
-    from rgbdvs.figures import figure3
+    from rgbdvs.figures import figure3, save_png
 
     logs = {tag: ctx.plan.out / "logs" / f"{tag}.csv" for tag in _figure3_runs(ctx)}
     save_png(figure3(group_logs(logs)), ctx.plan.out / "figure3.png")
@@ -310,7 +310,7 @@ def _figure4_runs(ctx: Context) -> dict[str, RunTag]:
 
 def run_figure4(ctx: Context, _: None) -> None:
     from rgbdvs.checkpoint import model_from_checkpoint
-    from rgbdvs.figures import figure4, pick_sample
+    from rgbdvs.figures import figure4, pick_sample, save_png
 
     plan, picks, first = ctx.plan, _figure4_picks(ctx), _figure4_runs(ctx)
     samples, chosen = [], {}
@@ -336,6 +336,7 @@ def _gaps_outputs(ctx: Context, _: None) -> list[Path]:
 
 def run_gaps(ctx: Context, _: None) -> None:
     """Paired A1 − A0 and A1 − W-Net gaps with hierarchical-bootstrap CIs (rgbdvs.stats), and their figure."""
+    from rgbdvs.figures import save_png
     from rgbdvs.gap_figure import gap_figure
     from rgbdvs.stats import compare_pairs, load_per_sample, write_csv
 
@@ -366,18 +367,6 @@ def run_ablation(ctx: Context, _: None) -> None:
                             limit=plan.scale.eval_samples)
         frames.append(result.changes.assign(set=tag.set, model=tag.model, run_seed=tag.seed))
     write_text(plan.out / "ablation.csv", pd.concat(frames, ignore_index=True).to_csv(index=False))
-
-
-def save_png(fig, path: Path) -> Path:
-    """A figure as PNG at the figures' DPI, atomically (a kill mid-write leaves the old PNG or none)."""
-    from rgbdvs.figures import DPI
-
-    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI, bbox_inches="tight"))
-
-
-def copy_file(source: Path, dest: Path) -> Path:
-    """``shutil.copyfile``, atomically (a kill mid-copy leaves the old ``dest`` or none)."""
-    return atomic_write(dest, lambda tmp: shutil.copyfile(source, tmp))
 
 
 # --- committed runs: a finished run stored small under results/<scale>/runs/<tag>/ ---------------

@@ -24,7 +24,8 @@ from pathlib import Path
 from rgbdvs.data import (SPLIT_KEY, YAML_NAME, DataFileError, SplitIndex, meta_record, read_events,
                          read_index, read_mask, read_metadata, read_png, read_png_header, sample_files,
                          yaml_folder)
-from rgbdvs.synthetic.generate import SETS, SPLITS
+from rgbdvs.fileio import write_text
+from rgbdvs.splits import SETS, SPLITS
 
 FINGERPRINT_VERSION = "rgbdvs-dataset-fingerprint-2"
 _CHUNK = 1 << 20
@@ -179,15 +180,10 @@ def _load_cache(path: Path) -> dict:
 
 
 def _save_cache(path: Path, files: dict) -> None:
-    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(json.dumps({"version": FINGERPRINT_VERSION, "files": files}))
-        os.replace(tmp, path)
+        write_text(path, json.dumps({"version": FINGERPRINT_VERSION, "files": files}))
     except OSError:
         pass  # a read-only place: the fingerprint is still right, only slower next time
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def file_digest(path: Path) -> str:
