@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Train a scale's runs one at a time from a queue file and commit each finished run as it lands,
+# so that a session cut off mid-queue loses at most the run in progress.
+#   scripts/run_queue.sh QUEUE [SCALE] [PRECISION]
+# QUEUE holds one run per line: "<set> <model> <seed>" (e.g. "A A1 0"); '#' starts a comment.
+# A run whose committed form (results/<scale>/runs/<tag>/manifest.json) exists is skipped; a file
+# named PAUSE next to QUEUE holds the queue before the next run (the current one finishes).
+set -euo pipefail
+queue=$1; scale=${2:-converged}; precision=${3:-bf16}
+cd "$(dirname "$0")/.."
+pause="$(dirname "$queue")/PAUSE"
+while true; do
+  next=$(grep -v '^\s*#' "$queue" | while read -r set model seed; do
+           [ -z "${set:-}" ] && continue
+           [ -f "results/$scale/runs/${set}_${model}_seed${seed}/manifest.json" ] || { echo "$set $model $seed"; break; }
+         done)
+  [ -z "$next" ] && { echo "[queue] $(date -u +%FT%TZ) nothing left in $queue"; exit 0; }
+  while [ -e "$pause" ]; do sleep 20; done
+  read -r set model seed <<<"$next"
+  tag="${set}_${model}_seed${seed}"
+  echo "[queue] $(date -u +%FT%TZ) start $tag"
+  start=$(date +%s)
+  python3 -m rgbdvs reproduce --scale "$scale" --precision "$precision" --sets "$set" --only "$model" \
+      --seeds "$seed" --stages evaluate --quiet --wait
+  echo "[queue] $(date -u +%FT%TZ) finished $tag in $(( $(date +%s) - start )) s"
+  for try in 1 2 3 4 5; do
+    git add "results/$scale/runs/$tag" && \
+      git commit -q -m "results/$scale/runs/$tag: $model on set $set, seed $seed ($precision, $scale scale), trained to the paper's stopping rule" -- "results/$scale/runs/$tag" && break
+    sleep 10
+  done
+done
