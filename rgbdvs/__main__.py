@@ -13,7 +13,7 @@ def _names(text: str) -> list[str]:
 
 
 def parser() -> argparse.ArgumentParser:
-    from rgbdvs.constants import PAPER_MODELS as MODELS
+    from rgbdvs.constants import ARMS, CLASSMEAN_ARM, PAPER_MODELS
     from rgbdvs.reproduce import STAGES
     from rgbdvs.splits import SETS
 
@@ -29,7 +29,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--data", default=None, metavar="ROOT",
                    help="train and test on an existing set in the authors' layout (e.g. their CARLA release) "
                         "instead of generating synthetic data")
-    r.add_argument("--only", type=_names, default=list(MODELS), help=f"models, comma-separated (default: {','.join(MODELS)})")
+    r.add_argument("--only", type=_names, default=None,
+                   help=f"models, comma-separated, of {','.join(ARMS)} (default: {','.join(PAPER_MODELS)}, "
+                        f"and {CLASSMEAN_ARM} where the scale trains that arm)")
     r.add_argument("--sets", type=_names, default=list(SETS), help="sets, comma-separated (default: A,B)")
     r.add_argument("--stages", type=_names, default=None,
                    help=f"stages, comma-separated, with what they need (default: all of {','.join(STAGES)})")

@@ -16,6 +16,10 @@ CLASSES = ("pole", "road", "road_line", "sidewalk", "pedestrian", "vehicle")
 
 # The models Table 1 compares, in its row order (rgbdvs.models.MODEL_REGISTRY builds them).
 PAPER_MODELS = ("A0", "A1", "W-Net")
+# An arm beyond the paper (the converged scale): A1 trained with the class-mean Dice
+# (losses "paper_classmean"), to show whether the small classes are learnable at all.
+CLASSMEAN_ARM = "A1-classmean"
+ARMS = PAPER_MODELS + (CLASSMEAN_ARM,)
 # The test metrics of Table 1 (rgbdvs.metrics, Eqs. 8-10), in its column order.
 METRICS = ("mae", "iou", "tm")
 # A segmentation channel is "on" where its value is > this (strictly, as the authors' IoU):

@@ -48,7 +48,7 @@ import pandas as pd
 import torch
 
 from rgbdvs import provenance
-from rgbdvs.constants import PAPER_MODELS
+from rgbdvs.constants import ARMS, CLASSMEAN_ARM, PAPER_MODELS
 from rgbdvs.fileio import copy_file, write_text
 from rgbdvs.precision import PRECISIONS
 from rgbdvs.locking import RunsLock
@@ -90,6 +90,7 @@ class Plan:
     data_root: Path | None = None  # an existing set in the authors' layout (e.g. their release)
     progress: bool = True
     precision: str = "fp32"  # rgbdvs.precision; in every TrainConfig, hence in the stage-cache keys
+    classmean_seeds: tuple[int, ...] = ()  # the A1-classmean arm's seeds (scale.classmean_seeds)
 
     def train_config(self, model: str, seed: int) -> TrainConfig:
         s = self.scale
@@ -97,10 +98,13 @@ class Plan:
         if model == "W-Net":
             return TrainConfig.for_wnet(model_options={"width": s.wnet_width}, batch_size=s.wnet_batch_size,
                                         max_epochs=s.wnet_max_epochs, **common)
+        if model == CLASSMEAN_ARM:
+            return TrainConfig(model="A1", loss="paper_classmean", batch_size=s.batch_size,
+                               max_epochs=s.max_epochs, **common)
         return TrainConfig(model=model, batch_size=s.batch_size, max_epochs=s.max_epochs, **common)
 
     def runs_of(self, model: str) -> tuple[int, ...]:
-        return self.wnet_seeds if model == "W-Net" else self.seeds
+        return {"W-Net": self.wnet_seeds, CLASSMEAN_ARM: self.classmean_seeds}.get(model, self.seeds)
 
     def run_list(self) -> list[RunTag]:
         return [RunTag(st, m, seed) for st in self.sets for m in self.models for seed in self.runs_of(m)]
@@ -303,9 +307,9 @@ def _figure4_picks(ctx: Context) -> list[tuple]:
 
 
 def _figure4_runs(ctx: Context) -> dict[str, RunTag]:
-    """The first seed of each (set, model): the runs Figure 4 shows."""
+    """The first seed of each (set, paper model): the runs Figure 4 shows."""
     plan = ctx.plan
-    return {f"{s}/{m}": RunTag(s, m, plan.runs_of(m)[0]) for s in plan.sets for m in plan.models}
+    return {f"{s}/{m}": RunTag(s, m, plan.runs_of(m)[0]) for s in plan.sets for m in plan.models if m in PAPER_MODELS}
 
 
 def run_figure4(ctx: Context, _: None) -> None:
@@ -321,13 +325,18 @@ def run_figure4(ctx: Context, _: None) -> None:
         chosen[title] = {"set": set_name, "index": i, "meta": test[i].get("meta")}
     # Each sample is predicted by the models trained on its own set, as in the paper.
     models = {m: [model_from_checkpoint(best_checkpoint(ctx, first[f"{s}/{m}"]), device=plan.device)
-                  for s, _, _ in picks] for m in plan.models}
+                  for s, _, _ in picks] for m in plan.models if m in PAPER_MODELS}
     save_png(figure4(models, samples, device=plan.device), plan.out / "figure4.png")
     write_text(plan.out / "figure4_samples.json", json.dumps(chosen, indent=1, default=str))
 
 
 def _gap_runs(ctx: Context) -> list[RunTag]:
-    return [t for t in ctx.plan.run_list() if t.model in ("A0", "A1", "W-Net")]
+    return [t for t in ctx.plan.run_list() if t.model in ARMS]
+
+
+# (A, B, does the paper claim A beats B): A1 − A0 is the paper's claim; A1 − W-Net "comparable";
+# the class-mean arm − A1 has no claim (does a class-mean Dice segment the small classes?).
+GAP_PAIRS = (("A1", "A0", True), ("A1", "W-Net", False), (CLASSMEAN_ARM, "A1", False))
 
 
 def _gaps_outputs(ctx: Context, _: None) -> list[Path]:
@@ -344,7 +353,7 @@ def run_gaps(ctx: Context, _: None) -> None:
     wanted = {(t.set, t.model, t.seed) for t in _gap_runs(ctx)}  # not stale files of other runs
     table = table[[key in wanted for key in zip(table["set"].astype(str), table["model"], table["run_seed"])]]
     gaps_csv, gaps_png = _gaps_outputs(ctx, None)
-    gaps = compare_pairs(table)
+    gaps = compare_pairs(table, [(a, b) for a, b, _ in GAP_PAIRS], claims_a_better=[c for _, _, c in GAP_PAIRS])
     write_csv(gaps, gaps_csv)
     save_png(gap_figure(gaps), gaps_png)
 
@@ -362,7 +371,7 @@ def run_ablation(ctx: Context, _: None) -> None:
 
     plan, frames = ctx.plan, []
     for tag in _ablation_runs(ctx):
-        model = model_from_checkpoint(train_dir(ctx, tag) / "best.pt", device=plan.device)
+        model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)  # committed runs too
         result = ablate_dvs(model, ctx.dataset(tag.set, "test"), seed=tag.seed, device=plan.device,
                             limit=plan.scale.eval_samples)
         frames.append(result.changes.assign(set=tag.set, model=tag.model, run_seed=tag.seed))
@@ -772,7 +781,7 @@ def check_arguments(*, seeds: Sequence[int] | None = None, models: Sequence[str]
     """Raise ValueError, saying what is allowed, for any bad argument of ``run`` (the CLI turns it
     into a usage error): unknown or repeated names, empty lists, repeated or negative seeds, a device
     this build lacks."""
-    _check_names("models", models, PAPER_MODELS)
+    _check_names("models", models, ARMS)
     _check_names("sets", sets, SETS)
     _check_names("stages", stages, STAGES)
     if not isinstance(force, bool):
@@ -800,9 +809,15 @@ def make_plan(scale: str | Scale | None, *, seeds: Sequence[int] | None, models:
         raise ValueError(f"reproduce: precision must be one of {PRECISIONS}, got {precision!r}")
     if data_root is not None and not Path(data_root).is_dir():
         raise ValueError(f"--data {data_root}: no such folder")
+    if models is None:  # the paper's models, and the class-mean arm where the scale trains it
+        models = PAPER_MODELS + ((CLASSMEAN_ARM,) if scale.classmean_seeds else ())
+    elif CLASSMEAN_ARM in models and not (seeds or scale.classmean_seeds):
+        raise ValueError(f"scale {scale.name} trains no {CLASSMEAN_ARM} arm (classmean_seeds is empty); "
+                         f"give --seeds to train it anyway")
+    first = tuple(seeds)[:1] if seeds else None  # W-Net and the arm: the first of the given seeds
     return Plan(scale=scale, seeds=tuple(seeds) if seeds else scale.seeds,
-                wnet_seeds=(tuple(seeds)[:1] if seeds else scale.wnet_seeds),
-                models=tuple(m for m in PAPER_MODELS if m in models), sets=tuple(s for s in SETS if s in sets),
+                wnet_seeds=first or scale.wnet_seeds, classmean_seeds=first or scale.classmean_seeds,
+                models=tuple(m for m in ARMS if m in models), sets=tuple(s for s in SETS if s in sets),
                 device=device or ("cuda" if torch.cuda.is_available() else "cpu"),
                 runs=Path(runs) / scale.name, out=Path(out) / scale.name,
                 data_root=Path(data_root).resolve() if data_root else None, progress=progress, precision=precision)
@@ -849,7 +864,7 @@ def run(
     scale: str | Scale | None = None,
     *,
     seeds: Sequence[int] | None = None,
-    models: Sequence[str] = PAPER_MODELS,
+    models: Sequence[str] | None = None,
     sets: Sequence[str] = SETS,
     stages: Sequence[str] | None = None,
     device: str | None = None,

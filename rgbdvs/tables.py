@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from rgbdvs.constants import PAPER_MODELS
+from rgbdvs.constants import ARMS
 from rgbdvs.fileio import write_text
 from rgbdvs.splits import SETS, dataset_label
 
@@ -53,7 +53,7 @@ def table1(results: pd.DataFrame) -> pd.DataFrame:
         row["fps"] = float(group["fps"].mean())
         rows.append(row)
     table = pd.DataFrame(rows)
-    order = {(dataset_label(s), m): i for i, (s, m) in enumerate((s, m) for s in SETS for m in PAPER_MODELS)}
+    order = {(dataset_label(s), m): i for i, (s, m) in enumerate((s, m) for s in SETS for m in ARMS)}
     table = table.iloc[sorted(range(len(table)), key=lambda i: order.get((table.dataset[i], table.model[i]), len(order)))]
     paper = paper_table1().rename(columns=lambda c: c if c in ("dataset", "model") else f"paper_{c}")
     table = table.merge(paper, on=["dataset", "model"], how="left").reset_index(drop=True)
