@@ -136,8 +136,9 @@ def training_basis(logs: dict) -> str:
     runs = [(tag, log) for tag, log in logs.items() if tag.model in ("A0", "A1") and len(log)]
     if not runs:
         return "no training logs"
-    late = sum(int(log["val_tm"].idxmin()) >= (1 - LATE_BEST_SHARE) * len(log) for _, log in runs)
-    at_last = sum(int(log["val_tm"].idxmin()) == len(log) - 1 for _, log in runs)
+    best = [int(np.argmin(log["val_tm"].to_numpy())) + 1 for _, log in runs]  # 1-based epoch of lowest val TM
+    late = sum(epoch > (1 - LATE_BEST_SHARE) * len(log) for epoch, (_, log) in zip(best, runs))
+    at_last = sum(epoch == len(log) for epoch, (_, log) in zip(best, runs))
     epochs = sorted({len(log) for _, log in runs})
     span = f"{epochs[0]}" if len(epochs) == 1 else f"{epochs[0]}-{epochs[-1]}"
     label = "converged" if late == 0 else "under-trained baseline"

@@ -97,6 +97,9 @@ def test_training_basis_counts_runs_whose_best_epoch_is_late():
     text = training_basis({RunTag("A", "A0", 0): early, RunTag("A", "A1", 0): late, RunTag("B", "A1", 0): ninth,
                            RunTag("A", "W-Net", 0): late})  # W-Net is not counted
     assert text == "under-trained baseline (10 epochs; best epoch in the last 20% in 2 of 3 runs, the last one in 1)"
+    # few epochs: the last 20 % of 4 epochs is epoch 4, of 5 epochs epoch 5 (not 4)
+    assert training_basis({RunTag("A", "A0", 0): _log([0.5, 0.4, 0.3, 0.2])}).startswith("under-trained baseline")
+    assert training_basis({RunTag("A", "A0", 0): _log([0.5, 0.4, 0.3, 0.2, 0.25])}).startswith("converged")
 
 
 def test_decide_claims_labels_the_medium_baseline(tmp_path):
