@@ -91,7 +91,9 @@ SCALES: dict[str, Scale] = {
         max_epochs=200,
         seeds=(0, 1, 2, 3, 4),
         wnet_width=0.125,
-        wnet_max_epochs=200,
+        # W-Net at batch 2 costs ~2 min per epoch here (about 6x A1): to the paper's rule it would
+        # take 3-7 h per run, so it is capped and labelled so (REPORT.md §7).
+        wnet_max_epochs=30,
         fps_repeats=50,
         dvs_source="carla",
         classmean_seeds=(0,),
