@@ -5,7 +5,9 @@ hierarchical paired bootstrap (rgbdvs.stats): "held" where the CI excludes 0 on 
 side, "refuted" where it excludes 0 on the other side, "undecided" otherwise; "A1 and W-Net
 are comparable" is an equivalence claim and is judged against the margin ±COMPARABLE_TM
 instead of 0 (held: the CI lies inside it; refuted: outside it; undecided: across a bound).
-The speed claims keep their point verdicts. Scales whose runs stopped before converging are
+With ≥ 2 seeds per model the A1-versus-A0 claims must also pass Welch's t interval over the
+per-seed test values (rgbdvs.welch), which corrects the bootstrap's narrowness at few seeds:
+a verdict other than "undecided" needs both intervals to agree. The speed claims keep their point verdicts. Scales whose runs stopped before converging are
 labelled from their logs (training_basis: medium is the "under-trained baseline").
 
 `check_claims(results)` (the descriptive first version, kept for notebook 05) turns what `reproduce` wrote (Table 1 rows, per-class IoU, the
@@ -23,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from rgbdvs import stats
+from rgbdvs.welch import welch_interval
 from rgbdvs.runs import Results
 from rgbdvs.splits import SETS, dataset_label
 
@@ -164,9 +167,40 @@ def equivalence_verdict(ci_low: float, ci_high: float, margin: float) -> str:
 
 
 def _ci_row(claim: str, set_name: str, quantity: str, estimate: float, low: float, high: float,
-            verdict: str, note: str = "") -> dict:
-    return {"claim": f"{claim} ({dataset_label(set_name)})", "set": set_name, "quantity": quantity,
-            "estimate": estimate, "ci_low": low, "ci_high": high, "verdict": verdict, "note": note}
+            verdict: str, note: str = "", welch: dict | None = None, direction: str = "") -> dict:
+    """One claim row; with ``welch`` (per-seed interval) the verdict is the bootstrap's only where
+    Welch's interval, when it exists, gives the same one."""
+    row = {"claim": f"{claim} ({dataset_label(set_name)})", "set": set_name, "quantity": quantity,
+           "estimate": estimate, "ci_low": low, "ci_high": high, "verdict": verdict, "note": note,
+           "bootstrap_verdict": verdict, "t_low": np.nan, "t_high": np.nan}
+    if welch is not None and np.isfinite(welch["ci_low"]):
+        t_verdict = stats.verdict(welch["ci_low"], welch["ci_high"], direction)
+        row.update(t_low=welch["ci_low"], t_high=welch["ci_high"],
+                   verdict=verdict if t_verdict == verdict else "undecided")
+    return row
+
+
+def _seed_values(table: pd.DataFrame, set_name: str, model: str, value) -> list[float]:
+    """``value(run)`` for each training seed's per-sample table of ``model`` on ``set_name``."""
+    runs, _ = stats._runs(table, set_name, model)
+    return [float(value(run)) for run in runs]
+
+
+def _class_iou_of(run: pd.DataFrame, cls: str) -> float:
+    """A run's pooled IoU of one class (ratio of summed counts; else the mean where present)."""
+    if f"inter_{cls}" in run and f"union_{cls}" in run:
+        union = run[f"union_{cls}"].sum()
+        return run[f"inter_{cls}"].sum() / union if union > 0 else np.nan
+    return run[f"iou_{cls}"].mean()
+
+
+def _welch(table: pd.DataFrame, set_name: str, value) -> dict:
+    return welch_interval(_seed_values(table, set_name, "A1", value), _seed_values(table, set_name, "A0", value))
+
+
+def _night_minus_day(run: pd.DataFrame) -> float:
+    tod = run["time_of_day"].astype(str)
+    return run.loc[tod == "night", "tm"].mean() - run.loc[tod.isin(DAY), "tm"].mean()
 
 
 def _a1_a0_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> list[dict]:
@@ -175,20 +209,23 @@ def _a1_a0_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> l
     by_metric = comparison.set_index("metric")
     tm = by_metric.loc["tm"]
     rows = [_ci_row("A1 has a lower TM than A0", set_name, "TM A1 − A0", tm["difference"], tm["ci_low"],
-                    tm["ci_high"], tm["verdict"], f"{tm['seeds_a']} / {tm['seeds_b']} seeds, {tm['n_samples']} samples")]
+                    tm["ci_high"], tm["verdict"], f"{tm['seeds_a']} / {tm['seeds_b']} seeds, {tm['n_samples']} samples",
+                    _welch(table, set_name, lambda run: run["tm"].mean()), "negative")]
     night = stats.night_day_contrast(table, set_name=set_name, model_a="A1", model_b="A0", n_boot=n_boot, seed=seed)
     rows.append(_ci_row("A1's advantage over A0 is larger at night", set_name,
                         "(TM A1 − A0 at night) − (by day)", night["contrast"], night["ci_low"], night["ci_high"],
                         stats.verdict(night["ci_low"], night["ci_high"], "negative"),
                         f"night gap {night['night_gap']:+.4f} ({night['n_night']} samples), "
-                        f"day gap {night['day_gap']:+.4f} ({night['n_day']})"))
+                        f"day gap {night['day_gap']:+.4f} ({night['n_day']})",
+                        _welch(table, set_name, _night_minus_day), "negative"))
     for cls in THIN_CLASSES:
         row = by_metric.loc[f"iou_{cls}"]
         untested = max(row["mean_a"], row["mean_b"]) < MIN_CLASS_IOU
         rows.append(_ci_row(f"A1 segments {cls}s better than A0", set_name, f"IoU {cls} A1 − A0", row["difference"],
                             row["ci_low"], row["ci_high"], row["verdict"],
                             f"IoU A0 {row['mean_b']:.3f}, A1 {row['mean_a']:.3f}"
-                            + ("; neither model segments this class" if untested else "")))
+                            + ("; neither model segments this class" if untested else ""),
+                            _welch(table, set_name, lambda run, cls=cls: _class_iou_of(run, cls)), "positive"))
     return rows
 
 

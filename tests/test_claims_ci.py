@@ -64,6 +64,23 @@ def test_undecided_where_the_ci_holds_zero():
     assert v["A1 and W-Net are comparable in TM"] == "undecided"  # CI across the margin
 
 
+def test_a_bootstrap_verdict_needs_welchs_interval_too_at_few_seeds():
+    # A1 better by 0.02 everywhere, but its three seeds spread ±0.015 (A0's do not). The bootstrap
+    # sees the seed level through 3 values and excludes 0; Welch's t with 2 df does not.
+    table = _table(day=-0.02, night=-0.02)
+    a1 = table["model"] == "A1"
+    table.loc[a1, "tm"] += table.loc[a1, "run_seed"].map({0: -0.015, 1: 0.0, 2: 0.015})
+    tm = claim_rows(table, n_boot=400, seed=0).iloc[0]
+    assert tm["quantity"] == "TM A1 − A0" and tm["ci_high"] < 0 and tm["bootstrap_verdict"] == "held"
+    assert tm["t_low"] < 0 < tm["t_high"] and tm["verdict"] == "undecided"
+    # per-seed means: A1 spread ±0.016 (its ±0.015 plus the ±0.001 offsets both models share), A0 ±0.001
+    from rgbdvs.welch import t_quantile
+
+    va, vb = 0.016 ** 2 / 3, 0.001 ** 2 / 3
+    df = (va + vb) ** 2 / ((va ** 2 + vb ** 2) / 2)
+    assert tm["t_high"] - tm["t_low"] == pytest.approx(2 * t_quantile(0.975, df) * np.sqrt(va + vb), rel=1e-6)
+
+
 def test_night_contrast_equals_the_difference_of_the_two_gaps():
     table = _table(day=-0.01, night=-0.05)
     c = stats.night_day_contrast(table, set_name="A", model_a="A1", model_b="A0", n_boot=200)
