@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rgbdvs.constants import VIEWS
+from rgbdvs.degradation import DEFAULT_GAIN_CAP, DEFAULT_READ_NOISE_E, MIN_GAIN
 
 VIEW_YAW = {"front": 0.0, "left": np.pi / 2, "right": -np.pi / 2, "back": np.pi}
 
@@ -88,10 +89,10 @@ class CameraModel:
     """
 
     key: float = 0.22
-    min_gain: float = 0.3
-    max_gain: float = 3.0
+    min_gain: float = MIN_GAIN
+    max_gain: float = DEFAULT_GAIN_CAP
     full_well_e: float = 4000.0  # electrons at exposed value 1.0
-    read_noise_e: float = 6.0
+    read_noise_e: float = DEFAULT_READ_NOISE_E
 
     def gain(self, linear: np.ndarray) -> float:
         """Exposure gain for (…, 3) linear radiance (Rec.601 luminance, as the DVS uses)."""
