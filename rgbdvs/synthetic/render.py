@@ -15,8 +15,9 @@ import numpy as np
 
 from rgbdvs.synthetic.camera import CameraRig
 from rgbdvs.synthetic.lighting import Lighting, make_lighting
-from rgbdvs.synthetic.scene import (CLASS_ID, TEXTURE_VEHICLE, TEXTURE_WINDOWS, BoxArray,
-                                    Scene)
+from rgbdvs.synthetic.scene import CLASS_ID, TEXTURE_VEHICLE, TEXTURE_WINDOWS, BoxArray, Scene
+from rgbdvs.synthetic.scene import rotate_z as _rot_z
+from rgbdvs.synthetic.shadows import SURFACE_OFFSET_M, segments_blocked
 
 SKY_DEPTH_M = 1000.0
 _NEAR = 0.05
@@ -30,12 +31,6 @@ class Frame:
     linear: np.ndarray  # (V, H, W, 3) float32 scene radiance, unclipped, ≥ 0
     depth_m: np.ndarray  # (V, H, W) float32 planar depth, SKY_DEPTH_M for sky
     cls: np.ndarray  # (V, H, W) int16 class id (scene.CLASS_NAMES)
-
-
-def _rot_z(v: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    """Rotate (..., 3) vectors by yaw (broadcast over the leading axes) about z."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1], v[..., 2]], -1)
 
 
 _EDGES = np.array([(a, b) for a in range(8) for b in range(8) if a < b and bin(a ^ b).count("1") == 1])
@@ -247,12 +242,27 @@ def _point_light(points: np.ndarray, normal: np.ndarray, position: np.ndarray, i
     return fall * cone * cone
 
 
+def _unshadowed(irr: np.ndarray, points: np.ndarray, normal: np.ndarray, position: np.ndarray,
+                occluders: BoxArray | None) -> np.ndarray:
+    """(K,) irradiance of one local light with the points it cannot see set to 0 (``occluders``
+    None: no shadows, ``irr`` itself). Only points it lights are tested."""
+    if occluders is None:
+        return irr
+    lit = np.flatnonzero(irr > 0)
+    blocked = segments_blocked(points[lit] + SURFACE_OFFSET_M * normal[lit], position, occluders)
+    out = irr.copy()
+    out[lit[blocked]] = 0.0
+    return out
+
+
 def _irradiance(normal: np.ndarray, points: np.ndarray, light: Lighting,
-                local: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> np.ndarray:
+                local: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+                occluders: BoxArray | None = None) -> np.ndarray:
     """(K, 3) irradiance at surface points: sun + sky, then each lamp and headlight in turn.
 
     ``local`` is ``_local_lights``' (lamps, headlight positions, headlight directions), or
-    None when the lights are off.
+    None when the lights are off. ``occluders``: the boxes that shadow the local lights
+    (None: they light through everything).
     """
     # Hemispherical sky: walls see half the sky of a roof.
     irr = np.maximum(normal @ light.sun_dir, 0.0)[:, None] * light.sun_rgb \
@@ -261,11 +271,11 @@ def _irradiance(normal: np.ndarray, points: np.ndarray, light: Lighting,
         return irr
     lamps, head_pos, head_dir = local
     for position in lamps:
-        irr += _point_light(points, normal, position, light.lamp_intensity, None, light)[:, None] \
-            * np.asarray(light.lamp_rgb)
+        lamp = _point_light(points, normal, position, light.lamp_intensity, None, light)
+        irr += _unshadowed(lamp, points, normal, position, occluders)[:, None] * np.asarray(light.lamp_rgb)
     for position, spot in zip(head_pos, head_dir):
-        irr += _point_light(points, normal, position, light.headlight_intensity, spot, light)[:, None] \
-            * np.asarray((1.0, 0.95, 0.85))
+        beam = _point_light(points, normal, position, light.headlight_intensity, spot, light)
+        irr += _unshadowed(beam, points, normal, position, occluders)[:, None] * np.asarray((1.0, 0.95, 0.85))
     return irr
 
 
@@ -282,7 +292,8 @@ def _sky_and_haze(rad: np.ndarray, d: np.ndarray, t: np.ndarray, sky: np.ndarray
 
 
 def _shade(scene: Scene, boxes: BoxArray, light: Lighting, origin: np.ndarray, dirs: np.ndarray,
-           t: np.ndarray, box_id: np.ndarray, face: np.ndarray, ego: np.ndarray, time_s: float):
+           t: np.ndarray, box_id: np.ndarray, face: np.ndarray, ego: np.ndarray, time_s: float,
+           lamp_occlusion: bool = False):
     """Flat arrays over all M rays → (M, 3) linear radiance, (M,) class ids, (M,) depth."""
     d = dirs.reshape(-1, 3)  # (M, 3)
     t, box_id, sky, is_box, is_ground = _first_surface(origin, d, t.ravel(), box_id.ravel())
@@ -306,7 +317,7 @@ def _shade(scene: Scene, boxes: BoxArray, light: Lighting, origin: np.ndarray, d
 
     hit = ~sky
     local = _local_lights(scene, boxes, ego, light, time_s) if light.lights_on else None
-    irr = _irradiance(normal[hit], p[hit], light, local)
+    irr = _irradiance(normal[hit], p[hit], light, local, boxes if lamp_occlusion else None)
     rad = np.zeros((M, 3))
     rad[hit] = albedo[hit] * irr + emission[hit]
     rad = _sky_and_haze(rad, d, t, sky, light)
@@ -331,15 +342,19 @@ def _rain_streaks(linear: np.ndarray, light: Lighting, rng: np.random.Generator)
 
 
 def render_frame(scene: Scene, time_s: float, rig: CameraRig, *, lighting: Lighting | None = None,
-                 rng: np.random.Generator | None = None) -> Frame:
-    """Render all four views of `scene` at time `time_s` (seconds)."""
+                 rng: np.random.Generator | None = None, lamp_occlusion: bool = False) -> Frame:
+    """Render all four views of `scene` at time `time_s` (seconds).
+
+    ``lamp_occlusion``: street lamps and headlights cast the boxes' shadows (off: they light
+    through everything, the generator's behaviour before the setting).
+    """
     light = lighting or make_lighting(scene.weather, scene.time_of_day, sun_azimuth=scene.sun_azimuth)
     boxes = scene.boxes.at(time_s)
     ego = scene.ego_at(time_s)
     origin = np.array([ego[0], ego[1], rig.height_m])
     dirs = rig.rays(scene.ego_yaw)
     t, box_id, face = cast(boxes, origin, dirs, scene.ego_yaw, rig)
-    rad, cls, depth = _shade(scene, boxes, light, origin, dirs, t, box_id, face, ego, time_s)
+    rad, cls, depth = _shade(scene, boxes, light, origin, dirs, t, box_id, face, ego, time_s, lamp_occlusion)
     V, n = dirs.shape[0], rig.image_size
     linear = rad.reshape(V, n, n, 3)
     if light.rain:

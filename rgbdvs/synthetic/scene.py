@@ -118,6 +118,12 @@ class BoxArray:
                         self.texture, self.emission)
 
 
+def rotate_z(v: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Rotate (..., 3) vectors by yaw (broadcast over the leading axes) about z."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1], v[..., 2]], -1)
+
+
 class Ground(Protocol):
     def shade(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N,) world x, y on the plane → (N,) int16 class id and (N, 3) float32 albedo."""
