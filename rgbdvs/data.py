@@ -34,6 +34,8 @@ import yaml
 from torch.utils.data import Dataset
 
 from rgbdvs.constants import CLASSES, VIEW_SUFFIX, VIEWS
+from rgbdvs.degradation import META_TYPES as DEGRADATION_META_TYPES
+from rgbdvs.degradation import Degradation, resolve_degradation
 from rgbdvs.encoding import PALETTE, image_to_tensor, uint8_to_unit
 from rgbdvs.events import EVENT_DTYPE, rasterize
 from rgbdvs.fileio import atomic_write
@@ -49,11 +51,12 @@ YAML_NAME = "data_infon.yml"
 META_COLUMNS = ("file_id", "set", "split", "town", "region", "weather", "time_of_day", "ego_speed",
                 "index", "seed", "exposure_gain", "image_size", "visibility_m")
 # Written only where a sample has it, so that sets made before it existed stay byte-identical:
-# "dvs_source" is recorded for "carla" and absent for "linear" (the only source there was).
-OPTIONAL_META_COLUMNS = ("dvs_source",)
+# "dvs_source" is recorded for "carla" and absent for "linear" (the only source there was); the
+# other degradation settings (rgbdvs.degradation) where they are not today's.
+OPTIONAL_META_COLUMNS = ("dvs_source", *(k for k in DEGRADATION_META_TYPES if k != "dvs_source"))
 LEGACY_DVS_SOURCE = "linear"
 _META_TYPES = {"index": int, "seed": int, "image_size": int, "ego_speed": float, "exposure_gain": float,
-               "visibility_m": float}
+               "visibility_m": float, **DEGRADATION_META_TYPES}
 
 
 def yaml_folder(set_name: str, split: str) -> str:
@@ -103,21 +106,59 @@ def write_sample(root: str | Path, sample: Sample) -> str:
     record = {k: meta.get(k) for k in META_COLUMNS if k in meta} | {"file_id": fid, "image_size": S}
     if meta.get("dvs_source", LEGACY_DVS_SOURCE) != LEGACY_DVS_SOURCE:
         record["dvs_source"] = meta["dvs_source"]
+    record |= {k: meta[k] for k in OPTIONAL_META_COLUMNS[1:] if k in meta}
     atomic_write(base / "meta" / f"{stem}.json", lambda p: p.write_text(json.dumps(record)))
     return fid
 
 
+def write_split_index(root: Path, set_name: str, split: str, ids: list[str], records: list[dict], *,
+                      image_size: int, seed: int) -> None:
+    """The index YAML and metadata.csv of one split folder, from its samples' meta records."""
+    spec = split_spec(set_name, split)
+    folder = root / yaml_folder(set_name, split)
+    info = {SPLIT_KEY[split]: ids, "n_total": len(ids), "n_seg_class": len(CLASSES),
+            "seg_classes": list(CLASSES), "seg_colors": [list(PALETTE[c]) for c in CLASSES],
+            "set": set_name, "town": spec.town, "region": spec.region,
+            "image_size": image_size, "seed": seed}
+    atomic_write(folder / YAML_NAME, lambda p: p.write_text(yaml.safe_dump(info, sort_keys=False)))
+
+    columns = META_COLUMNS + tuple(c for c in OPTIONAL_META_COLUMNS if any(c in r for r in records))
+
+    def write_csv(p: Path) -> None:
+        with open(p, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=columns)
+            w.writeheader()
+            for rec in records:
+                w.writerow({k: rec.get(k) for k in columns})
+    atomic_write(folder / "metadata.csv", write_csv)
+
+
+def _stored_record(path: Path, seed: int, image_size: int, degradation: Degradation) -> dict:
+    """A stored sample's meta record, refused if it was generated with other settings."""
+    rec = json.loads(path.read_text())
+    was = (rec.get("seed"), rec.get("image_size"), Degradation.from_meta(rec).non_default_fields())
+    now = (seed, image_size, degradation.non_default_fields())
+    if was != now:
+        raise ValueError(f"write_dataset: {path} was written with seed / image size / dvs_source and "
+                         f"degradation {was}, now asked for {now}; use another root")
+    return rec
+
+
 def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None, seed: int = 0,
                   image_size: int = 128, workers: int | None = None, splits=SPLITS,
-                  progress: bool = True, dvs_source: str = LEGACY_DVS_SOURCE) -> dict[str, int]:
+                  progress: bool = True, dvs_source: str | None = None,
+                  degradation: Degradation | None = None) -> dict[str, int]:
     """Generate and store set `set_name`; resumable: samples already stored are skipped.
-    ``dvs_source``: the generator's DVS model ("linear" or "carla", rgbdvs.synthetic.carla_dvs).
+    ``dvs_source``: the generator's DVS model ("linear" or "carla", rgbdvs.synthetic.carla_dvs;
+    None: the degradation's, default "linear"). ``degradation``: the generator's settings
+    (rgbdvs.degradation; None: today's), recorded in each sample's metadata where not default.
 
     Returns the number of samples generated now, per split.
     """
     from rgbdvs.synthetic.generate import generate_split
 
     check_set(set_name, where="write_dataset")
+    degradation = resolve_degradation(degradation, dvs_source, where="write_dataset")
     root = Path(root)
     sizes = dict(DEFAULT_SIZES if sizes is None else sizes)
     made = {}
@@ -128,34 +169,11 @@ def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None,
         ids = [file_id(spec.town, i) for i in range(n)]
         todo = [i for i, fid in enumerate(ids) if not (meta_dir / f"{fid[:-4]}.json").exists()]
         for sample in generate_split(set_name, split, todo, seed=seed, image_size=image_size,
-                                     workers=workers, progress=progress, dvs_source=dvs_source):
+                                     workers=workers, progress=progress, degradation=degradation):
             write_sample(root, sample)
         made[split] = len(todo)
-        records = []
-        for fid in ids:
-            rec = json.loads((meta_dir / f"{fid[:-4]}.json").read_text())
-            was = (rec.get("seed"), rec.get("image_size"), rec.get("dvs_source", LEGACY_DVS_SOURCE))
-            if was != (seed, image_size, dvs_source):
-                raise ValueError(f"write_dataset: {meta_dir / (fid[:-4] + '.json')} was written with seed / "
-                                 f"image size / dvs_source {was}, now asked for "
-                                 f"{(seed, image_size, dvs_source)}; use another root")
-            records.append(rec)
-        folder = root / yaml_folder(set_name, split)
-        info = {SPLIT_KEY[split]: ids, "n_total": n, "n_seg_class": len(CLASSES),
-                "seg_classes": list(CLASSES), "seg_colors": [list(PALETTE[c]) for c in CLASSES],
-                "set": set_name, "town": spec.town, "region": spec.region,
-                "image_size": image_size, "seed": seed}
-        atomic_write(folder / YAML_NAME, lambda p: p.write_text(yaml.safe_dump(info, sort_keys=False)))
-
-        columns = META_COLUMNS + tuple(c for c in OPTIONAL_META_COLUMNS if any(c in r for r in records))
-
-        def write_csv(p: Path) -> None:
-            with open(p, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=columns)
-                w.writeheader()
-                for rec in records:
-                    w.writerow({k: rec.get(k) for k in columns})
-        atomic_write(folder / "metadata.csv", write_csv)
+        records = [_stored_record(meta_dir / f"{fid[:-4]}.json", seed, image_size, degradation) for fid in ids]
+        write_split_index(root, set_name, split, ids, records, image_size=image_size, seed=seed)
     return made
 
 

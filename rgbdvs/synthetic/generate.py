@@ -8,6 +8,7 @@ RGB image, mask and depth come from) at t = DT_S; the DVS sees the change betwee
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import time
 from dataclasses import dataclass, field
@@ -15,11 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rgbdvs.constants import VIEWS
+from rgbdvs.degradation import Degradation, resolve_degradation
 from rgbdvs.encoding import PALETTE, depth_to_log_gray, image_to_tensor, palette_to_mask, uint8_to_unit
 from rgbdvs.events import rasterize
 from rgbdvs.splits import DEFAULT_SIZES, SETS, SPLITS, SetSpec, split_spec  # noqa: F401 (re-exported)
 from rgbdvs.synthetic.camera import CameraModel, CameraRig
-from rgbdvs.synthetic.carla_dvs import DVS_SOURCES, events_for_source
+from rgbdvs.synthetic.carla_dvs import DVS_SOURCES, DVSNoise, child_seed, events_for_source
 from rgbdvs.synthetic.lighting import make_lighting
 from rgbdvs.synthetic.render import render_frame
 from rgbdvs.synthetic.scene import (CLASS_ID, CLASS_NAMES, EXTRA_PALETTE, TEXTURE_VEHICLE,
@@ -27,6 +29,7 @@ from rgbdvs.synthetic.scene import (CLASS_ID, CLASS_NAMES, EXTRA_PALETTE, TEXTUR
 from rgbdvs.synthetic.towns import Town, get_town
 
 DT_S = 0.05  # frame interval: 20 Hz
+DVS_SEED_KEY = 2  # child_seed(noise seed, DVS_SEED_KEY, view): the DVS thresholds' draw
 DT_NS = int(round(DT_S * 1e9))
 STATIC_RADIUS_M = 120.0  # buildings further than this are left out before casting
 SMALL_RADIUS_M = 70.0  # poles and trees further than this too
@@ -232,16 +235,19 @@ def _scene_meta(spec: SetSpec, index: int, seed: int, scene: Scene) -> dict:
     return meta
 
 
-def sample_scene(set_name: str, split: str, index: int, *, seed: int = 0) -> tuple[Scene, dict]:
+def sample_scene(set_name: str, split: str, index: int, *, seed: int = 0,
+                 stream: tuple[int, ...] = ()) -> tuple[Scene, dict]:
     """The random scene of sample `index` of (set, split) and its metadata.
 
     Every draw comes from one generator in a fixed order (conditions, ego, vehicles,
     pedestrians, sun, texture seed): reordering the helpers changes every sample.
+    ``stream``: words appended to the sample's seed, another stream of scenes of the same
+    split (the sweep set's, rgbdvs.sweep); () is the data set's own.
     """
     spec = split_spec(set_name, split)
     if index < 0:
         raise ValueError(f"sample_scene: index must be ≥ 0, got {index}")
-    rng = np.random.default_rng(sample_seed(set_name, split, index, seed))
+    rng = np.random.default_rng(sample_seed(set_name, split, index, seed, *stream))
     town = get_town(spec.town)
     x_range = _region_x(town, spec.region)
     weather = WEATHERS[rng.integers(len(WEATHERS))]
@@ -309,25 +315,62 @@ def _check_dvs_source(dvs_source: str, where: str) -> None:
         raise KeyError(f"{where}: unknown dvs_source {dvs_source!r}; valid: {', '.join(DVS_SOURCES)}")
 
 
+def _camera_for(degradation: Degradation, camera: CameraModel | None) -> CameraModel:
+    """The RGB camera: ``camera`` (None: the default one) with the degradation's read noise and
+    gain cap where they differ from today's; a custom camera and such a change are refused."""
+    if not degradation.changes_camera:
+        return camera or CameraModel()
+    if camera is not None:
+        raise ValueError("render_sample: give the read noise / gain cap either by camera or by degradation, "
+                         f"not both (degradation {degradation.non_default_fields()})")
+    return dataclasses.replace(CameraModel(), read_noise_e=degradation.read_noise, max_gain=degradation.gain_cap)
+
+
+def _dim_night(frame, scene: Scene, night_light: float) -> None:
+    """Scale a night frame's radiance by ``night_light`` in place: the renderer is linear in its
+    lights, so this is every light at night (sky, lamps, headlights, emitters, haze) scaled."""
+    if scene.time_of_day == "night" and night_light != 1.0:
+        frame.linear *= np.float32(night_light)
+
+
+def _sample_events(degradation: Degradation, frames_8bit: np.ndarray | None, linear: np.ndarray,
+                   noise_seed) -> list[np.ndarray]:
+    """Per-view events of the degradation's DVS model; threshold noise is drawn from a child of
+    the noise seed, apart from the camera's draw (so the RGB image does not change with it)."""
+    noise = DVSNoise(degradation.sigma_cp, degradation.sigma_cm, degradation.refractory_ns)
+    seed = None if noise.is_ideal else child_seed(noise_seed, DVS_SEED_KEY)
+    return events_for_source(degradation.dvs_source, frames_8bit, linear, timestamps_ns=(0, DT_NS),
+                             noise=noise, seed=seed)
+
+
 def render_sample(scene: Scene, meta: dict, *, image_size: int = 128, noise_seed=0,
                   camera: CameraModel | None = None, keep_linear: bool = False,
-                  dvs_source: str = "linear", keep_8bit: bool = False) -> Sample:
+                  dvs_source: str | None = None, keep_8bit: bool = False,
+                  degradation: Degradation | None = None) -> Sample:
     """Render frames 1 and 2 of a scene; RGB/mask/depth from frame 2, DVS from 1 → 2.
 
     ``dvs_source``: "linear" (events from the exposed linear light, the generator's sensor
     before CARLA's model was added) or "carla" (events from both frames captured in 8 bits
     by the RGB camera's pipeline, CARLA's formula: rgbdvs.synthetic.carla_dvs). Frame 2's
     8-bit capture is the RGB image either way, so the two sources differ in the DVS only.
-    ``keep_8bit`` keeps frame 1's 8-bit capture under "linear" too (always kept for "carla").
+    None: the degradation's (default "linear"). ``keep_8bit`` keeps frame 1's 8-bit capture
+    under "linear" too (always kept for "carla"). ``degradation``: night light, the camera's
+    read noise and gain cap, lamp shadows and the DVS model (rgbdvs.degradation; None: today's);
+    its non-default fields are added to the metadata.
     """
-    _check_dvs_source(dvs_source, "render_sample")
+    if dvs_source is not None:
+        _check_dvs_source(dvs_source, "render_sample")
+    degradation = resolve_degradation(degradation, dvs_source, where="render_sample")
+    dvs_source = degradation.dvs_source
     rig = CameraRig(image_size=image_size)
-    camera = camera or CameraModel()
+    camera = _camera_for(degradation, camera)
     rng = np.random.default_rng(noise_seed)
     light = make_lighting(scene.weather, scene.time_of_day, sun_azimuth=scene.sun_azimuth,
                           visibility_m=scene.visibility_m)
-    f1 = render_frame(scene, 0.0, rig, lighting=light, rng=rng)
-    f2 = render_frame(scene, DT_S, rig, lighting=light, rng=rng)
+    f1 = render_frame(scene, 0.0, rig, lighting=light, rng=rng, lamp_occlusion=degradation.lamp_occlusion)
+    f2 = render_frame(scene, DT_S, rig, lighting=light, rng=rng, lamp_occlusion=degradation.lamp_occlusion)
+    for frame in (f1, f2):
+        _dim_night(frame, scene, degradation.night_light)
     # One exposure for both frames, so that exposure changes make no events.
     gain = camera.gain(f2.linear)
     # Frame 1 reuses frame 2's noise draw: CARLA renders without temporal sensor noise, so a
@@ -337,55 +380,72 @@ def render_sample(scene: Scene, meta: dict, *, image_size: int = 128, noise_seed
     rgb_frame1 = camera.capture(f1.linear, gain, frame1_rng) if (dvs_source == "carla" or keep_8bit) else None
     linear = np.stack([f1.linear * gain, f2.linear * gain])
     frames_8bit = None if rgb_frame1 is None else np.stack([rgb_frame1, rgb])
-    events = events_for_source(dvs_source, frames_8bit, linear, timestamps_ns=(0, DT_NS))
+    events = _sample_events(degradation, frames_8bit, linear, noise_seed)
     dvs = np.stack([rasterize(ev, image_size, image_size) for ev in events])
     palette = class_to_palette(f2.cls)
     mask = np.stack([palette_to_mask(p) for p in palette])
     meta = dict(meta, exposure_gain=round(gain, 4), dvs_source=dvs_source)
+    meta |= {k: v for k, v in degradation.non_default_fields().items() if k != "dvs_source"}
     return Sample(rgb=rgb, events=events, dvs=dvs, seg_palette=palette, mask=mask,
                   depth_gray=depth_to_log_gray(f2.depth_m), depth_m=f2.depth_m, meta=meta,
                   linear=linear if keep_linear else None, rgb_frame1=rgb_frame1)
 
 
 def generate_sample(set_name: str, split: str, index: int, *, seed: int = 0,
-                    image_size: int = 128, dvs_source: str = "linear") -> Sample:
-    """Sample `index` of (set, split), generated alone from its own seed."""
+                    image_size: int = 128, dvs_source: str | None = None,
+                    degradation: Degradation | None = None) -> Sample:
+    """Sample `index` of (set, split), generated alone from its own seed.
+
+    ``dvs_source`` / ``degradation``: as render_sample (None: today's generator).
+    """
+    if dvs_source is not None:
+        _check_dvs_source(dvs_source, "generate_sample")
+    degradation = resolve_degradation(degradation, dvs_source, where="generate_sample")
     scene, meta = sample_scene(set_name, split, index, seed=seed)
-    noise = np.random.SeedSequence([seed, SETS.index(set_name), SPLITS.index(split), index, 1])
-    return render_sample(scene, meta, image_size=image_size, noise_seed=noise, dvs_source=dvs_source)
+    noise = sample_seed(set_name, split, index, seed, 1)
+    return render_sample(scene, meta, image_size=image_size, noise_seed=noise, degradation=degradation)
 
 
 def _worker(args):
-    set_name, split, index, seed, image_size, dvs_source = args
-    return generate_sample(set_name, split, index, seed=seed, image_size=image_size, dvs_source=dvs_source)
+    set_name, split, index, seed, image_size, degradation = args
+    return generate_sample(set_name, split, index, seed=seed, image_size=image_size, degradation=degradation)
 
 
 def generate_split(set_name: str, split: str, indices, *, seed: int = 0, image_size: int = 128,
                    workers: int | None = None, progress: bool = True, chunksize: int = 4,
-                   dvs_source: str = "linear"):
+                   dvs_source: str | None = None, degradation: Degradation | None = None):
     """Yield the samples of `indices` in order, generated by a Pool of `workers` processes
-    (None: all cores, 0 or 1: this process). Prints samples/s at the end."""
+    (None: all cores, 0 or 1: this process). Prints samples/s at the end.
+    ``dvs_source`` / ``degradation``: as render_sample (None: today's generator)."""
+    if dvs_source is not None:
+        _check_dvs_source(dvs_source, "generate_split")
+    degradation = resolve_degradation(degradation, dvs_source, where="generate_split")
+    jobs = [(set_name, split, int(i), seed, image_size, degradation) for i in indices]
+    yield from run_jobs(_worker, jobs, desc=f"set {set_name} {split}", workers=workers, progress=progress,
+                        chunksize=chunksize)
+
+
+def run_jobs(worker, jobs: list, *, desc: str, workers: int | None, progress: bool, chunksize: int = 4):
+    """Yield ``worker(job)`` for each job in order, by a Pool of ``workers`` processes (None: all
+    cores, 0 or 1: this process); prints samples/s at the end."""
     from tqdm import tqdm
 
-    _check_dvs_source(dvs_source, "generate_split")
-    indices = list(indices)
     workers = (os.cpu_count() or 1) if workers is None else workers
-    jobs = [(set_name, split, int(i), seed, image_size, dvs_source) for i in indices]
     start = time.perf_counter()
-    bar = tqdm(total=len(jobs), desc=f"set {set_name} {split}", disable=not progress, unit="sample")
+    bar = tqdm(total=len(jobs), desc=desc, disable=not progress, unit="sample")
     if workers <= 1:
         for job in jobs:
-            yield _worker(job)
+            yield worker(job)
             bar.update()
     else:
         import multiprocessing as mp
 
         with mp.get_context("spawn" if os.name == "nt" else "fork").Pool(workers) as pool:
-            for s in pool.imap(_worker, jobs, chunksize=chunksize):
+            for s in pool.imap(worker, jobs, chunksize=chunksize):
                 yield s
                 bar.update()
     bar.close()
     dt = time.perf_counter() - start
     if progress and jobs:
-        print(f"set {set_name} {split}: {len(jobs)} samples in {dt:.1f} s = {len(jobs) / dt:.2f} samples/s "
+        print(f"{desc}: {len(jobs)} samples in {dt:.1f} s = {len(jobs) / dt:.2f} samples/s "
               f"({workers} worker{'s' if workers != 1 else ''})")
