@@ -35,10 +35,11 @@ from torch.utils.data import Dataset
 
 from rgbdvs.constants import CLASSES, VIEW_SUFFIX, VIEWS
 from rgbdvs.degradation import META_TYPES as DEGRADATION_META_TYPES
-from rgbdvs.degradation import Degradation, resolve_degradation
+from rgbdvs.degradation import Degradation, parse_bool, resolve_degradation
 from rgbdvs.encoding import PALETTE, image_to_tensor, uint8_to_unit
 from rgbdvs.events import EVENT_DTYPE, rasterize
 from rgbdvs.fileio import atomic_write
+from rgbdvs.rgb_signal import MEASURE_NAMES
 from rgbdvs.splits import DEFAULT_SIZES, SPLITS, check_set, split_spec
 
 if TYPE_CHECKING:  # the renderer is imported only by the writer, when it generates
@@ -52,11 +53,15 @@ META_COLUMNS = ("file_id", "set", "split", "town", "region", "weather", "time_of
                 "index", "seed", "exposure_gain", "image_size", "visibility_m")
 # Written only where a sample has it, so that sets made before it existed stay byte-identical:
 # "dvs_source" is recorded for "carla" and absent for "linear" (the only source there was); the
-# other degradation settings (rgbdvs.degradation) where they are not today's.
-OPTIONAL_META_COLUMNS = ("dvs_source", *(k for k in DEGRADATION_META_TYPES if k != "dvs_source"))
+# other degradation settings (rgbdvs.degradation) where they are not today's; the sweep set's
+# scene stream, forced night and RGB signal measures (rgbdvs.sweep) in its samples only.
+SWEEP_META_TYPES = {"scene_stream": int, "dvs_model": str, "force_night": parse_bool,
+                    **{m: float for m in MEASURE_NAMES}}
+OPTIONAL_META_COLUMNS = ("dvs_source", *(k for k in DEGRADATION_META_TYPES if k != "dvs_source"),
+                         *SWEEP_META_TYPES)
 LEGACY_DVS_SOURCE = "linear"
 _META_TYPES = {"index": int, "seed": int, "image_size": int, "ego_speed": float, "exposure_gain": float,
-               "visibility_m": float, **DEGRADATION_META_TYPES}
+               "visibility_m": float, **DEGRADATION_META_TYPES, **SWEEP_META_TYPES}
 
 
 def yaml_folder(set_name: str, split: str) -> str:
