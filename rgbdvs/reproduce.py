@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+import numpy as np
 import pandas as pd
 import torch
 
@@ -378,6 +379,69 @@ def run_ablation(ctx: Context, _: None) -> None:
     write_text(plan.out / "ablation.csv", pd.concat(frames, ignore_index=True).to_csv(index=False))
 
 
+# --- the degradation sweep beyond the paper (rgbdvs.sweep, rgbdvs.sweep_gaps) ----------------
+SWEEP_MODELS = ("A0", "A1")
+
+
+def _sweep_units(ctx: Context) -> list[str]:
+    plan = ctx.plan
+    if not plan.scale.sweep_samples or plan.data_root or not set(SWEEP_MODELS) <= set(plan.models):
+        return []
+    return list(plan.sets)
+
+
+def _sweep_runs(ctx: Context, set_name: str) -> list[RunTag]:
+    return [t for t in ctx.plan.run_list() if t.set == set_name and t.model in SWEEP_MODELS]
+
+
+def _sweep_key(ctx: Context, set_name: str) -> dict[str, Any]:
+    from rgbdvs.sweep import DVS_MODELS, SWEEP_LEVELS, SWEEP_STREAM
+
+    s = ctx.plan.scale
+    return {"sweep": {"set": set_name, "n": s.sweep_samples, "seed": s.data_seed, "image_size": s.image_size,
+                      "stream": SWEEP_STREAM, "levels": SWEEP_LEVELS, "dvs_models": DVS_MODELS},
+            "train": {str(t): ctx.hashes[_label("train", t)] for t in _sweep_runs(ctx, set_name)},
+            "precision": ctx.plan.precision}
+
+
+def _sweep_outputs(ctx: Context, set_name: str) -> list[Path]:
+    folder = ctx.plan.out / "sweep"
+    return [folder / f"{set_name}_gaps_snr.csv", folder / f"{set_name}_gaps_night_light.csv",
+            folder / f"{set_name}_sweep.png"]
+
+
+def run_sweep(ctx: Context, set_name: str) -> None:
+    """Write the set's sweep test set, score every A0/A1 run on it, and the gaps by RGB SNR
+    (boundary contrast-to-noise; DVS model × ego) and, at night, by night light level."""
+    from rgbdvs.checkpoint import model_from_checkpoint
+    from rgbdvs.data import AuthorsLayoutDataset
+    from rgbdvs.evaluate import evaluate
+    from rgbdvs.stats import load_per_sample, write_csv
+    from rgbdvs.sweep import write_sweep_set
+    from rgbdvs.sweep_gaps import sweep_figure, sweep_gaps
+
+    plan, scale = ctx.plan, ctx.plan.scale
+    root = plan.runs / "sweep" / set_name
+    write_sweep_set(root, set_name, scale.sweep_samples, seed=scale.data_seed, image_size=scale.image_size,
+                    workers=scale.data_workers, progress=plan.progress)
+    test, eval_dir = AuthorsLayoutDataset(root, (set_name, "test")), plan.out / "sweep" / "eval"
+    for tag in _sweep_runs(ctx, set_name):
+        model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
+        frame = evaluate(model, test, device=plan.device, progress=plan.progress, precision=plan.precision).per_sample
+        write_text(eval_dir / f"{tag}_per_sample.csv", frame.to_csv(index=False))
+    wanted = {(t.model, t.seed) for t in _sweep_runs(ctx, set_name)}
+    table = load_per_sample(eval_dir)
+    keep = np.array([key in wanted for key in zip(table["model"], table["run_seed"])], dtype=bool)
+    table = table[(table["set"].astype(str) == set_name).to_numpy() & keep]
+    snr_csv, night_csv, png = _sweep_outputs(ctx, set_name)
+    by_snr = sweep_gaps(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
+    write_csv(by_snr, snr_csv)
+    night = table[table["time_of_day"].astype(str) == "night"]
+    write_csv(sweep_gaps(night, set_name=set_name, x="night_light", groups=("dvs_model",), bins=None), night_csv)
+    sweep_figure(by_snr, groups=("dvs_model", "ego"), x_label="RGB boundary contrast / noise (median of bin)",
+                 path=png)
+
+
 # --- committed runs: a finished run stored small under results/<scale>/runs/<tag>/ ---------------
 # log.csv, eval/<EVAL_TABLES>.csv + eval/fps.json, best.compact.pt (float16 weights: checkpoint.save_compact)
 # and manifest.json (written last: the run's key and each file's size and sha256). A fresh clone
@@ -545,6 +609,10 @@ STAGES_LIST = (
           lambda ctx, _: {"train": {str(t): ctx.hashes[_label("train", t)] for t in _ablation_runs(ctx)},
                           "limit": ctx.plan.scale.eval_samples},
           lambda ctx, _: [ctx.plan.out / "ablation.csv"], run_ablation),
+    Stage("sweep", ("train",), _TRAIN_CODE + ("evaluate.py", "degradation.py", "sweep.py", "rgb_signal.py",
+                                             "stats.py", "sweep_gaps.py"),
+          _sweep_units, _sweep_key, _sweep_outputs, run_sweep, label=str,
+          fresh=lambda ctx, set_name: shutil.rmtree(ctx.plan.runs / "sweep" / set_name, ignore_errors=True)),
 )
 STAGE = {stage.name: stage for stage in STAGES_LIST}
 STAGES = tuple(STAGE)

@@ -39,6 +39,9 @@ class Scale:
     dvs_source: str = "linear"
     # Seeds of the extra A1 arm trained with the class-mean Dice ("paper_classmean"); () = none.
     classmean_seeds: tuple[int, ...] = ()
+    # Samples of the degradation sweep test set per set (rgbdvs.sweep; reproduce's "sweep" stage
+    # evaluates every A0/A1 run on it); 0 = no sweep.
+    sweep_samples: int = 0
 
     def __post_init__(self) -> None:
         missing = {"train", "val", "test"} - set(self.sizes)
@@ -97,6 +100,7 @@ SCALES: dict[str, Scale] = {
         fps_repeats=50,
         dvs_source="carla",
         classmean_seeds=(0,),
+        sweep_samples=1000,
     ),
     # The paper's setting, for a GPU.
     "paper": Scale(

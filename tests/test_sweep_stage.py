@@ -1,0 +1,72 @@
+"""reproduce's sweep stage on the stand-ins: every A0/A1 run scored on the sweep set, gaps written."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import types
+
+import pandas as pd
+from standins import RandomSamples
+from test_reproduce import TINY, _run, stand_ins  # noqa: F401 (stand_ins: a fixture)
+
+SWEPT = dataclasses.replace(TINY, name="tiny-swept", seeds=(0, 1), sweep_samples=48)
+NIGHT_LIGHT = (1.0, 1 / 3, 0.1)
+
+
+class SweepSamples(RandomSamples):
+    """Random samples with the sweep's metadata: one DVS model, moving ego, every sample a night."""
+
+    def __init__(self, n: int, size: int) -> None:
+        super().__init__(n, size=size, seed=99)
+        for i, item in enumerate(self.items):
+            item["meta"].update(time_of_day="night", ego_speed=5.0, dvs_model="carla", boundary_cnr=8.0 * i / n,
+                                night_light=NIGHT_LIGHT[i % 3])
+
+
+def _fake_sweep(monkeypatch, written):
+    def write_sweep_set(root, set_name, n, *, seed, image_size, workers, progress):
+        root.mkdir(parents=True, exist_ok=True)
+        (root / "sweep.json").write_text(json.dumps({"n": n, "image_size": image_size}))
+        written.append((set_name, n))
+
+    fake = types.ModuleType("rgbdvs.sweep")
+    fake.write_sweep_set, fake.SWEEP_STREAM = write_sweep_set, 10
+    fake.SWEEP_LEVELS, fake.DVS_MODELS = {"night_light": NIGHT_LIGHT}, {"carla": {}}
+    monkeypatch.setitem(sys.modules, "rgbdvs.sweep", fake)
+    data = sys.modules["rgbdvs.data"]
+    ordinary = data.AuthorsLayoutDataset
+
+    def dataset(root, folder):
+        if (root / "sweep.json").exists():
+            info = json.loads((root / "sweep.json").read_text())
+            return SweepSamples(info["n"], info["image_size"])
+        return ordinary(root, folder)
+
+    monkeypatch.setattr(data, "AuthorsLayoutDataset", dataset)
+
+
+def test_sweep_scores_every_a0_a1_run_and_writes_gaps_by_snr_and_night_light(tmp_path, stand_ins, monkeypatch):  # noqa: F811
+    written = []
+    _fake_sweep(monkeypatch, written)
+    result = _run(tmp_path, scale=SWEPT, sets=("A",), stages=["sweep"])
+    out = tmp_path / "results" / SWEPT.name / "sweep"
+    assert written == [("A", 48)]
+    per_sample = sorted(p.name for p in (out / "eval").glob("*_per_sample.csv"))
+    assert per_sample == [f"A_{m}_seed{s}_per_sample.csv" for m in ("A0", "A1") for s in (0, 1)]  # not W-Net
+    snr = pd.read_csv(out / "A_gaps_snr.csv")
+    assert set(snr["metric"]) >= {"tm", "iou_pole"} and snr["x_bin"].nunique() == 4
+    assert set(snr["seeds_a"]) == {2} and (snr.groupby("metric")["n_samples"].sum() == 48).all()
+    night = pd.read_csv(out / "A_gaps_night_light.csv")
+    assert sorted(night["x_mid"].unique()) == sorted(NIGHT_LIGHT) and set(night["n_samples"]) == {16}
+    assert (out / "A_sweep.png").stat().st_size > 0
+    assert "sweep/A" in {r.name for r in result.stages}
+    again = _run(tmp_path, scale=SWEPT, sets=("A",), stages=["sweep"])
+    assert {r.name: r.cached for r in again.stages}["sweep/A"] and written == [("A", 48)]
+
+
+def test_no_sweep_where_the_scale_has_none(tmp_path, stand_ins):  # noqa: F811
+    result = _run(tmp_path, sets=("A",), stages=["sweep"])
+    assert "sweep/A" not in {r.name for r in result.stages}
+    assert not (tmp_path / "results" / TINY.name / "sweep").exists()
