@@ -146,13 +146,22 @@ def _data_key(ctx: Context, set_name: str) -> dict[str, Any]:
     if ctx.plan.data_root:  # by content: a file replaced in ROOT changes the key
         return {"set": set_name, "fingerprint": dataset_fingerprint(ctx, set_name)}
     s = ctx.plan.scale
-    return {"set": set_name, "sizes": s.sizes, "seed": s.data_seed, "image_size": s.image_size, **_dvs_source(s)}
+    return {"set": set_name, "sizes": s.sizes, "seed": s.data_seed, "image_size": s.image_size, **_dvs_source(s),
+            **_degradation(s)}
 
 
 def _dvs_source(scale: Scale) -> dict[str, str]:
     """The generator's DVS model for the key and the writer; "linear" (the only source before the
     setting existed) stays implicit, so that the keys and data of ci and medium are unchanged."""
     return {} if scale.dvs_source == "linear" else {"dvs_source": scale.dvs_source}
+
+
+def _degradation(scale: Scale) -> dict[str, Any]:
+    """The generator settings that differ from today's, for the key and the writer; none (every
+    scale so far) keeps the keys and data of the committed scales unchanged."""
+    changed = scale.generator_settings().non_default_fields()
+    changed.pop("dvs_source", None)  # keyed by _dvs_source
+    return {"degradation": changed} if changed else {}
 
 
 def dataset_fingerprint(ctx: Context, set_name: str) -> str:
@@ -192,7 +201,8 @@ def run_data(ctx: Context, set_name: str) -> None:
     # write_dataset skips samples already on disk, so an interrupted set resumes; the stamp is
     # written only after it returns, so a half-written set reruns.
     write_dataset(root, set_name, sizes=dict(scale.sizes), seed=scale.data_seed, image_size=scale.image_size,
-                  workers=scale.data_workers, progress=ctx.plan.progress, **_dvs_source(scale))
+                  workers=scale.data_workers, progress=ctx.plan.progress, **_dvs_source(scale),
+                  **({"degradation": scale.generator_settings()} if _degradation(scale) else {}))
 
 
 def _train_key(ctx: Context, tag: RunTag) -> dict[str, Any]:

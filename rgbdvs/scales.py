@@ -9,7 +9,7 @@ only, for a GPU); ``medium`` and ``ci`` shrink it so that it runs on a few CPU c
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Sequence
 
 ENV_VAR = "RGBDVS_SCALE"
@@ -42,6 +42,9 @@ class Scale:
     # Samples of the degradation sweep test set per set (rgbdvs.sweep; reproduce's "sweep" stage
     # evaluates every A0/A1 run on it); 0 = no sweep.
     sweep_samples: int = 0
+    # Generator settings of the scale's own data (rgbdvs.degradation.Degradation fields, e.g.
+    # {"night_light": 0.1} to train on darker nights); {} = today's. In the data key when not empty.
+    degradation: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         missing = {"train", "val", "test"} - set(self.sizes)
@@ -49,6 +52,21 @@ class Scale:
             raise ValueError(f"Scale {self.name!r}: sizes lacks splits {sorted(missing)}")
         if self.dvs_source not in ("carla", "linear"):  # carla_dvs.DVS_SOURCES, without importing the renderer
             raise ValueError(f"Scale {self.name!r}: dvs_source must be 'carla' or 'linear', got {self.dvs_source!r}")
+        if "dvs_source" in self.degradation:
+            raise ValueError(f"Scale {self.name!r}: give the DVS source as Scale.dvs_source, not in degradation")
+        self.generator_settings()  # validates the fields and values, naming the bad one
+
+    def generator_settings(self):
+        """The scale's ``Degradation`` (today's generator where ``degradation`` is empty)."""
+        from dataclasses import fields
+
+        from rgbdvs.degradation import Degradation
+
+        unknown = sorted(set(self.degradation) - {f.name for f in fields(Degradation)})
+        if unknown:
+            raise ValueError(f"Scale {self.name!r}: unknown generator setting(s) {unknown} in degradation; "
+                             f"valid: {', '.join(f.name for f in fields(Degradation) if f.name != 'dvs_source')}")
+        return Degradation(dvs_source=self.dvs_source, **self.degradation)
 
     def to_dict(self) -> dict:
         return asdict(self)

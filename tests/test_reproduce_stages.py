@@ -1,4 +1,4 @@
-"""The gaps and ablation stages and the data stage's dvs_source, on the reproduce stand-ins."""
+"""The gaps and ablation stages and the data stage's dvs_source and generator settings, on the stand-ins."""
 
 import dataclasses
 import json
@@ -48,3 +48,34 @@ def test_data_stage_key_and_writer_get_the_dvs_source(tmp_path, monkeypatch, sta
     carla_key = json.loads((tmp_path / "runs" / "tiny" / "data" / "A" / "reproduce_key.json").read_text())
     assert carla_key["dvs_source"] == "carla" and seen == ["linear", "linear", "carla", "carla"]
     assert reproduce._hash(linear_key) != reproduce._hash(carla_key)
+
+
+def test_a_scale_with_generator_settings_keys_and_writes_them(tmp_path, monkeypatch, stand_ins):  # noqa: F811
+    seen = []
+    fake = __import__("sys").modules["rgbdvs.data"]
+    plain = fake.write_dataset
+
+    def write_dataset(root, set_name, *, degradation=None, **kwargs):
+        seen.append(degradation)
+        plain(root, set_name, **kwargs)
+
+    monkeypatch.setattr(fake, "write_dataset", write_dataset)
+    _run(tmp_path, stages=["data"], sets=("A",))
+    today = json.loads((tmp_path / "runs" / "tiny" / "data" / "A" / "reproduce_key.json").read_text())
+    assert "degradation" not in today and seen == [None]  # no setting: keys and writer as before
+    dark = dataclasses.replace(TINY, degradation={"night_light": 0.1, "lamp_occlusion": True})
+    _run(tmp_path, scale=dark, stages=["data"], sets=("A",))
+    key = json.loads((tmp_path / "runs" / "tiny" / "data" / "A" / "reproduce_key.json").read_text())
+    assert key["degradation"] == {"night_light": 0.1, "lamp_occlusion": True}
+    assert (seen[1].night_light, seen[1].lamp_occlusion, seen[1].read_noise) == (0.1, True, 6.0)
+    for name in ("ci", "medium", "converged"):  # the committed scales' data keys hold no setting
+        assert not reproduce._degradation(reproduce.get_scale(name))
+
+
+def test_bad_generator_settings_of_a_scale_are_named():
+    with pytest.raises(ValueError, match="night_light"):
+        dataclasses.replace(TINY, degradation={"night_light": -1.0})
+    with pytest.raises(ValueError, match=r"unknown generator setting\(s\) \['brightness'\].*valid: night_light"):
+        dataclasses.replace(TINY, degradation={"brightness": 2.0})
+    with pytest.raises(ValueError, match="Scale.dvs_source"):
+        dataclasses.replace(TINY, degradation={"dvs_source": "carla"})
