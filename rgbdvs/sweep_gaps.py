@@ -18,6 +18,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullLocator
 
 from rgbdvs import stats
 
@@ -92,7 +93,8 @@ def sweep_figure(gaps: pd.DataFrame, *, groups: Sequence[str] = (), x_label: str
     """One panel per metric: the gap against the bins' median ``x``, a line per group (colour by
     the first group column, line style by the second), CIs as bars. Points have gid
     ``sweep:<metric>/<group values>/<x_mid>``."""
-    metrics = list(dict.fromkeys(gaps["metric"]))
+    present = list(dict.fromkeys(gaps["metric"]))
+    metrics = [m for m in SWEEP_METRICS if m in present] + [m for m in present if m not in SWEEP_METRICS]
     figure = Figure(figsize=(3.6 * len(metrics), 3.2), layout="constrained")
     axes = figure.subplots(1, len(metrics), squeeze=False)[0]
     colour_of = {v: f"C{i}" for i, v in enumerate(sorted(gaps[groups[0]].astype(str).unique()))} if groups else {}
@@ -112,6 +114,11 @@ def sweep_figure(gaps: pd.DataFrame, *, groups: Sequence[str] = (), x_label: str
                 ax.plot([r["x_mid"]] * 2, [r["ci_low"], r["ci_high"]], "-", color=colour, lw=1, alpha=0.6,
                         gid=f"sweep:{metric}/{name}/{r['x_mid']:g}")
         ax.axhline(0.0, color="black", lw=0.8)
+        if (rows["x_mid"] > 0).all() and rows["x_mid"].max() > 5 * rows["x_mid"].min():
+            ax.set_xscale("log")  # contrast-to-noise spans an order of magnitude
+            ax.xaxis.set_minor_locator(NullLocator())
+        ticks = sorted(rows["x_mid"].unique())
+        ax.set_xticks(ticks, [f"{t:.3g}" for t in ticks])
         better = "< 0: A1 better" if stats.better_direction(metric) == "negative" else "> 0: A1 better"
         ax.set_title(f"{metric}: A1 − A0 ({better})", fontsize=8)
         ax.set_xlabel(x_label or str(gaps["x"].iloc[0]), fontsize=8)
