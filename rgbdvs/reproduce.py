@@ -417,7 +417,7 @@ def _sweep_key(ctx: Context, set_name: str) -> dict[str, Any]:
 def _sweep_outputs(ctx: Context, set_name: str) -> list[Path]:
     folder = ctx.plan.out / "sweep"
     return [folder / f"{set_name}_gaps_snr.csv", folder / f"{set_name}_gaps_night_light.csv",
-            folder / f"{set_name}_sweep.png"]
+            folder / f"{set_name}_sweep.png", folder / f"{set_name}_sweep_night_light.png"]
 
 
 def run_sweep(ctx: Context, set_name: str) -> None:
@@ -443,13 +443,15 @@ def run_sweep(ctx: Context, set_name: str) -> None:
     table = load_per_sample(eval_dir)
     keep = np.array([key in wanted for key in zip(table["model"], table["run_seed"])], dtype=bool)
     table = table[(table["set"].astype(str) == set_name).to_numpy() & keep]
-    snr_csv, night_csv, png = _sweep_outputs(ctx, set_name)
+    snr_csv, night_csv, png, night_png = _sweep_outputs(ctx, set_name)
     by_snr = sweep_gaps(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
     write_csv(by_snr, snr_csv)
     night = table[table["time_of_day"].astype(str) == "night"]
-    write_csv(sweep_gaps(night, set_name=set_name, x="night_light", groups=("dvs_model",), bins=None), night_csv)
+    by_light = sweep_gaps(night, set_name=set_name, x="night_light", groups=("dvs_model",), bins=None)
+    write_csv(by_light, night_csv)
     sweep_figure(by_snr, groups=("dvs_model", "ego"), x_label="RGB boundary contrast / noise (median of bin)",
                  path=png)
+    sweep_figure(by_light, groups=("dvs_model",), x_label="night light (1 = the generator's night)", path=night_png)
 
 
 # --- committed runs: a finished run stored small under results/<scale>/runs/<tag>/ ---------------

@@ -60,7 +60,7 @@ def test_sweep_scores_every_a0_a1_run_and_writes_gaps_by_snr_and_night_light(tmp
     assert set(snr["seeds_a"]) == {2} and (snr.groupby("metric")["n_samples"].sum() == 48).all()
     night = pd.read_csv(out / "A_gaps_night_light.csv")
     assert sorted(night["x_mid"].unique()) == sorted(NIGHT_LIGHT) and set(night["n_samples"]) == {16}
-    assert (out / "A_sweep.png").stat().st_size > 0
+    assert (out / "A_sweep.png").stat().st_size > 0 and (out / "A_sweep_night_light.png").stat().st_size > 0
     assert "sweep/A" in {r.name for r in result.stages}
     again = _run(tmp_path, scale=SWEPT, sets=("A",), stages=["sweep"])
     assert {r.name: r.cached for r in again.stages}["sweep/A"] and written == [("A", 48)]
