@@ -7,7 +7,8 @@ are comparable" is an equivalence claim and is judged against the margin ±COMPA
 instead of 0 (held: the CI lies inside it; refuted: outside it; undecided: across a bound).
 With ≥ 2 seeds per model the A1-versus-A0 claims must also pass Welch's t interval over the
 per-seed test values (rgbdvs.welch), which corrects the bootstrap's narrowness at few seeds:
-a verdict other than "undecided" needs both intervals to agree. The speed claims keep their point verdicts. Scales whose runs stopped before converging are
+a verdict other than "undecided" needs both intervals to agree; with one seed of a model they
+stay "undecided" (their CI holds no seed level). The speed claims keep their point verdicts. Scales whose runs stopped before converging are
 labelled from their logs (training_basis: medium is the "under-trained baseline").
 
 `check_claims(results)` (the descriptive first version, kept for notebook 05) turns what `reproduce` wrote (Table 1 rows, per-class IoU, the
@@ -177,6 +178,9 @@ def _ci_row(claim: str, set_name: str, quantity: str, estimate: float, low: floa
         t_verdict = stats.verdict(welch["ci_low"], welch["ci_high"], direction)
         row.update(t_low=welch["ci_low"], t_high=welch["ci_high"],
                    verdict=verdict if t_verdict == verdict else "undecided")
+    elif welch is not None and min(welch["k_a"], welch["k_b"]) < 2:
+        # one training run of a model: its CI holds no seed-to-seed spread, so it cannot decide
+        row.update(verdict="undecided", note=f"{note}; one seed of a model: no seed level, undecided")
     return row
 
 
@@ -254,13 +258,22 @@ def claim_rows(table: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.
     return pd.DataFrame(rows)
 
 
+SPEED_CLAIMS = (("A0", "A1", "A0 is faster than A1"), ("A1", "W-Net", "one A1 is faster than four W-Nets"))
+
+
 def _speed_rows(results: Results) -> list[dict]:
-    """The speed claims of check_claims, unchanged (point verdicts)."""
-    legacy = check_claims(results)
-    speed = legacy[legacy["claim"].str.contains("faster")]
-    return [{"claim": r.claim, "set": r.claim.rsplit("test_", 1)[-1].rstrip(")"), "quantity": "FPS",
-             "estimate": np.nan, "ci_low": np.nan, "ci_high": np.nan, "verdict": r.verdict, "note": r.ours}
-            for r in speed.itertuples()]
+    """The speed claims (point verdicts from Table 1's FPS), for the sets whose rows exist."""
+    rows = []
+    for set_name in SETS:
+        dataset = dataset_label(set_name)
+        fps = results.table1[results.table1["dataset"] == dataset].set_index("model")["fps"]
+        for fast, slow, claim in SPEED_CLAIMS:
+            if fast in fps and slow in fps:
+                rows.append({"claim": f"{claim} ({dataset})", "set": set_name, "quantity": "FPS", "estimate": np.nan,
+                             "ci_low": np.nan, "ci_high": np.nan,
+                             "verdict": "held" if fps[fast] > fps[slow] else "did not hold",
+                             "note": f"{fast} {fps[fast]:.1f}, {slow} {fps[slow]:.1f} FPS"})
+    return rows
 
 
 def decide_claims(results: Results, *, n_boot: int = 2000, seed: int = 0,

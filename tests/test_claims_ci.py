@@ -133,3 +133,27 @@ def test_decide_claims_labels_the_medium_baseline(tmp_path):
     (basis,) = set(frame["basis"])
     assert basis.startswith("under-trained baseline (12 epochs; best epoch in the last 20% in ")
     assert set(frame["verdict"]) <= set(stats.VERDICTS)
+
+
+def test_speed_claims_only_for_the_models_table1_has():
+    from rgbdvs.claims import _speed_rows
+
+    def results(rows):
+        table1 = pd.DataFrame(rows, columns=["dataset", "model", "fps"])
+        return Results(scale="x", path=".", table1=table1, test_results=None, logs={}, eval={}, provenance=None)
+
+    # set A without W-Net (a scale where it has not run yet), set B complete: A0 slower than A1 there
+    rows = _speed_rows(results([("test_A", "A0", 98.0), ("test_A", "A1", 78.0),
+                                ("test_B", "A0", 50.0), ("test_B", "A1", 60.0), ("test_B", "W-Net", 20.0)]))
+    got = {r["claim"]: (r["verdict"], r["note"]) for r in rows}
+    assert got == {"A0 is faster than A1 (test_A)": ("held", "A0 98.0, A1 78.0 FPS"),
+                   "A0 is faster than A1 (test_B)": ("did not hold", "A0 50.0, A1 60.0 FPS"),
+                   "one A1 is faster than four W-Nets (test_B)": ("held", "A1 60.0, W-Net 20.0 FPS")}
+
+
+def test_one_seed_per_model_is_never_decided():
+    frame = claim_rows(_table(day=-0.05, night=-0.05, seeds=(0,)), n_boot=200, seed=0)
+    tm = frame.iloc[0]
+    assert tm["bootstrap_verdict"] == "held" and tm["verdict"] == "undecided" and "no seed level" in tm["note"]
+    wnet = frame[frame["quantity"] == "TM A1 − W-Net"].iloc[0]
+    assert wnet["verdict"] in stats.VERDICTS  # the equivalence row keeps its own rule
