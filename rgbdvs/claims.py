@@ -191,11 +191,10 @@ def _seed_values(table: pd.DataFrame, set_name: str, model: str, value) -> list[
 
 
 def _class_iou_of(run: pd.DataFrame, cls: str) -> float:
-    """A run's pooled IoU of one class (ratio of summed counts; else the mean where present)."""
-    if f"inter_{cls}" in run and f"union_{cls}" in run:
-        union = run[f"union_{cls}"].sum()
-        return run[f"inter_{cls}"].sum() / union if union > 0 else np.nan
-    return run[f"iou_{cls}"].mean()
+    """A run's IoU of one class, by the bootstrap's estimator (stats._class_parts: ratio of
+    summed counts, else the mean where present); NaN where the class never occurs."""
+    num, den, _ = stats._class_parts([run], cls)
+    return float(num.sum() / den.sum()) if den.sum() > 0 else np.nan
 
 
 def _welch(table: pd.DataFrame, set_name: str, value) -> dict:

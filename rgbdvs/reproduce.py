@@ -44,7 +44,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-import numpy as np
 import pandas as pd
 import torch
 
@@ -342,7 +341,13 @@ def run_figure4(ctx: Context, _: None) -> None:
 
 
 def _gap_runs(ctx: Context) -> list[RunTag]:
-    return [t for t in ctx.plan.run_list() if t.model in ARMS]
+    return ctx.plan.run_list()  # every model of the plan is one of ARMS
+
+
+def _rows_of(table: pd.DataFrame, tags: Sequence[RunTag]) -> pd.DataFrame:
+    """The rows of a ``stats.load_per_sample`` table that belong to ``tags`` (not stale files of other runs)."""
+    wanted = {(t.set, t.model, t.seed) for t in tags}
+    return table[[key in wanted for key in zip(table["set"].astype(str), table["model"], table["run_seed"])]]
 
 
 # (A, B, does the paper claim A beats B): A1 − A0 is the paper's claim; A1 − W-Net "comparable";
@@ -360,9 +365,7 @@ def run_gaps(ctx: Context, _: None) -> None:
     from rgbdvs.gap_figure import gap_figure
     from rgbdvs.stats import compare_pairs, load_per_sample, write_csv
 
-    table = load_per_sample(ctx.plan.out / "eval")
-    wanted = {(t.set, t.model, t.seed) for t in _gap_runs(ctx)}  # not stale files of other runs
-    table = table[[key in wanted for key in zip(table["set"].astype(str), table["model"], table["run_seed"])]]
+    table = _rows_of(load_per_sample(ctx.plan.out / "eval"), _gap_runs(ctx))
     gaps_csv, gaps_png = _gaps_outputs(ctx, None)
     gaps = compare_pairs(table, [(a, b) for a, b, _ in GAP_PAIRS], claims_a_better=[c for _, _, c in GAP_PAIRS])
     write_csv(gaps, gaps_csv)
@@ -439,10 +442,7 @@ def run_sweep(ctx: Context, set_name: str) -> None:
         model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
         frame = evaluate(model, test, device=plan.device, progress=plan.progress, precision=plan.precision).per_sample
         write_text(eval_dir / f"{tag}_per_sample.csv", frame.to_csv(index=False))
-    wanted = {(t.model, t.seed) for t in _sweep_runs(ctx, set_name)}
-    table = load_per_sample(eval_dir)
-    keep = np.array([key in wanted for key in zip(table["model"], table["run_seed"])], dtype=bool)
-    table = table[(table["set"].astype(str) == set_name).to_numpy() & keep]
+    table = _rows_of(load_per_sample(eval_dir), _sweep_runs(ctx, set_name))
     snr_csv, night_csv, png, night_png = _sweep_outputs(ctx, set_name)
     by_snr = sweep_gaps(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
     write_csv(by_snr, snr_csv)

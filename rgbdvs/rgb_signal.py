@@ -56,9 +56,10 @@ def boundary_pairs(labels: np.ndarray) -> tuple[tuple[np.ndarray, ...], tuple[np
     return (tuple(np.concatenate(c) for c in zip(*pairs_a)), tuple(np.concatenate(c) for c in zip(*pairs_b)))
 
 
-def boundary_mask(labels: np.ndarray) -> np.ndarray:
-    """(..., H, W) bool: pixels with a 4-neighbour of another label."""
-    a, b = boundary_pairs(labels)
+def boundary_mask(labels: np.ndarray, pairs=None) -> np.ndarray:
+    """(..., H, W) bool: pixels with a 4-neighbour of another label (``pairs``: the labels'
+    ``boundary_pairs`` where the caller has them already)."""
+    a, b = boundary_pairs(labels) if pairs is None else pairs
     out = np.zeros(labels.shape, bool)
     out[a], out[b] = True, True
     return out
@@ -84,7 +85,7 @@ def rgb_signal(rgb: np.ndarray, dvs: np.ndarray, mask: np.ndarray, *, read_noise
     y = luma(rgb)  # (V, H, W)
     labels = class_labels(mask)
     a, b = boundary_pairs(labels)
-    edge = boundary_mask(labels)
+    edge = boundary_mask(labels, (a, b))
     dark_evented = (y < DARK_LUMA) & (np.asarray(dvs) > 0).any(1)
     step = np.abs(y[a] - y[b])
     sd = noise_sd_8bit((y[a] + y[b]) / 2, read_noise_e=read_noise_e, full_well_e=full_well_e)
