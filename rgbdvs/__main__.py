@@ -41,6 +41,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
                    help="fp32, or bf16 autocast (fast on CPUs with AMX/AVX512-BF16 and recent GPUs)")
     r.add_argument("--quiet", action="store_true", help="no progress bars or per-epoch lines (stage lines stay)")
+    r.add_argument("--committed-only", action="store_true",
+                   help="only the runs committed under results/<scale>/runs/ (of the given models, sets and "
+                        "seeds): Table 1, figures, gaps and sweep of a scale in progress, training nothing")
     r.add_argument("--wait", action="store_true",
                    help="when another run holds the runs folder, wait for it instead of stopping")
     r.set_defaults(usage_error=r.error)  # argparse's exit with this subcommand's usage line
@@ -65,7 +68,7 @@ def _reproduce_arguments(args: argparse.Namespace) -> dict:
     paths = {k: v for k, v in (("out", args.out), ("runs", args.runs), ("data_root", args.data)) if v is not None}
     return dict(seeds=args.seeds, models=args.only, sets=args.sets, stages=args.stages, device=args.device,
                 precision=args.precision,
-                force=force, progress=not args.quiet, wait=args.wait, **paths)
+                force=force, progress=not args.quiet, wait=args.wait, committed_only=args.committed_only, **paths)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         kwargs = _reproduce_arguments(args)
         try:
             reproduce.run(args.scale, command=["python", "-m", "rgbdvs", *argv], **kwargs)
+        except reproduce.PlanError as exc:
+            args.usage_error(str(exc))
         except (RunsLocked, DatasetProblems) as exc:  # expected conditions: the message, not a traceback
             print(f"python -m rgbdvs reproduce: {exc}", file=sys.stderr)
             return 3 if isinstance(exc, RunsLocked) else 2

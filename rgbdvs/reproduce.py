@@ -35,6 +35,7 @@ lives in ``rgbdvs.provenance``, run tags and reading results back in ``rgbdvs.ru
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import shutil
@@ -91,6 +92,7 @@ class Plan:
     progress: bool = True
     precision: str = "fp32"  # rgbdvs.precision; in every TrainConfig, hence in the stage-cache keys
     classmean_seeds: tuple[int, ...] = ()  # the A1-classmean arm's seeds (scale.classmean_seeds)
+    only: frozenset[str] | None = None  # --committed-only: the run tags kept (those committed)
 
     def train_config(self, model: str, seed: int) -> TrainConfig:
         s = self.scale
@@ -107,7 +109,8 @@ class Plan:
         return {"W-Net": self.wnet_seeds, CLASSMEAN_ARM: self.classmean_seeds}.get(model, self.seeds)
 
     def run_list(self) -> list[RunTag]:
-        return [RunTag(st, m, seed) for st in self.sets for m in self.models for seed in self.runs_of(m)]
+        tags = [RunTag(st, m, seed) for st in self.sets for m in self.models for seed in self.runs_of(m)]
+        return [t for t in tags if self.only is None or str(t) in self.only]
 
 
 class Context:
@@ -118,6 +121,9 @@ class Context:
         self.hashes: dict[str, str] = {}  # unit label ("train/A/A1/seed0") → its content hash
         self.committed: dict[RunTag, dict[str, Any]] = {}  # runs taken from results/<scale>/runs/ (manifests)
         self.fingerprints: dict[str, str] = {}  # set → fingerprint_dataset of --data ROOT
+        self.manifests: dict[RunTag, dict[str, Any] | None] = {}  # read_committed, read once per tag
+        self.wanted: list[str] = []  # the stages of this invocation
+        self.unneeded_data: set[str] = set()  # sets whose every reader is committed: not generated
         self.say: Callable[[str], None] = print
         self._open: dict[tuple[str, str], Any] = {}
 
@@ -129,6 +135,9 @@ class Context:
         """The authors'-layout dataset of one split, opened once, on demand."""
         from rgbdvs.data import AuthorsLayoutDataset
 
+        if set_name in self.unneeded_data:
+            raise RuntimeError(f"set {set_name} was not generated (every stage reading it was committed); "
+                               "rerun with --force data")
         if (set_name, split) not in self._open:
             self._open[(set_name, split)] = AuthorsLayoutDataset(self.data_root(set_name), (set_name, split))
         return self._open[(set_name, split)]
@@ -318,8 +327,11 @@ def _figure4_picks(ctx: Context) -> list[tuple]:
 
 def _figure4_runs(ctx: Context) -> dict[str, RunTag]:
     """The first seed of each (set, paper model): the runs Figure 4 shows."""
-    plan = ctx.plan
-    return {f"{s}/{m}": RunTag(s, m, plan.runs_of(m)[0]) for s in plan.sets for m in plan.models if m in PAPER_MODELS}
+    first: dict[str, RunTag] = {}
+    for tag in ctx.plan.run_list():
+        if tag.model in PAPER_MODELS:
+            first.setdefault(f"{tag.set}/{tag.model}", tag)
+    return first
 
 
 def run_figure4(ctx: Context, _: None) -> None:
@@ -335,7 +347,7 @@ def run_figure4(ctx: Context, _: None) -> None:
         chosen[title] = {"set": set_name, "index": i, "meta": test[i].get("meta")}
     # Each sample is predicted by the models trained on its own set, as in the paper.
     models = {m: [model_from_checkpoint(best_checkpoint(ctx, first[f"{s}/{m}"]), device=plan.device)
-                  for s, _, _ in picks] for m in plan.models if m in PAPER_MODELS}
+                  for s, _, _ in picks] for m in plan.models if all(f"{s}/{m}" in first for s, _, _ in picks)}
     save_png(figure4(models, samples, device=plan.device), plan.out / "figure4.png")
     write_text(plan.out / "figure4_samples.json", json.dumps(chosen, indent=1, default=str))
 
@@ -398,9 +410,9 @@ SWEEP_MODELS = ("A0", "A1")
 
 def _sweep_units(ctx: Context) -> list[str]:
     plan = ctx.plan
-    if not plan.scale.sweep_samples or plan.data_root or not set(SWEEP_MODELS) <= set(plan.models):
+    if not plan.scale.sweep_samples or plan.data_root:
         return []
-    return list(plan.sets)
+    return [s for s in plan.sets if set(SWEEP_MODELS) <= {t.model for t in plan.run_list() if t.set == s}]
 
 
 def _sweep_runs(ctx: Context, set_name: str) -> list[RunTag]:
@@ -480,7 +492,14 @@ def _committed_files(tag_dir: Path) -> list[str]:
 
 
 def read_committed(ctx: Context, tag: RunTag) -> dict[str, Any] | None:
-    """The manifest of ``tag``'s committed run when it is of this configuration and every file matches."""
+    """The manifest of ``tag``'s committed run when it is of this configuration and every file
+    matches (checked once per invocation; ``commit_run`` updates it)."""
+    if tag not in ctx.manifests:
+        ctx.manifests[tag] = _check_committed(ctx, tag)
+    return ctx.manifests[tag]
+
+
+def _check_committed(ctx: Context, tag: RunTag) -> dict[str, Any] | None:
     from rgbdvs.checkpoint import sha256_of
 
     folder = committed_dir(ctx, tag)
@@ -512,10 +531,12 @@ def committed_content(ctx: Context, tag: RunTag, stage: str) -> str | None:
         if manifest is None:
             return None
         ctx.committed[tag] = manifest
-    if tag not in ctx.committed:
-        return None
-    files = ctx.committed[tag]["files"]
-    return _hash({"committed": stage, "files": {k: v["sha256"] for k, v in sorted(files.items())}})
+    return _manifest_content(ctx.committed[tag], stage) if tag in ctx.committed else None
+
+
+def _manifest_content(manifest: dict[str, Any], stage: str) -> str:
+    """What later stages key on for a committed run: the sha256 of its files (the same on every machine)."""
+    return _hash({"committed": stage, "files": {k: v["sha256"] for k, v in sorted(manifest["files"].items())}})
 
 
 def _committed_hashes(ctx: Context) -> dict[str, dict[str, Any]]:
@@ -549,7 +570,132 @@ def commit_run(ctx: Context, tag: RunTag) -> Path:
     manifest = {"format": MANIFEST_FORMAT, "tag": str(tag), "finished": True, "epochs": len(log),
                 "best_epoch": int(best["epoch"]), "best_val_tm": float(best["val_tm"]),
                 "key_hash": _hash(key), "key": key, "files": files}
+    ctx.manifests[tag] = manifest
     return write_text(folder / MANIFEST, json.dumps(manifest, indent=1, default=str))
+
+
+# --- committed stages: Table 1, the figures, gaps, ablation and sweep of committed runs ------------
+# A stage that only reads runs writes results/<scale>/stages/<unit>.json beside its outputs: its key
+# computed from the committed runs' manifests (not from this machine's stamps, so a fresh clone
+# computes the same key) and each output's sha256. A fresh clone takes such a unit as done
+# ("committed") when the key is the same and every output matches; a set none of whose readers runs
+# is then not generated either.
+
+STAGE_RECORD_FORMAT = "rgbdvs-committed-stage-1"
+
+
+def portable_hashes(ctx: Context) -> dict[str, str]:
+    """Stand-ins for ``ctx.hashes`` that every machine computes alike: a data set's configuration
+    (or --data content), a committed run's manifest. Runs without a valid committed form are absent."""
+    hashes = {f"data/{s}": _hash(_data_key(ctx, s)) for s in ctx.plan.sets}
+    for tag in ctx.plan.run_list():
+        manifest = read_committed(ctx, tag)
+        if manifest is not None:
+            hashes.update({_label(stage, tag): _manifest_content(manifest, stage) for stage in ("train", "evaluate")})
+    return hashes
+
+
+def portable_key(ctx: Context, stage: Stage, unit: Any) -> dict[str, Any] | None:
+    """``stage``'s key of ``unit`` over committed inputs; None when one of its runs is not committed."""
+    view = copy.copy(ctx)
+    view.hashes = portable_hashes(ctx)
+    try:
+        return stage.key(view, unit)
+    except KeyError:
+        return None
+
+
+def stage_record_path(ctx: Context, stage: Stage, unit: Any) -> Path:
+    return ctx.plan.out / "stages" / (stage.unit_label(unit).replace("/", "__") + ".json")
+
+
+def _record_outputs(ctx: Context, stage: Stage, unit: Any) -> dict[str, dict[str, Any]] | None:
+    from rgbdvs.checkpoint import sha256_of
+
+    out, files = ctx.plan.out.resolve(), {}
+    for path in stage.outputs(ctx, unit):
+        path = Path(path).resolve()
+        if not path.is_file() or not path.is_relative_to(out):
+            return None
+        files[path.relative_to(out).as_posix()] = {"size": path.stat().st_size, "sha256": sha256_of(path)}
+    return files
+
+
+def record_stage(ctx: Context, stage: Stage, unit: Any, record: StageRecord) -> None:
+    """Write ``unit``'s committed record when all its inputs are committed runs (kept when current)."""
+    key = portable_key(ctx, stage, unit)
+    files = _record_outputs(ctx, stage, unit) if key is not None else None
+    path = stage_record_path(ctx, stage, unit)
+    if files is None:
+        path.unlink(missing_ok=True)  # outputs of runs not committed: no record may vouch for them
+        return
+    old = _read_json(path)
+    if old and old.get("key_hash") == _hash(key) and old.get("outputs") == files:
+        return
+    write_text(path, json.dumps({"format": STAGE_RECORD_FORMAT, "name": stage.unit_label(unit), "key_hash": _hash(key),
+                                 "key": key, "outputs": files, "code": code_fingerprint(stage.name),
+                                 "produced_by": record.produced_by, "seconds": record.seconds},
+                                indent=1, sort_keys=True, default=str))
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def committed_stage(ctx: Context, stage: Stage, unit: Any) -> dict[str, Any] | None:
+    """A committed unit of an aggregate stage, when its record's key is this one's and its outputs match."""
+    from rgbdvs.checkpoint import sha256_of
+
+    path = stage_record_path(ctx, stage, unit)
+    record, key = _read_json(path), portable_key(ctx, stage, unit)
+    if record is None or key is None or record.get("format") != STAGE_RECORD_FORMAT:
+        return None
+    if record.get("key_hash") != _hash(key):
+        ctx.say(f"{stage.unit_label(unit)}: committed record {path} is of other runs or settings; not used")
+        return None
+    files = record.get("outputs", {})
+    expected = {p.resolve().relative_to(ctx.plan.out.resolve()).as_posix() for p in stage.outputs(ctx, unit)}
+    if set(files) != expected or any(not (ctx.plan.out / rel).is_file() or sha256_of(ctx.plan.out / rel) != f["sha256"]
+                                     for rel, f in files.items()):
+        ctx.say(f"{stage.unit_label(unit)}: an output does not match its committed record {path}; not used")
+        return None
+    code, old = code_fingerprint(stage.name), record.get("code", {})
+    return {"content": _hash({"committed": record["key_hash"], "outputs": files}),
+            "produced_by": record.get("produced_by", {}), "seconds": float(record.get("seconds", 0.0)),
+            "code_changed": sorted(f for f in set(code) | set(old) if code.get(f) != old.get(f))}
+
+
+# The stages that read a set's samples (DataLoader, figure 4's pictures, the ablation), by set.
+def _data_readers(ctx: Context, set_name: str) -> list[tuple[Stage, Any]]:
+    readers = [(STAGE[kind], tag) for kind in ("train", "evaluate") if kind in ctx.wanted
+               for tag in ctx.plan.run_list() if tag.set == set_name]
+    for kind, reads in (("figure4", lambda: any(s == set_name for s, _, _ in _figure4_picks(ctx))),
+                        ("ablation", lambda: any(t.set == set_name for t in _ablation_runs(ctx)))):
+        if kind in ctx.wanted and reads():
+            readers += [(STAGE[kind], unit) for unit in STAGE[kind].units(ctx)]
+    return readers
+
+
+def committed_data(ctx: Context, set_name: str) -> dict[str, Any] | None:
+    """A set is not generated when it has readers and every one is committed (a fresh clone of a
+    finished scale); its hash is then its configuration (``portable_hashes``)."""
+    if ctx.plan.data_root:
+        return None  # --data ROOT is opened and checked, never generated
+    readers = _data_readers(ctx, set_name)
+    ctx.hashes.setdefault(f"data/{set_name}", portable_hashes(ctx)[f"data/{set_name}"])  # train_dir needs one
+    done = bool(readers) and all(
+        read_committed(ctx, unit) is not None if stage.name in ("train", "evaluate") else
+        committed_stage(ctx, stage, unit) is not None for stage, unit in readers)
+    if not done:
+        del ctx.hashes[f"data/{set_name}"]
+        return None
+    ctx.unneeded_data.add(set_name)
+    return {"content": ctx.hashes[f"data/{set_name}"],
+            "message": "not generated: every stage that reads it is committed"}
 
 
 def _mkdir(path: Path) -> Path:
@@ -580,7 +726,10 @@ class Stage:
     # stage rewrites its outputs whole, each atomically; the old ones stay until replaced).
     fresh: Callable[[Context, Any], None] | None = None
     # The content hash of a committed finished unit (results/<scale>/runs/), or None: run it.
-    committed: Callable[[Context, Any], str | None] | None = None
+    committed: Callable[[Context, Any], str | dict | None] | None = None
+    # It reads only runs and writes only under results/<scale>/: a record of it is committed too
+    # (``record_stage``), and a fresh clone takes a matching one as done.
+    shareable: bool = False
 
     def clear(self, ctx: Context, unit: Any) -> None:
         if self.fresh is not None:
@@ -595,7 +744,8 @@ def _whole(ctx: Context) -> list[None]:
 
 
 STAGES_LIST = (
-    Stage("data", (), _DATA_CODE, _data_units, _data_key, _data_outputs, run_data, label=str, fresh=fresh_data),
+    Stage("data", (), _DATA_CODE, _data_units, _data_key, _data_outputs, run_data, label=str, fresh=fresh_data,
+          committed=committed_data),
     Stage("train", ("data",), _TRAIN_CODE, lambda ctx: ctx.plan.run_list(), _train_key, _train_outputs,
           run_train, publish_train, label=lambda t: f"{t.set}/{t.model}/seed{t.seed}", fresh=fresh_train,
           committed=lambda ctx, t: committed_content(ctx, t, "train")),
@@ -604,26 +754,27 @@ STAGES_LIST = (
           committed=lambda ctx, t: committed_content(ctx, t, "evaluate")),
     Stage("table1", ("evaluate",), ("runs.py", "tables.py"), _whole,
           lambda ctx, _: {"eval": {str(t): ctx.hashes[_label("evaluate", t)] for t in ctx.plan.run_list()}},
-          _table1_outputs, run_table1),
+          _table1_outputs, run_table1, shareable=True),
     Stage("figure3", ("train",), ("runs.py", "figures.py"), lambda ctx: [None] if _figure3_runs(ctx) else [],
           lambda ctx, _: {"train": {str(t): ctx.hashes[_label("train", t)] for t in _figure3_runs(ctx)}},
-          lambda ctx, _: [ctx.plan.out / "figure3.png"], run_figure3),
+          lambda ctx, _: [ctx.plan.out / "figure3.png"], run_figure3, shareable=True),
     Stage("figure4", ("train",), _TRAIN_CODE + ("figures.py",), _whole,
           lambda ctx, _: {"train": {k: ctx.hashes[_label("train", t)] for k, t in _figure4_runs(ctx).items()},
                           "picks": _figure4_picks(ctx)},
-          lambda ctx, _: [ctx.plan.out / "figure4.png"], run_figure4),
+          lambda ctx, _: [ctx.plan.out / "figure4.png", ctx.plan.out / "figure4_samples.json"], run_figure4,
+          shareable=True),
     Stage("gaps", ("evaluate",), ("runs.py", "stats.py", "gap_figure.py"),
           lambda ctx: [None] if {"A0", "A1"} <= {t.model for t in _gap_runs(ctx)} else [],
           lambda ctx, _: {"eval": {str(t): ctx.hashes[_label("evaluate", t)] for t in _gap_runs(ctx)}},
-          _gaps_outputs, run_gaps),
+          _gaps_outputs, run_gaps, shareable=True),
     Stage("ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py"),
           lambda ctx: [None] if _ablation_runs(ctx) else [],
           lambda ctx, _: {"train": {str(t): ctx.hashes[_label("train", t)] for t in _ablation_runs(ctx)},
                           "limit": ctx.plan.scale.eval_samples},
-          lambda ctx, _: [ctx.plan.out / "ablation.csv"], run_ablation),
+          lambda ctx, _: [ctx.plan.out / "ablation.csv"], run_ablation, shareable=True),
     Stage("sweep", ("train",), _TRAIN_CODE + ("evaluate.py", "degradation.py", "sweep.py", "rgb_signal.py",
                                              "stats.py", "sweep_gaps.py"),
-          _sweep_units, _sweep_key, _sweep_outputs, run_sweep, label=str,
+          _sweep_units, _sweep_key, _sweep_outputs, run_sweep, label=str, shareable=True,
           fresh=lambda ctx, set_name: shutil.rmtree(ctx.plan.runs / "sweep" / set_name, ignore_errors=True)),
 )
 STAGE = {stage.name: stage for stage in STAGES_LIST}
@@ -759,9 +910,10 @@ class StageCache:
                            changed, content=_content_hash(digest, states))
 
     def run(self, name: str, key: dict[str, Any], outputs: Sequence[Path], fn: Callable[[], Any], *,
-            fresh: Callable[[], Any] | None = None, committed: Callable[[], str | None] | None = None) -> str:
+            fresh: Callable[[], Any] | None = None, committed: Callable[[], str | dict | None] | None = None) -> str:
         """Run ``fn`` unless cached (or, when not cached, ``committed()`` vouches for the unit: it
-        returns the committed content hash or None); return the hash later stages key on."""
+        returns the committed content hash, or a dict with "content" and optionally "produced_by",
+        "seconds", "code_changed" and "message"; None: run it); return the hash later stages key on."""
         kind = name.split("/")[0]
         digest = _hash({"stage": kind, "key": key})
         record = self.cached_record(name, digest, outputs)
@@ -771,11 +923,16 @@ class StageCache:
                     if record.code_changed else "")
             self.say(f"{name}: cached ({digest}){note}")
             return record.content
-        content = committed() if committed is not None and kind not in self.rerun else None
-        if content is not None:
-            self.records.append(StageRecord(name, digest, True, 0.0, {}, source="committed", content=content))
-            self.say(f"{name}: committed ({digest}), taken from the committed finished run")
-            return content
+        found = committed() if committed is not None and kind not in self.rerun else None
+        if found is not None:
+            found = {"content": found} if isinstance(found, str) else found
+            record = StageRecord(name, digest, True, found.get("seconds", 0.0), found.get("produced_by", {}),
+                                 found.get("code_changed", []), source="committed", content=found["content"])
+            self.records.append(record)
+            note = (f"; sources changed since it ran: {', '.join(record.code_changed)} (force={kind!r} reruns it)"
+                    if record.code_changed else "")
+            self.say(f"{name}: committed ({digest}), {found.get('message', 'taken from the committed files')}{note}")
+            return record.content
         self.stamp_path(name).unlink(missing_ok=True)  # no stamp may outlive a failed or killed rerun
         if kind in self.force and fresh is not None:
             fresh()
@@ -879,10 +1036,16 @@ def check_arguments(*, seeds: Sequence[int] | None = None, models: Sequence[str]
     check_device(device)
 
 
+class PlanError(ValueError):
+    """A plan with nothing to do (e.g. --committed-only where nothing is committed): a usage error."""
+
+
 def make_plan(scale: str | Scale | None, *, seeds: Sequence[int] | None, models: Sequence[str],
               sets: Sequence[str], device: str | None, out: str | Path, runs: str | Path,
-              data_root: str | Path | None, progress: bool, precision: str = "fp32") -> Plan:
-    """Resolve a scale and the overrides of ``run`` into a Plan; bad arguments raise (``check_arguments``)."""
+              data_root: str | Path | None, progress: bool, precision: str = "fp32",
+              committed_only: bool = False) -> Plan:
+    """Resolve a scale and the overrides of ``run`` into a Plan; bad arguments raise (``check_arguments``).
+    ``committed_only``: keep only the runs committed under results/<scale>/runs/ (a scale in progress)."""
     scale = scale if isinstance(scale, Scale) else get_scale(scale)
     check_arguments(seeds=seeds, models=models, sets=sets, device=device)
     if precision not in PRECISIONS:
@@ -895,7 +1058,13 @@ def make_plan(scale: str | Scale | None, *, seeds: Sequence[int] | None, models:
         raise ValueError(f"scale {scale.name} trains no {CLASSMEAN_ARM} arm (classmean_seeds is empty); "
                          f"give --seeds to train it anyway")
     first = tuple(seeds)[:1] if seeds else None  # W-Net and the arm: the first of the given seeds
-    return Plan(scale=scale, seeds=tuple(seeds) if seeds else scale.seeds,
+    only = None
+    if committed_only:
+        folder = Path(out) / scale.name / "runs"
+        only = frozenset(p.parent.name for p in folder.glob(f"*/{MANIFEST}"))
+        if not only:
+            raise PlanError(f"--committed-only: no committed run under {folder}")
+    return Plan(scale=scale, only=only, seeds=tuple(seeds) if seeds else scale.seeds,
                 wnet_seeds=first or scale.wnet_seeds, classmean_seeds=first or scale.classmean_seeds,
                 models=tuple(m for m in ARMS if m in models), sets=tuple(s for s in SETS if s in sets),
                 device=device or ("cuda" if torch.cuda.is_available() else "cpu"),
@@ -935,6 +1104,7 @@ def _result_paths(ctx: Context, wanted: Sequence[str]) -> dict[str, Any]:
 
 def _provenance_settings(plan: Plan) -> dict[str, Any]:
     return {"scale": plan.scale.to_dict(), "seeds": list(plan.seeds), "wnet_seeds": list(plan.wnet_seeds),
+            "runs": [str(t) for t in plan.run_list()],
             "models": list(plan.models), "sets": list(plan.sets), "device": plan.device,
             "precision": plan.precision, "data": str(plan.data_root) if plan.data_root else "synthetic (rgbdvs.synthetic)",
             "train_configs": {str(t): plan.train_config(t.model, t.seed).to_dict() for t in plan.run_list()}}
@@ -957,6 +1127,7 @@ def run(
     command: Sequence[str] | None = None,
     wait: bool = False,
     precision: str = "fp32",
+    committed_only: bool = False,
 ) -> ReproduceResult:
     """Run (or reuse from the cache) the requested stages and those they need; return the paths.
 
@@ -972,10 +1143,13 @@ def run(
     start = time.perf_counter()
     check_arguments(stages=stages, force=force)
     plan = make_plan(scale, seeds=seeds, models=models, sets=sets, device=device, out=out, runs=runs,
-                     data_root=data_root, progress=progress, precision=precision)
+                     data_root=data_root, progress=progress, precision=precision, committed_only=committed_only)
+    if not plan.run_list():
+        raise PlanError(f"no run left to do: sets {plan.sets}, models {plan.models}"
+                         + (f", committed {sorted(plan.only)}" if plan.only is not None else ""))
     wanted = _with_needs(stages)
     cache, ctx = StageCache(plan.runs / "stages", force=force, verbose=verbose), Context(plan)
-    ctx.say = cache.say
+    ctx.say, ctx.wanted = cache.say, wanted
     with RunsLock(plan.runs, wait=wait, log=cache.say):
         _mkdir(plan.out)
         cache.say(f"scale {plan.scale.name}: sets {plan.sets}, models {plan.models}, seeds {plan.seeds} "
@@ -987,20 +1161,29 @@ def run(
                 _run_unit(ctx, cache, stage, unit)
         result = ReproduceResult(out=plan.out, runs=plan.runs, paths=_result_paths(ctx, wanted),
                                  stages=cache.records, seconds=time.perf_counter() - start)
-        committed = _committed_hashes(ctx)
-        result.paths["provenance"] = provenance.write_provenance(
-            plan.out / "provenance.json", command=command if command is not None else sys.argv,
-            stages=[vars(r) for r in cache.records], total_seconds=result.seconds, committed_runs=committed,
-            **_provenance_settings(plan))
+        result.paths["provenance"] = plan.out / "provenance.json"
+        # Nothing ran (all cached or committed): the provenance of the outputs stays as it is.
+        if any(not r.cached for r in cache.records) or not result.paths["provenance"].is_file():
+            provenance.write_provenance(
+                result.paths["provenance"], command=command if command is not None else sys.argv,
+                stages=[vars(r) for r in cache.records], total_seconds=result.seconds,
+                committed_runs=_committed_hashes(ctx), **_provenance_settings(plan))
     cache.say(f"finished in {result.seconds:.1f} s; results in {plan.out}")
     return result
 
 
 def _run_unit(ctx: Context, cache: StageCache, stage: Stage, unit: Any) -> None:
     label = stage.unit_label(unit)
-    committed = (lambda: stage.committed(ctx, unit)) if stage.committed is not None else None
-    ctx.hashes[label] = cache.run(label, stage.key(ctx, unit), stage.outputs(ctx, unit),
-                                  lambda: stage.run(ctx, unit), fresh=lambda: stage.clear(ctx, unit),
-                                  committed=committed)
+    committed = ((lambda: stage.committed(ctx, unit)) if stage.committed is not None else
+                 (lambda: committed_stage(ctx, stage, unit)) if stage.shareable else None)
+    def run_it() -> None:
+        if stage.shareable:  # like the stamp: no record may outlive a failed or killed rerun
+            stage_record_path(ctx, stage, unit).unlink(missing_ok=True)
+        stage.run(ctx, unit)
+
+    ctx.hashes[label] = cache.run(label, stage.key(ctx, unit), stage.outputs(ctx, unit), run_it,
+                                  fresh=lambda: stage.clear(ctx, unit), committed=committed)
     if stage.publish is not None:
         stage.publish(ctx, unit)
+    if stage.shareable and cache.records[-1].source != "committed":
+        record_stage(ctx, stage, unit, cache.records[-1])

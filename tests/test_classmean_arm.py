@@ -65,6 +65,7 @@ def test_ablation_runs_on_committed_runs_of_a_fresh_clone(tmp_path, stand_ins): 
     path = tmp_path / "results" / TINY.name / "ablation.csv"
     first = pd.read_csv(path)
     shutil.rmtree(tmp_path / "runs")  # a fresh clone: no best.pt under runs/, only the committed weights
+    shutil.rmtree(tmp_path / "results" / TINY.name / "stages")  # and no committed ablation: it runs again
     _run(tmp_path, **only)
     again = pd.read_csv(path)
     numbers = first.select_dtypes("number").columns

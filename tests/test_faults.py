@@ -175,6 +175,7 @@ def test_an_empty_or_corrupt_stamp_is_not_cached_and_is_named(tmp_path, written,
     _run(tmp_path)
     stamp = reproduce.StageCache(tmp_path / "runs" / "mini" / "stages").stamp_path("table1")
     stamp.write_text(damage)
+    (_out(tmp_path) / "stages" / "table1.json").unlink()  # and no committed record to vouch for it
     again = _run(tmp_path, verbose=True)
     assert _ran(again) == {"table1"}
     assert f"stamp {stamp} is empty or corrupt" in capsys.readouterr().out

@@ -200,7 +200,7 @@ def test_a_committed_finished_run_is_taken_as_done(tmp_path, stand_ins, monkeypa
     assert first["best_compact_sha256"] == sha256_of(tag_dir / "best.compact.pt") and not first["taken_as_done"]
 
     shutil.rmtree(tmp_path / "runs")  # a fresh clone: what is committed under results/ only
-    clone = _run(tmp_path, **only)
+    clone = _run(tmp_path, force=["table1"], **only)  # Table 1 made again from the committed runs
     source = {r.name: r.source for r in clone.stages}
     assert source["train/A/A0/seed0"] == source["evaluate/A_A0_seed0"] == "committed"
     assert len(trained) == 1 and not (tmp_path / "runs" / "tiny" / "train").exists()
@@ -243,3 +243,56 @@ def test_compact_checkpoint_rebuilds_a_float32_model_close_to_the_full_one(tmp_p
     (tmp_path / "best.compact.pt").write_bytes(b"")
     with pytest.raises(ValueError, match=str(tmp_path / "best.compact.pt")):
         load_compact(tmp_path / "best.compact.pt")
+
+
+def test_a_fresh_clone_of_a_finished_scale_takes_every_stage_as_committed(tmp_path, stand_ins):
+    first = _run(tmp_path)
+    out = tmp_path / "results" / "tiny"
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert {r.source for r in first.stages} == {"stamp"} and (out / "stages" / "table1.json").is_file()
+
+    shutil.rmtree(tmp_path / "runs")  # a fresh clone: results/ only
+    clone = _run(tmp_path)
+    assert {r.name: r.source for r in clone.stages} == {r.name: "committed" for r in first.stages}
+    assert stand_ins == ["A", "B"]  # no set generated again: nothing that reads one had to run
+    assert not (tmp_path / "runs" / "tiny" / "train").exists()
+    after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before  # provenance.json included: nothing ran, so nothing was rewritten
+
+    # An output that no longer matches its record is made again, and only its stage (and its sets) run.
+    (out / "gaps.csv").write_text("tampered\n")
+    again = _run(tmp_path)
+    ran = {r.name for r in again.stages if r.source != "committed"}
+    assert ran == {"gaps"} and (out / "gaps.csv").read_bytes() == before[Path("gaps.csv")]
+
+
+def test_a_committed_stage_record_is_not_used_for_other_runs(tmp_path, stand_ins):
+    _run(tmp_path, models=("A0", "A1"), sets=("A",))
+    shutil.rmtree(tmp_path / "runs")
+    other = _run(tmp_path, models=("A0", "A1"), sets=("A",), seeds=(0, 1), stages=("table1",))
+    source = {r.name: r.source for r in other.stages}
+    assert source["table1"] == "stamp" and source["train/A/A0/seed1"] == "stamp"
+    assert source["train/A/A0/seed0"] == "committed" and source["data/A"] == "stamp"
+    assert len(pd.read_csv(tmp_path / "results" / "tiny" / "test_results.csv")) == 4
+
+
+def test_committed_only_aggregates_the_committed_runs_and_trains_nothing(tmp_path, stand_ins):
+    _run(tmp_path, models=("A0", "A1"), sets=("A",), stages=("evaluate",))
+    shutil.rmtree(tmp_path / "runs")
+    # the plan names seeds 0-1 of A0, A1 and W-Net on both sets; only set A's seed 0 of A0 and A1 is committed
+    result = _run(tmp_path, seeds=(0, 1), committed_only=True)
+    assert {r.name for r in result.stages if r.name.startswith("train/")} == {"train/A/A0/seed0", "train/A/A1/seed0"}
+    assert {r.source for r in result.stages if r.name.startswith(("train/", "evaluate/"))} == {"committed"}
+    table = pd.read_csv(tmp_path / "results" / "tiny" / "test_results.csv")
+    assert sorted(table["model"]) == ["A0", "A1"] and set(table["dataset"]) == {"test_A"}
+    assert json.loads((tmp_path / "results" / "tiny" / "provenance.json").read_text())["runs"] == [
+        "A_A0_seed0", "A_A1_seed0"]
+
+
+def test_committed_only_without_committed_runs_is_a_usage_error(tmp_path, capsys):
+    from rgbdvs.__main__ import main
+
+    empty = tmp_path / "empty"
+    with pytest.raises(SystemExit) as exit_:
+        main(["reproduce", "--scale", "ci", "--out", str(empty), "--runs", str(tmp_path / "r"), "--committed-only"])
+    assert exit_.value.code == 2 and "no committed run under" in capsys.readouterr().err
