@@ -137,6 +137,19 @@ SCALES: dict[str, Scale] = {
 }
 
 
+def _trained_darker(night_light: float, label: str) -> Scale:
+    """The converged scale's set A with darker nights (``Degradation.night_light``), A0 and A1 of
+    seed 0 only: the sweep's models trained on a darkness level (REPORT.md §8). Its sweep test set is
+    the converged scale's (same seed stream), so the gaps of both pair on the same scenes."""
+    from dataclasses import replace
+
+    return replace(SCALES["converged"], name=f"converged_night{label}", seeds=(0,), wnet_seeds=(),
+                   classmean_seeds=(), degradation={"night_light": night_light})
+
+
+SCALES.update({s.name: s for s in (_trained_darker(1 / 3, "3"), _trained_darker(1 / 10, "10"))})
+
+
 def get_scale(name: str | None = None) -> Scale:
     """The scale called ``name``, else the one named by $RGBDVS_SCALE, else ``ci``."""
     name = name or os.environ.get(ENV_VAR) or DEFAULT_SCALE

@@ -130,7 +130,7 @@ def test_load_results_reads_back_a_scale(tmp_path, stand_ins, monkeypatch):
 
 
 def test_scales_registry_and_env_var(monkeypatch):
-    assert set(SCALES) == {"ci", "medium", "converged", "paper"}
+    assert set(SCALES) == {"ci", "medium", "converged", "paper", "converged_night3", "converged_night10"}
     assert get_scale("paper").image_size == 128 and get_scale("paper").max_epochs is None
     monkeypatch.setenv("RGBDVS_SCALE", "medium")
     assert get_scale().name == "medium"

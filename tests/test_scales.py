@@ -32,3 +32,26 @@ def test_plan_budget_hand_worked(capsys):
     assert slow["hours@2"] == pytest.approx((4 * 4.8 + 2 * 6.8) / 3600)
     with pytest.raises(ValueError, match="speeds must be > 0"):
         plan_budget(s, 0.0, 5.0)
+
+
+@pytest.mark.parametrize("name, night_light", [("converged_night3", 1 / 3), ("converged_night10", 0.1)])
+def test_the_darker_scales_are_the_converged_one_with_darker_nights_and_its_sweep_set(tmp_path, name, night_light):
+    from dataclasses import asdict
+
+    from rgbdvs import reproduce
+
+    dark, base = SCALES[name], SCALES["converged"]
+    differ = {k for k, v in asdict(dark).items() if asdict(base)[k] != v}
+    assert differ == {"name", "seeds", "wnet_seeds", "classmean_seeds", "degradation"}
+    assert dark.generator_settings().night_light == night_light and dark.seeds == (0,)
+
+    def sweep_key(scale):
+        plan = reproduce.make_plan(scale, seeds=None, models=("A0", "A1"), sets=("A",), device="cpu",
+                                   out=tmp_path, runs=tmp_path, data_root=None, progress=False)
+        ctx = reproduce.Context(plan)
+        ctx.hashes = {reproduce._label("train", t): "x" for t in plan.run_list()}
+        return reproduce._sweep_key(ctx, "A")["sweep"], reproduce._data_key(ctx, "A")
+
+    (dark_sweep, dark_data), (base_sweep, base_data) = sweep_key(dark), sweep_key(base)
+    assert dark_sweep == base_sweep  # the same sweep test scenes: the two scales' gaps pair
+    assert dark_data == {**base_data, "degradation": {"night_light": night_light}}
