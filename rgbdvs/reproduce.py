@@ -621,8 +621,9 @@ def _record_outputs(ctx: Context, stage: Stage, unit: Any) -> dict[str, dict[str
     return files
 
 
-def record_stage(ctx: Context, stage: Stage, unit: Any, record: StageRecord) -> None:
-    """Write ``unit``'s committed record when all its inputs are committed runs (kept when current)."""
+def record_stage(ctx: Context, stage: Stage, unit: Any, record: StageRecord, code: dict[str, str]) -> None:
+    """Write ``unit``'s committed record when all its inputs are committed runs (kept when current).
+    ``code``: the fingerprint of the sources when the outputs were made (the stamp's)."""
     key = portable_key(ctx, stage, unit)
     files = _record_outputs(ctx, stage, unit) if key is not None else None
     path = stage_record_path(ctx, stage, unit)
@@ -630,10 +631,10 @@ def record_stage(ctx: Context, stage: Stage, unit: Any, record: StageRecord) -> 
         path.unlink(missing_ok=True)  # outputs of runs not committed: no record may vouch for them
         return
     old = _read_json(path)
-    if old and old.get("key_hash") == _hash(key) and old.get("outputs") == files:
+    if old and (old.get("key_hash"), old.get("outputs"), old.get("code")) == (_hash(key), files, code):
         return
     write_text(path, json.dumps({"format": STAGE_RECORD_FORMAT, "name": stage.unit_label(unit), "key_hash": _hash(key),
-                                 "key": key, "outputs": files, "code": code_fingerprint(stage.name),
+                                 "key": key, "outputs": files, "code": code,
                                  "produced_by": record.produced_by, "seconds": record.seconds},
                                 indent=1, sort_keys=True, default=str))
 
@@ -1186,4 +1187,5 @@ def _run_unit(ctx: Context, cache: StageCache, stage: Stage, unit: Any) -> None:
     if stage.publish is not None:
         stage.publish(ctx, unit)
     if stage.shareable and cache.records[-1].source != "committed":
-        record_stage(ctx, stage, unit, cache.records[-1])
+        stamp = cache._read_stamp(label) or {}
+        record_stage(ctx, stage, unit, cache.records[-1], stamp.get("code", code_fingerprint(stage.name)))

@@ -296,3 +296,17 @@ def test_committed_only_without_committed_runs_is_a_usage_error(tmp_path, capsys
     with pytest.raises(SystemExit) as exit_:
         main(["reproduce", "--scale", "ci", "--out", str(empty), "--runs", str(tmp_path / "r"), "--committed-only"])
     assert exit_.value.code == 2 and "no committed run under" in capsys.readouterr().err
+
+
+def test_a_committed_stage_record_keeps_the_sources_its_outputs_were_made_with(tmp_path, stand_ins, monkeypatch):
+    _run(tmp_path, models=("A0", "A1"), sets=("A",))
+    record = tmp_path / "results" / "tiny" / "stages" / "table1.json"
+    made_with = json.loads(record.read_text())["code"]
+    assert made_with == reproduce.code_fingerprint("table1")
+    edited = {**made_with, "tables.py": "edited"}
+    monkeypatch.setattr(reproduce, "code_fingerprint", lambda stage: edited)
+    _run(tmp_path, models=("A0", "A1"), sets=("A",))  # table1 cached: made with the old sources
+    assert json.loads(record.read_text())["code"] == made_with
+    shutil.rmtree(tmp_path / "runs")
+    clone = _run(tmp_path, models=("A0", "A1"), sets=("A",))
+    assert {r.name: r.code_changed for r in clone.stages}["table1"] == ["tables.py"]
