@@ -26,6 +26,10 @@ Committed runs: after its evaluation, each finished run is also stored small und
 manifest of sha256s written last). Where no run of that tag exists under runs/ (a fresh clone),
 a committed run whose files match its manifest and whose configuration matches is taken as done
 for train and evaluate ("committed"); its compact checkpoint's sha256 goes into provenance.json.
+A stage that reads only runs (Table 1, figures, gaps, ablation, sweep) also leaves a record under
+``results/<scale>/stages/`` (its key over the committed runs' manifests, its outputs' sha256), taken
+as "committed" on a fresh clone; a set that only committed stages read is then not generated.
+``committed_only`` (``--committed-only``) restricts the plan to the runs committed so far.
 
 Layout: the pipeline is ``STAGES_LIST``, one ``Stage`` record per stage (its name, the stages it
 needs, its source modules, and per unit its key, outputs, run and publish functions), and
@@ -667,7 +671,7 @@ def committed_stage(ctx: Context, stage: Stage, unit: Any) -> dict[str, Any] | N
     code, old = code_fingerprint(stage.name), record.get("code", {})
     return {"content": _hash({"committed": record["key_hash"], "outputs": files}),
             "produced_by": record.get("produced_by", {}), "seconds": float(record.get("seconds", 0.0)),
-            "code_changed": sorted(f for f in set(code) | set(old) if code.get(f) != old.get(f))}
+            "code_changed": changed_sources(code, old)}
 
 
 # The stages that read a set's samples (DataLoader, figure 4's pictures, the ablation), by set.
@@ -790,6 +794,11 @@ def code_fingerprint(stage: str) -> dict[str, str]:
     return provenance.code_fingerprint(STAGE[stage].code)
 
 
+def changed_sources(now: dict[str, str], then: dict[str, str]) -> list[str]:
+    """The source files whose fingerprint differs between two ``code_fingerprint``s (added or removed too)."""
+    return sorted(f for f in set(now) | set(then) if now.get(f) != then.get(f))
+
+
 @dataclass
 class StageRecord:
     name: str
@@ -905,7 +914,7 @@ class StageCache:
             states.append(state)
         code, old = code_fingerprint(kind), saved.get("code")
         changed = (["(not recorded)"] if old is None else
-                   sorted(f for f in set(code) | set(old) if code.get(f) != old.get(f)))
+                   changed_sources(code, old))
         # seconds: what the stage cost when it ran, so provenance keeps the compute time.
         return StageRecord(name, digest, True, float(saved.get("seconds", 0.0)), saved.get("produced_by", {}),
                            changed, content=_content_hash(digest, states))
