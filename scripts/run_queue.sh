@@ -5,6 +5,8 @@
 # QUEUE holds one run per line: "<set> <model> <seed>" (e.g. "A A1 0"); '#' starts a comment.
 # A run whose committed form (results/<scale>/runs/<tag>/manifest.json) exists is skipped; a file
 # named PAUSE next to QUEUE holds the queue before the next run (the current one finishes).
+# STOP_AT (anything `date -d` reads, e.g. STOP_AT=04:40): start no run that might not finish by then,
+# judged by the longest committed run of its model (+20 %; 60 min where none is committed yet).
 set -euo pipefail
 queue=$1; scale=${2:-converged}; precision=${3:-bf16}
 cd "$(dirname "$0")/.."
@@ -18,6 +20,12 @@ while true; do
   while [ -e "$pause" ]; do sleep 20; done
   read -r set model seed <<<"$next"
   tag="${set}_${model}_seed${seed}"
+  if [ -n "${STOP_AT:-}" ]; then
+    need=$(python3 -c "from rgbdvs.runs import longest_run_minutes as m; print(int(1.2 * 60 * (m('results/$scale/runs', '$model') or 60)))")
+    if (( $(date +%s) + need > $(date -d "$STOP_AT" +%s) )); then
+      echo "[queue] $(date -u +%FT%TZ) $tag may take $(( need / 60 )) min, past STOP_AT=$STOP_AT; stopping"; exit 0
+    fi
+  fi
   echo "[queue] $(date -u +%FT%TZ) start $tag"
   start=$(date +%s)
   python3 -m rgbdvs reproduce --scale "$scale" --precision "$precision" --sets "$set" --only "$model" \

@@ -1,5 +1,6 @@
 """rgbdvs.runs: the run tag, built and parsed in one place, and results/medium read back."""
 
+import pandas as pd
 import pytest
 
 from rgbdvs.runs import RunTag, group_logs, load_results, parse_eval_stem
@@ -45,3 +46,18 @@ def test_committed_medium_results_still_load():
     assert set(results.table1["dataset"]) == {"test_A", "test_B"}
     per_sample = results.eval_tables("per_sample", set_name="A", model="A1")
     assert [tag.seed for tag in per_sample] == [0, 1, 2]
+
+
+def test_longest_run_minutes_takes_the_longest_committed_run_of_the_model(tmp_path):
+    from rgbdvs.runs import longest_run_minutes
+
+    for tag, seconds, committed in (("A_A1_seed0", [60, 120], True), ("B_A1_seed0", [600, 600, 600], True),
+                                    ("A_A1_seed1", [6000], False), ("A_A0_seed0", [30], True)):
+        folder = tmp_path / tag
+        folder.mkdir()
+        pd.DataFrame({"epoch": range(1, len(seconds) + 1), "seconds": seconds}).to_csv(folder / "log.csv", index=False)
+        if committed:
+            (folder / "manifest.json").write_text("{}")
+    assert longest_run_minutes(tmp_path, "A1") == 30.0  # 1800 s; the unfinished 6000 s run does not count
+    assert longest_run_minutes(tmp_path, "A0") == 0.5
+    assert longest_run_minutes(tmp_path, "W-Net") is None
