@@ -41,7 +41,7 @@ print(f"| class-mean IoU | {f(cm('A0','A').mean())} / {f(cm('A0','B').mean())} |
 print(f"| TM gap at night | | | {gap('A','tm','time_of_day','night')} | {gap('B','tm','time_of_day','night')} |")
 for s in "AB":
     day = [g[(g.set == s) & (g.metric == 'tm') & (g.condition == 'time_of_day') & (g.value == v) & (g.model_a == 'A1') & (g.model_b == 'A0')].difference.iloc[0] for v in ('morning', 'noon', 'evening')]
-    print(s, "day gaps", [round(x, 3) for x in day])
+    print(f"(set {s}: TM gap by day, morning / noon / evening: {' / '.join(f'{x:+.3f}' for x in day)})")
 cls = lambda m, s: ", ".join(f(cm(m, s)[c]) for c in ("pole", "pedestrian", "vehicle"))
 print(f"| IoU pole, pedestrian, vehicle | {cls('A0','A')} / {cls('A0','B')} | {cls('A1','A')} / {cls('A1','B')} | vehicle {gap('A','iou_vehicle')} | vehicle {gap('B','iou_vehicle')} |")
 abl = lambda s, mode: a[(a.set == s) & (a.metric == 'tm') & (a.subset == 'all') & (a["mode"] == mode)].change.mean()
