@@ -416,7 +416,7 @@ def _sweep_units(ctx: Context) -> list[str]:
     plan = ctx.plan
     if not plan.scale.sweep_samples or plan.data_root:
         return []
-    return [s for s in plan.sets if set(SWEEP_MODELS) <= {t.model for t in plan.run_list() if t.set == s}]
+    return [s for s in plan.sets if set(SWEEP_MODELS) <= {t.model for t in _sweep_runs(ctx, s)}]
 
 
 def _sweep_runs(ctx: Context, set_name: str) -> list[RunTag]:
@@ -653,8 +653,6 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 
 def committed_stage(ctx: Context, stage: Stage, unit: Any) -> dict[str, Any] | None:
     """A committed unit of an aggregate stage, when its record's key is this one's and its outputs match."""
-    from rgbdvs.checkpoint import sha256_of
-
     path = stage_record_path(ctx, stage, unit)
     record, key = _read_json(path), portable_key(ctx, stage, unit)
     if record is None or key is None or record.get("format") != STAGE_RECORD_FORMAT:
@@ -663,9 +661,7 @@ def committed_stage(ctx: Context, stage: Stage, unit: Any) -> dict[str, Any] | N
         ctx.say(f"{stage.unit_label(unit)}: committed record {path} is of other runs or settings; not used")
         return None
     files = record.get("outputs", {})
-    expected = {p.resolve().relative_to(ctx.plan.out.resolve()).as_posix() for p in stage.outputs(ctx, unit)}
-    if set(files) != expected or any(not (ctx.plan.out / rel).is_file() or sha256_of(ctx.plan.out / rel) != f["sha256"]
-                                     for rel, f in files.items()):
+    if _record_outputs(ctx, stage, unit) != files:  # the same outputs, each of the recorded size and sha256
         ctx.say(f"{stage.unit_label(unit)}: an output does not match its committed record {path}; not used")
         return None
     code, old = code_fingerprint(stage.name), record.get("code", {})
@@ -691,15 +687,13 @@ def committed_data(ctx: Context, set_name: str) -> dict[str, Any] | None:
     if ctx.plan.data_root:
         return None  # --data ROOT is opened and checked, never generated
     readers = _data_readers(ctx, set_name)
-    ctx.hashes.setdefault(f"data/{set_name}", portable_hashes(ctx)[f"data/{set_name}"])  # train_dir needs one
     done = bool(readers) and all(
         read_committed(ctx, unit) is not None if stage.name in ("train", "evaluate") else
         committed_stage(ctx, stage, unit) is not None for stage, unit in readers)
     if not done:
-        del ctx.hashes[f"data/{set_name}"]
         return None
     ctx.unneeded_data.add(set_name)
-    return {"content": ctx.hashes[f"data/{set_name}"],
+    return {"content": portable_hashes(ctx)[f"data/{set_name}"],
             "message": "not generated: every stage that reads it is committed"}
 
 
