@@ -6,26 +6,33 @@
 # A run whose committed form (results/<scale>/runs/<tag>/manifest.json) exists is skipped; a file
 # named PAUSE next to QUEUE holds the queue before the next run (the current one finishes).
 # STOP_AT (anything `date -d` reads, e.g. STOP_AT=04:40): start no run that might not finish by then,
-# judged by the longest committed run of its model (+20 %; 60 min where none is committed yet).
+# judged by the longest committed run of its model (+20 %; 60 min where none is committed yet); a
+# shorter run further down the queue that does fit goes first, and the queue stops when none fits.
 set -euo pipefail
 queue=$1; scale=${2:-converged}; precision=${3:-bf16}
 cd "$(dirname "$0")/.."
 pause="$(dirname "$queue")/PAUSE"
 while true; do
-  next=$(grep -v '^\s*#' "$queue" | while read -r set model seed; do
-           [ -z "${set:-}" ] && continue
-           [ -f "results/$scale/runs/${set}_${model}_seed${seed}/manifest.json" ] || { echo "$set $model $seed"; break; }
-         done)
-  [ -z "$next" ] && { echo "[queue] $(date -u +%FT%TZ) nothing left in $queue"; exit 0; }
+  pending=$(grep -v '^\s*#' "$queue" | while read -r set model seed; do
+              [ -z "${set:-}" ] && continue
+              [ -f "results/$scale/runs/${set}_${model}_seed${seed}/manifest.json" ] || echo "$set $model $seed"
+            done)
+  [ -z "$pending" ] && { echo "[queue] $(date -u +%FT%TZ) nothing left in $queue"; exit 0; }
   while [ -e "$pause" ]; do sleep 20; done
+  next=""
+  while read -r set model seed; do
+    tag="${set}_${model}_seed${seed}"
+    if [ -n "${STOP_AT:-}" ]; then
+      need=$(python3 -c "from rgbdvs.runs import longest_run_minutes as m; print(int(1.2 * 60 * (m('results/$scale/runs', '$model') or 60)))")
+      if (( $(date +%s) + need > $(date -d "$STOP_AT" +%s) )); then
+        echo "[queue] $(date -u +%FT%TZ) $tag may take $(( need / 60 )) min, past STOP_AT=$STOP_AT; skipped"; continue
+      fi
+    fi
+    next="$set $model $seed"; break
+  done <<<"$pending"
+  [ -z "$next" ] && { echo "[queue] $(date -u +%FT%TZ) no pending run fits before STOP_AT=$STOP_AT; stopping"; exit 0; }
   read -r set model seed <<<"$next"
   tag="${set}_${model}_seed${seed}"
-  if [ -n "${STOP_AT:-}" ]; then
-    need=$(python3 -c "from rgbdvs.runs import longest_run_minutes as m; print(int(1.2 * 60 * (m('results/$scale/runs', '$model') or 60)))")
-    if (( $(date +%s) + need > $(date -d "$STOP_AT" +%s) )); then
-      echo "[queue] $(date -u +%FT%TZ) $tag may take $(( need / 60 )) min, past STOP_AT=$STOP_AT; stopping"; exit 0
-    fi
-  fi
   echo "[queue] $(date -u +%FT%TZ) start $tag"
   start=$(date +%s)
   python3 -m rgbdvs reproduce --scale "$scale" --precision "$precision" --sets "$set" --only "$model" \
