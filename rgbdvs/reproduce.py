@@ -434,9 +434,12 @@ def _sweep_key(ctx: Context, set_name: str) -> dict[str, Any]:
 
 
 def _sweep_outputs(ctx: Context, set_name: str) -> list[Path]:
+    """The set's gaps and figures, then each run's per-sample scores on the sweep set (in the
+    committed record too, so a changed score file reruns the stage)."""
     folder = ctx.plan.out / "sweep"
     return [folder / f"{set_name}_gaps_snr.csv", folder / f"{set_name}_gaps_night_light.csv",
-            folder / f"{set_name}_sweep.png", folder / f"{set_name}_sweep_night_light.png"]
+            folder / f"{set_name}_sweep.png", folder / f"{set_name}_sweep_night_light.png",
+            *(folder / "eval" / f"{tag}_per_sample.csv" for tag in _sweep_runs(ctx, set_name))]
 
 
 def run_sweep(ctx: Context, set_name: str) -> None:
@@ -459,7 +462,7 @@ def run_sweep(ctx: Context, set_name: str) -> None:
         frame = evaluate(model, test, device=plan.device, progress=plan.progress, precision=plan.precision).per_sample
         write_text(eval_dir / f"{tag}_per_sample.csv", frame.to_csv(index=False))
     table = _rows_of(load_per_sample(eval_dir), _sweep_runs(ctx, set_name))
-    snr_csv, night_csv, png, night_png = _sweep_outputs(ctx, set_name)
+    snr_csv, night_csv, png, night_png = _sweep_outputs(ctx, set_name)[:4]
     by_snr = sweep_gaps(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
     write_csv(by_snr, snr_csv)
     night = table[table["time_of_day"].astype(str) == "night"]

@@ -66,6 +66,18 @@ def test_sweep_scores_every_a0_a1_run_and_writes_gaps_by_snr_and_night_light(tmp
     assert {r.name: r.cached for r in again.stages}["sweep/A"] and written == [("A", 48)]
 
 
+
+def test_a_missing_per_sample_score_reruns_the_sweep(tmp_path, stand_ins, monkeypatch):  # noqa: F811
+    written = []
+    _fake_sweep(monkeypatch, written)
+    _run(tmp_path, scale=SWEPT, sets=("A",), stages=["sweep"])
+    scores = tmp_path / "results" / SWEPT.name / "sweep" / "eval" / "A_A1_seed1_per_sample.csv"
+    kept = scores.read_bytes()
+    scores.unlink()
+    again = _run(tmp_path, scale=SWEPT, sets=("A",), stages=["sweep"])
+    assert not {r.name: r.cached for r in again.stages}["sweep/A"]
+    assert scores.read_bytes() == kept  # rescored alike: same checkpoint, same sweep set
+
 def test_no_sweep_where_the_scale_has_none(tmp_path, stand_ins):  # noqa: F811
     result = _run(tmp_path, sets=("A",), stages=["sweep"])
     assert "sweep/A" not in {r.name for r in result.stages}
