@@ -206,6 +206,20 @@ def _night_minus_day(run: pd.DataFrame) -> float:
     return run.loc[tod == "night", "tm"].mean() - run.loc[tod.isin(DAY), "tm"].mean()
 
 
+def _night_row(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> dict:
+    claim, quantity = "A1's advantage over A0 is larger at night", "(TM A1 − A0 at night) − (by day)"
+    tod = set(table.loc[table["set"].astype(str) == set_name, "time_of_day"].astype(str))
+    if "night" not in tod or not tod & set(DAY):  # e.g. a handful of test samples: no contrast to draw
+        return _ci_row(claim, set_name, quantity, np.nan, np.nan, np.nan, "undecided",
+                       f"no night or no day test samples (times of day {sorted(tod)})")
+    night = stats.night_day_contrast(table, set_name=set_name, model_a="A1", model_b="A0", n_boot=n_boot, seed=seed)
+    return _ci_row(claim, set_name, quantity, night["contrast"], night["ci_low"], night["ci_high"],
+                   stats.verdict(night["ci_low"], night["ci_high"], "negative"),
+                   f"night gap {night['night_gap']:+.4f} ({night['n_night']} samples), "
+                   f"day gap {night['day_gap']:+.4f} ({night['n_day']})",
+                   _welch(table, set_name, _night_minus_day), "negative")
+
+
 def _a1_a0_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> list[dict]:
     comparison = stats.paired_bootstrap(table, set_name=set_name, model_a="A1", model_b="A0", n_boot=n_boot,
                                         seed=seed, conditions=())
@@ -214,13 +228,7 @@ def _a1_a0_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> l
     rows = [_ci_row("A1 has a lower TM than A0", set_name, "TM A1 − A0", tm["difference"], tm["ci_low"],
                     tm["ci_high"], tm["verdict"], f"{tm['seeds_a']} / {tm['seeds_b']} seeds, {tm['n_samples']} samples",
                     _welch(table, set_name, lambda run: run["tm"].mean()), "negative")]
-    night = stats.night_day_contrast(table, set_name=set_name, model_a="A1", model_b="A0", n_boot=n_boot, seed=seed)
-    rows.append(_ci_row("A1's advantage over A0 is larger at night", set_name,
-                        "(TM A1 − A0 at night) − (by day)", night["contrast"], night["ci_low"], night["ci_high"],
-                        stats.verdict(night["ci_low"], night["ci_high"], "negative"),
-                        f"night gap {night['night_gap']:+.4f} ({night['n_night']} samples), "
-                        f"day gap {night['day_gap']:+.4f} ({night['n_day']})",
-                        _welch(table, set_name, _night_minus_day), "negative"))
+    rows.append(_night_row(table, set_name, n_boot, seed))
     for cls in THIN_CLASSES:
         row = by_metric.loc[f"iou_{cls}"]
         untested = max(row["mean_a"], row["mean_b"]) < MIN_CLASS_IOU
@@ -260,12 +268,12 @@ def claim_rows(table: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.
 SPEED_CLAIMS = (("A0", "A1", "A0 is faster than A1"), ("A1", "W-Net", "one A1 is faster than four W-Nets"))
 
 
-def _speed_rows(results: Results) -> list[dict]:
+def _speed_rows(table1: pd.DataFrame) -> list[dict]:
     """The speed claims (point verdicts from Table 1's FPS), for the sets whose rows exist."""
     rows = []
     for set_name in SETS:
         dataset = dataset_label(set_name)
-        fps = results.table1[results.table1["dataset"] == dataset].set_index("model")["fps"]
+        fps = table1[table1["dataset"] == dataset].set_index("model")["fps"]
         for fast, slow, claim in SPEED_CLAIMS:
             if fast in fps and slow in fps:
                 rows.append({"claim": f"{claim} ({dataset})", "set": set_name, "quantity": "FPS", "estimate": np.nan,
@@ -273,6 +281,31 @@ def _speed_rows(results: Results) -> list[dict]:
                              "verdict": "held" if fps[fast] > fps[slow] else "did not hold",
                              "note": f"{fast} {fps[fast]:.1f}, {slow} {fps[slow]:.1f} FPS"})
     return rows
+
+
+def claims_table(table: pd.DataFrame, *, table1: pd.DataFrame | None, logs: dict,
+                 n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """Every claim on a per-sample table (``claim_rows``), the speed claims from ``table1`` (if
+    given) and, first, the ``basis`` column: from the runs' ``logs``, whether they had converged."""
+    frame = claim_rows(table, n_boot=n_boot, seed=seed)
+    if table1 is not None:
+        frame = pd.concat([frame, pd.DataFrame(_speed_rows(table1))], ignore_index=True)
+    frame.insert(0, "basis", training_basis(logs))
+    return frame
+
+
+def claims_markdown(frame: pd.DataFrame) -> str:
+    """``claims_table``'s rows as a Markdown table (estimates and CIs to 4 decimals), its basis above."""
+    def number(x: float) -> str:
+        return f"{x:+.4f}".replace("-", "−")
+
+    lines = [f"Training basis: {frame['basis'].iloc[0]}.", "",
+             "| claim | quantity | estimate [95 % CI] | verdict | note |", "| --- | --- | --- | --- | --- |"]
+    for row in frame.itertuples():
+        value = "—" if not np.isfinite(row.estimate) else (
+            f"{number(row.estimate)} [{number(row.ci_low)}, {number(row.ci_high)}]")
+        lines.append(f"| {row.claim} | {row.quantity} | {value} | {row.verdict} | {row.note} |")
+    return "\n".join(lines) + "\n"
 
 
 def decide_claims(results: Results, *, n_boot: int = 2000, seed: int = 0,
@@ -283,8 +316,4 @@ def decide_claims(results: Results, *, n_boot: int = 2000, seed: int = 0,
     ``basis`` column says, from the logs, whether the runs had converged (training_basis).
     """
     table = stats.load_per_sample(Path(eval_dir) if eval_dir is not None else Path(results.path) / "eval")
-    frame = claim_rows(table, n_boot=n_boot, seed=seed)
-    if results.table1 is not None:
-        frame = pd.concat([frame, pd.DataFrame(_speed_rows(results))], ignore_index=True)
-    frame.insert(0, "basis", training_basis(results.logs))
-    return frame
+    return claims_table(table, table1=results.table1, logs=results.logs, n_boot=n_boot, seed=seed)

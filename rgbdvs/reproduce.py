@@ -388,6 +388,34 @@ def run_gaps(ctx: Context, _: None) -> None:
     save_png(gap_figure(gaps), gaps_png)
 
 
+# decide_claims' bootstrap, as REPORT.md §5 states it: 2000 replicates, bootstrap seed 0
+CLAIMS_BOOT, CLAIMS_SEED = 2000, 0
+
+
+def _claims_units(ctx: Context) -> list[None]:
+    models = {t.model for t in ctx.plan.run_list()}
+    return [None] if "A1" in models and models & {"A0", "W-Net"} else []  # claim_rows' pairs
+
+
+def _claims_outputs(ctx: Context, _: None) -> list[Path]:
+    return [ctx.plan.out / "claims.csv", ctx.plan.out / "claims.md"]
+
+
+def run_claims(ctx: Context, _: None) -> None:
+    """Every claim of the paper with its CI verdict (rgbdvs.claims), on exactly the plan's runs."""
+    from rgbdvs.claims import claims_markdown, claims_table
+    from rgbdvs.stats import load_per_sample, write_csv
+
+    out, runs = ctx.plan.out, ctx.plan.run_list()
+    table = _rows_of(load_per_sample(out / "eval"), runs)
+    logs = {tag: pd.read_csv(out / "logs" / f"{tag}.csv") for tag in runs}
+    frame = claims_table(table, table1=pd.read_csv(out / "table1.csv"), logs=logs, n_boot=CLAIMS_BOOT,
+                         seed=CLAIMS_SEED)
+    claims_csv, claims_md = _claims_outputs(ctx, None)
+    write_csv(frame, claims_csv)
+    write_text(claims_md, claims_markdown(frame))
+
+
 def _ablation_runs(ctx: Context) -> list[RunTag]:
     return [t for t in ctx.plan.run_list() if t.model == "A1"]
 
@@ -769,6 +797,10 @@ STAGES_LIST = (
           lambda ctx: [None] if {"A0", "A1"} <= {t.model for t in _gap_runs(ctx)} else [],
           lambda ctx, _: {"eval": {str(t): ctx.hashes[_label("evaluate", t)] for t in _gap_runs(ctx)}},
           _gaps_outputs, run_gaps, shareable=True),
+    Stage("claims", ("table1",), ("runs.py", "stats.py", "welch.py", "claims.py"), _claims_units,
+          lambda ctx, _: {"eval": {str(t): ctx.hashes[_label("evaluate", t)] for t in ctx.plan.run_list()},
+                          "n_boot": CLAIMS_BOOT, "seed": CLAIMS_SEED},
+          _claims_outputs, run_claims, shareable=True),
     Stage("ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py"),
           lambda ctx: [None] if _ablation_runs(ctx) else [],
           lambda ctx, _: {"train": {str(t): ctx.hashes[_label("train", t)] for t in _ablation_runs(ctx)},

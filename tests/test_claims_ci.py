@@ -138,12 +138,11 @@ def test_decide_claims_labels_the_medium_baseline(tmp_path):
 def test_speed_claims_only_for_the_models_table1_has():
     from rgbdvs.claims import _speed_rows
 
-    def results(rows):
-        table1 = pd.DataFrame(rows, columns=["dataset", "model", "fps"])
-        return Results(scale="x", path=".", table1=table1, test_results=None, logs={}, eval={}, provenance=None)
+    def table1(rows):
+        return pd.DataFrame(rows, columns=["dataset", "model", "fps"])  # Table 1's columns that matter
 
     # set A without W-Net (a scale where it has not run yet), set B complete: A0 slower than A1 there
-    rows = _speed_rows(results([("test_A", "A0", 98.0), ("test_A", "A1", 78.0),
+    rows = _speed_rows(table1([("test_A", "A0", 98.0), ("test_A", "A1", 78.0),
                                 ("test_B", "A0", 50.0), ("test_B", "A1", 60.0), ("test_B", "W-Net", 20.0)]))
     got = {r["claim"]: (r["verdict"], r["note"]) for r in rows}
     assert got == {"A0 is faster than A1 (test_A)": ("held", "A0 98.0, A1 78.0 FPS"),
@@ -157,3 +156,11 @@ def test_one_seed_per_model_is_never_decided():
     assert tm["bootstrap_verdict"] == "held" and tm["verdict"] == "undecided" and "no seed level" in tm["note"]
     wnet = frame[frame["quantity"] == "TM A1 − W-Net"].iloc[0]
     assert wnet["verdict"] in stats.VERDICTS  # the equivalence row keeps its own rule
+
+
+def test_night_claim_is_undecided_without_night_or_day_samples():
+    table = _table(day=-0.02, night=-0.05)
+    days_only = table[table["time_of_day"] == "noon"]
+    row = claim_rows(days_only, n_boot=50, seed=0).set_index("quantity").loc["(TM A1 − A0 at night) − (by day)"]
+    assert row["verdict"] == "undecided" and np.isnan(row["estimate"]) and "no night or no day" in row["note"]
+    assert _verdicts(table)["A1's advantage over A0 is larger at night"] == "held"  # both present: decided

@@ -31,6 +31,32 @@ def test_gaps_and_ablation_stages_write_their_tables(tmp_path, stand_ins):  # no
     assert all(r.cached for r in again.stages if r.name in ("gaps", "ablation"))
 
 
+
+def test_claims_stage_decides_the_claims_of_exactly_the_plans_runs(tmp_path, stand_ins):  # noqa: F811
+    from rgbdvs.claims import claim_rows
+    from rgbdvs.stats import load_per_sample
+
+    _run(tmp_path, stages=["claims"])
+    out = tmp_path / "results" / "tiny"
+    eval_dir = out / "eval"
+    expected = claim_rows(load_per_sample(eval_dir), n_boot=reproduce.CLAIMS_BOOT, seed=reproduce.CLAIMS_SEED)
+    # a stale per-sample table of a run outside the plan (another seed) must not enter the verdicts
+    stale = pd.read_csv(eval_dir / "A_A0_seed0_per_sample.csv").assign(tm=9.0)
+    stale.to_csv(eval_dir / "A_A0_seed7_per_sample.csv", index=False)
+    (out / "claims.csv").unlink()
+    again = _run(tmp_path, stages=["claims"])
+    assert not {r.name: r.cached for r in again.stages}["claims"]
+    claims = pd.read_csv(out / "claims.csv")
+    comparative = claims[claims["quantity"] != "FPS"].reset_index(drop=True)
+    pd.testing.assert_frame_equal(comparative[["claim", "estimate", "ci_low", "ci_high", "verdict"]],
+                                  expected[["claim", "estimate", "ci_low", "ci_high", "verdict"]], check_dtype=False)
+    speed = claims[claims["quantity"] == "FPS"]
+    assert set(speed["set"]) == {"A", "B"} and set(speed["verdict"]) <= {"held", "did not hold"}
+    assert claims["basis"].nunique() == 1 and "2 epochs" in claims["basis"].iloc[0]
+    table = (out / "claims.md").read_text().splitlines()
+    assert table[0].startswith("Training basis: ") and len(table) == 4 + len(claims)
+    assert all(line.count(" | ") == 4 for line in table[2:])
+
 def test_data_stage_key_and_writer_get_the_dvs_source(tmp_path, monkeypatch, stand_ins):  # noqa: F811
     seen = []
     fake = __import__("sys").modules["rgbdvs.data"]
