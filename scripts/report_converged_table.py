@@ -46,3 +46,30 @@ cls = lambda m, s: ", ".join(f(cm(m, s)[c]) for c in ("pole", "pedestrian", "veh
 print(f"| IoU pole, pedestrian, vehicle | {cls('A0','A')} / {cls('A0','B')} | {cls('A1','A')} / {cls('A1','B')} | vehicle {gap('A','iou_vehicle')} | vehicle {gap('B','iou_vehicle')} |")
 abl = lambda s, mode: a[(a.set == s) & (a.metric == 'tm') & (a.subset == 'all') & (a["mode"] == mode)].change.mean()
 print(f"| DVS zeroed / another sample's DVS: change in A1's TM | | | {abl('A','zero'):+.3f} / {abl('A','swap'):+.3f} | {abl('B','zero'):+.3f} / {abl('B','swap'):+.3f} |")
+
+for s in "AB":  # the class-mean Dice arm, where its run is committed
+    if seeds("A1-classmean", s):
+        print(f"(A1-classmean, set {s}: TM {f(mean('A1-classmean', s, 'tm'))}, joint IoU {f(mean('A1-classmean', s, 'iou'))}; "
+              f"IoU pole, pedestrian, vehicle {cls('A1-classmean', s)}; class-mean IoU {f(cm('A1-classmean', s).mean())}; "
+              f"arm − A1, TM {gap(s, 'tm', a_='A1-classmean', b_='A1')}; IoU pole {gap(s, 'iou_pole', a_='A1-classmean', b_='A1')}, "
+              f"pedestrian {gap(s, 'iou_pedestrian', a_='A1-classmean', b_='A1')}, vehicle {gap(s, 'iou_vehicle', a_='A1-classmean', b_='A1')})")
+
+# REPORT.md §8: A1 − A0 TM on the sweep set by RGB CNR quartile (moving ego), and at night by light level
+ci = lambda r: f"{r.difference:+.3f} [{r.ci_low:+.3f}, {r.ci_high:+.3f}]".replace("-", "−")
+label = {"carla": "carla", "carla_sigma": "carla σ = 0.03", "linear": "linear"}
+for s in "AB":
+    snr = pd.read_csv(f"{base}/sweep/{s}_gaps_snr.csv")
+    snr = snr[(snr.metric == "tm") & (snr.ego == "moving")].sort_values("x_mid")
+    seeds_ = snr[["seeds_a", "seeds_b"]].iloc[0]
+    mids = snr[snr.dvs_model == "carla"].x_mid.tolist()
+    print(f"\nset {s} sweep (A1 seeds {seeds_.seeds_a}, A0 seeds {seeds_.seeds_b}), moving ego, by CNR quartile:")
+    print("| DVS model, moving ego | " + " | ".join(f"CNR ≈ {m:.2g}" for m in mids) + " |")
+    print("| --- |" + " --- |" * len(mids))
+    for model, rows in snr.groupby("dvs_model", sort=False):
+        print(f"| {label[model]} | " + " | ".join(ci(r) for r in rows.itertuples()) + " |")
+    night = pd.read_csv(f"{base}/sweep/{s}_gaps_night_light.csv")
+    night = night[(night.metric == "tm") & (night.dvs_model == "carla")].sort_values("x_mid", ascending=False)
+    print(f"set {s} at night, CARLA DVS, light 1 / ⅓ / ⅒: " + ", ".join(ci(r) for r in night.itertuples()))
+    thin = pd.read_csv(f"{base}/sweep/{s}_gaps_snr.csv")
+    thin = thin[thin.metric.isin(["iou_pole", "iou_pedestrian", "iou_vehicle"])]
+    print(f"set {s}: largest |IoU gap| of a thin class in any cell: {thin.difference.abs().max():.3f}")
