@@ -457,7 +457,7 @@ def _sweep_key(ctx: Context, set_name: str) -> dict[str, Any]:
     s = ctx.plan.scale
     return {"sweep": {"set": set_name, "n": s.sweep_samples, "seed": s.data_seed, "image_size": s.image_size,
                       "stream": SWEEP_STREAM, "levels": SWEEP_LEVELS, "dvs_models": DVS_MODELS},
-            "train": {str(t): ctx.hashes[_label("train", t)] for t in _sweep_runs(ctx, set_name)},
+            "train": _hashes_of(ctx, "train", _sweep_runs(ctx, set_name)),
             "precision": ctx.plan.precision}
 
 
@@ -728,6 +728,12 @@ def committed_data(ctx: Context, set_name: str) -> dict[str, Any] | None:
             "message": "not generated: every stage that reads it is committed"}
 
 
+def _hashes_of(ctx: Context, stage: str, tags: Sequence[RunTag]) -> dict[str, str]:
+    """The content hashes of ``stage`` ("train" or "evaluate") for ``tags``, keyed by run tag: the
+    part of an aggregate stage's key that says which runs it read."""
+    return {str(t): ctx.hashes[_label(stage, t)] for t in tags}
+
+
 def _mkdir(path: Path) -> Path:
     path.mkdir(parents=True, exist_ok=True)
     return path
@@ -783,10 +789,10 @@ STAGES_LIST = (
           _eval_outputs, run_evaluate, publish_evaluate, label=str,
           committed=lambda ctx, t: committed_content(ctx, t, "evaluate")),
     Stage("table1", ("evaluate",), ("runs.py", "tables.py"), _whole,
-          lambda ctx, _: {"eval": {str(t): ctx.hashes[_label("evaluate", t)] for t in ctx.plan.run_list()}},
+          lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", ctx.plan.run_list())},
           _table1_outputs, run_table1, shareable=True),
     Stage("figure3", ("train",), ("runs.py", "figures.py"), lambda ctx: [None] if _figure3_runs(ctx) else [],
-          lambda ctx, _: {"train": {str(t): ctx.hashes[_label("train", t)] for t in _figure3_runs(ctx)}},
+          lambda ctx, _: {"train": _hashes_of(ctx, "train", _figure3_runs(ctx))},
           lambda ctx, _: [ctx.plan.out / "figure3.png"], run_figure3, shareable=True),
     Stage("figure4", ("train",), _TRAIN_CODE + ("figures.py",), _whole,
           lambda ctx, _: {"train": {k: ctx.hashes[_label("train", t)] for k, t in _figure4_runs(ctx).items()},
@@ -795,15 +801,15 @@ STAGES_LIST = (
           shareable=True),
     Stage("gaps", ("evaluate",), ("runs.py", "stats.py", "gap_figure.py"),
           lambda ctx: [None] if {"A0", "A1"} <= {t.model for t in _gap_runs(ctx)} else [],
-          lambda ctx, _: {"eval": {str(t): ctx.hashes[_label("evaluate", t)] for t in _gap_runs(ctx)}},
+          lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", _gap_runs(ctx))},
           _gaps_outputs, run_gaps, shareable=True),
     Stage("claims", ("table1",), ("runs.py", "stats.py", "welch.py", "claims.py"), _claims_units,
-          lambda ctx, _: {"eval": {str(t): ctx.hashes[_label("evaluate", t)] for t in ctx.plan.run_list()},
+          lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", ctx.plan.run_list()),
                           "n_boot": CLAIMS_BOOT, "seed": CLAIMS_SEED},
           _claims_outputs, run_claims, shareable=True),
     Stage("ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py"),
           lambda ctx: [None] if _ablation_runs(ctx) else [],
-          lambda ctx, _: {"train": {str(t): ctx.hashes[_label("train", t)] for t in _ablation_runs(ctx)},
+          lambda ctx, _: {"train": _hashes_of(ctx, "train", _ablation_runs(ctx)),
                           "limit": ctx.plan.scale.eval_samples},
           lambda ctx, _: [ctx.plan.out / "ablation.csv"], run_ablation, shareable=True),
     Stage("sweep", ("train",), _TRAIN_CODE + ("evaluate.py", "degradation.py", "sweep.py", "rgb_signal.py",

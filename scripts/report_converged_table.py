@@ -28,7 +28,11 @@ def gap(set_, metric, cond="all", value="all", a_="A1", b_="A0"):
     r = g[(g.set == set_) & (g.metric == metric) & (g.condition == cond) & (g.value == value) & (g.model_a == a_) & (g.model_b == b_)]
     if r.empty:
         return "—"
-    r = r.iloc[0]
+    return ci(r.iloc[0])
+
+
+def ci(r):
+    """A gap row as "difference [low, high]", with the report's minus sign."""
     return f"{r.difference:+.3f} [{r.ci_low:+.3f}, {r.ci_high:+.3f}]".replace("-", "−")
 
 
@@ -55,11 +59,10 @@ for s in "AB":  # the class-mean Dice arm, where its run is committed
               f"pedestrian {gap(s, 'iou_pedestrian', a_='A1-classmean', b_='A1')}, vehicle {gap(s, 'iou_vehicle', a_='A1-classmean', b_='A1')})")
 
 # REPORT.md §8: A1 − A0 TM on the sweep set by RGB CNR quartile (moving ego), and at night by light level
-ci = lambda r: f"{r.difference:+.3f} [{r.ci_low:+.3f}, {r.ci_high:+.3f}]".replace("-", "−")
 label = {"carla": "carla", "carla_sigma": "carla σ = 0.03", "linear": "linear"}
 for s in "AB":
-    snr = pd.read_csv(f"{base}/sweep/{s}_gaps_snr.csv")
-    snr = snr[(snr.metric == "tm") & (snr.ego == "moving")].sort_values("x_mid")
+    cells = pd.read_csv(f"{base}/sweep/{s}_gaps_snr.csv")
+    snr = cells[(cells.metric == "tm") & (cells.ego == "moving")].sort_values("x_mid")
     seeds_ = snr[["seeds_a", "seeds_b"]].iloc[0]
     mids = snr[snr.dvs_model == "carla"].x_mid.tolist()
     print(f"\nset {s} sweep (A1 seeds {seeds_.seeds_a}, A0 seeds {seeds_.seeds_b}), moving ego, by CNR quartile:")
@@ -70,6 +73,5 @@ for s in "AB":
     night = pd.read_csv(f"{base}/sweep/{s}_gaps_night_light.csv")
     night = night[(night.metric == "tm") & (night.dvs_model == "carla")].sort_values("x_mid", ascending=False)
     print(f"set {s} at night, CARLA DVS, light 1 / ⅓ / ⅒: " + ", ".join(ci(r) for r in night.itertuples()))
-    thin = pd.read_csv(f"{base}/sweep/{s}_gaps_snr.csv")
-    thin = thin[thin.metric.isin(["iou_pole", "iou_pedestrian", "iou_vehicle"])]
+    thin = cells[cells.metric.isin(["iou_pole", "iou_pedestrian", "iou_vehicle"])]
     print(f"set {s}: largest |IoU gap| of a thin class in any cell: {thin.difference.abs().max():.3f}")

@@ -19,11 +19,13 @@ while true; do
             done)
   [ -z "$pending" ] && { echo "[queue] $(date -u +%FT%TZ) nothing left in $queue"; exit 0; }
   while [ -e "$pause" ]; do sleep 20; done
-  next=""
+  next=""; declare -A need_of=()  # seconds a run of the model may take, asked once per model
   while read -r set model seed; do
     tag="${set}_${model}_seed${seed}"
     if [ -n "${STOP_AT:-}" ]; then
-      need=$(python3 -c "from rgbdvs.runs import longest_run_minutes as m; print(int(1.2 * 60 * (m('results/$scale/runs', '$model') or 60)))")
+      [ -n "${need_of[$model]:-}" ] || need_of[$model]=$(python3 -c \
+        "from rgbdvs.runs import longest_run_minutes as m; print(int(1.2 * 60 * (m('results/$scale/runs', '$model') or 60)))")
+      need=${need_of[$model]}
       if (( $(date +%s) + need > $(date -d "$STOP_AT" +%s) )); then
         echo "[queue] $(date -u +%FT%TZ) $tag may take $(( need / 60 )) min, past STOP_AT=$STOP_AT; skipped"; continue
       fi
