@@ -8,9 +8,18 @@
 # STOP_AT (anything `date -d` reads, e.g. STOP_AT=04:40): start no run that might not finish by then,
 # judged by the longest committed run of its model (+20 %; 60 min where none is committed yet); a
 # shorter run further down the queue that does fit goes first, and the queue stops when none fits.
+# bf16 without fast bfloat16 hardware (no AMX/AVX512-BF16, no bf16 GPU) is emulated and far slower
+# (A1 training at 96 px on an AVX2-only AMD EPYC: 0.7 samples/s, against about 23 for the committed
+# runs on AMX), which the committed runs' durations would not foresee: refused unless ALLOW_SLOW_BF16=1.
 set -euo pipefail
 queue=$1; scale=${2:-converged}; precision=${3:-bf16}
 cd "$(dirname "$0")/.."
+if [ "$precision" = bf16 ] && [ -z "${ALLOW_SLOW_BF16:-}" ]; then
+  python3 -c "import sys, torch; from rgbdvs.precision import has_fast_bf16
+sys.exit(0 if has_fast_bf16('cuda' if torch.cuda.is_available() else 'cpu') else 1)" || {
+    echo "[queue] $(date -u +%FT%TZ) bf16 has no fast hardware here ($(grep -m1 'model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2- | xargs)," \
+         "no AMX/AVX512-BF16, no CUDA): not starting; ALLOW_SLOW_BF16=1 runs it anyway" >&2; exit 3; }
+fi
 pause="$(dirname "$queue")/PAUSE"
 while true; do
   pending=$(grep -v '^\s*#' "$queue" | while read -r set model seed; do

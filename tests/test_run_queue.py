@@ -1,0 +1,145 @@
+"""scripts/run_queue.sh, the unattended queue of long runs, against a stand-in ``rgbdvs``.
+
+The stand-in package (first on PYTHONPATH) records each ``reproduce`` call and writes the run's
+manifest as a finished run would; its ``longest_run_minutes`` and ``has_fast_bf16`` answer what the
+test sets. The script itself, git and bash are the real ones.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+FAKE = {
+    "__init__.py": "",
+    "__main__.py": '''
+import argparse, json, os, pathlib
+p = argparse.ArgumentParser()
+p.add_argument("command"); p.add_argument("--scale"); p.add_argument("--precision"); p.add_argument("--sets")
+p.add_argument("--only"); p.add_argument("--seeds"); p.add_argument("--stages")
+p.add_argument("--quiet", action="store_true"); p.add_argument("--wait", action="store_true")
+a = p.parse_args()
+with open("calls.txt", "a") as calls:
+    calls.write(f"{a.sets} {a.only} {a.seeds} {a.precision}\\n")
+run = pathlib.Path("results", a.scale, "runs", f"{a.sets}_{a.only}_seed{a.seeds}")
+run.mkdir(parents=True, exist_ok=True)
+(run / "manifest.json").write_text("{}")
+''',
+    "runs.py": '''
+import json, os
+def longest_run_minutes(runs_dir, model):
+    return json.loads(os.environ.get("FAKE_MINUTES", "{}")).get(model)
+''',
+    "precision.py": '''
+import os
+def has_fast_bf16(device="cpu"):
+    return os.environ.get("FAKE_FAST_BF16") == "1"
+''',
+}
+
+
+@pytest.fixture
+def repo(tmp_path: Path) -> Path:
+    """A git repository holding the real script, a queue file and the stand-in package."""
+    (tmp_path / "scripts").mkdir()
+    shutil.copy(ROOT / "scripts" / "run_queue.sh", tmp_path / "scripts" / "run_queue.sh")
+    fake = tmp_path / "fake" / "rgbdvs"
+    fake.mkdir(parents=True)
+    for name, text in FAKE.items():
+        (fake / name).write_text(text)
+    done = tmp_path / "results" / "converged" / "runs" / "A_A0_seed0"
+    done.mkdir(parents=True)
+    (done / "manifest.json").write_text("{}")
+    (tmp_path / "scripts" / "queue.txt").write_text("# a comment\nA A0 0\nA A1 0\n\nB A0 1\n")
+    git(tmp_path, "init", "-q")
+    git(tmp_path, "add", "scripts", "results")
+    git(tmp_path, "commit", "-q", "-m", "start")
+    return tmp_path
+
+
+GIT_IDENTITY = {"GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t",
+                "GIT_COMMITTER_EMAIL": "t@t"}
+
+
+def git(repo: Path, *args: str) -> str:
+    return subprocess.run(["git", *args], cwd=repo, env={**os.environ, **GIT_IDENTITY}, check=True,
+                          capture_output=True, text=True).stdout
+
+
+def queue_env(repo: Path, **extra: str) -> dict[str, str]:
+    """The stand-in first on the path, fast bf16 unless told otherwise, and no STOP_AT unless given."""
+    env = {**os.environ, **GIT_IDENTITY, "PYTHONPATH": str(repo / "fake"), "FAKE_FAST_BF16": "1"}
+    env.pop("STOP_AT", None)
+    return {**env, **extra}
+
+
+def queue(repo: Path, *args: str, **extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["bash", "scripts/run_queue.sh", "scripts/queue.txt", *args], cwd=repo,
+                          env=queue_env(repo, **extra), capture_output=True, text=True, timeout=120)
+
+
+def calls(repo: Path) -> list[str]:
+    path = repo / "calls.txt"
+    return path.read_text().splitlines() if path.is_file() else []
+
+
+def test_trains_the_pending_runs_in_order_and_commits_each(repo: Path) -> None:
+    result = queue(repo)
+    assert result.returncode == 0, result.stderr
+    assert calls(repo) == ["A A1 0 bf16", "B A0 1 bf16"]  # A_A0_seed0 is committed already
+    subjects = git(repo, "log", "--format=%s").splitlines()
+    assert subjects[:2] == [
+        "results/converged/runs/B_A0_seed1: A0 on set B, seed 1 (bf16, converged scale), trained to the paper's stopping rule",
+        "results/converged/runs/A_A1_seed0: A1 on set A, seed 0 (bf16, converged scale), trained to the paper's stopping rule"]
+    assert "nothing left" in result.stdout
+    assert queue(repo).returncode == 0 and len(calls(repo)) == 2  # a second pass has nothing to do
+
+
+def test_stop_at_skips_a_run_that_cannot_finish_and_starts_one_that_can(repo: Path) -> None:
+    stop_at = f"@{int(time.time()) + 30 * 60}"  # 30 min from now
+    result = queue(repo, STOP_AT=stop_at, FAKE_MINUTES=json.dumps({"A1": 600, "A0": 10}))
+    assert result.returncode == 0, result.stderr
+    assert calls(repo) == ["B A0 1 bf16"]
+    assert "A_A1_seed0 may take 720 min" in result.stdout  # 600 min + 20 %
+    assert "no pending run fits" in result.stdout
+
+
+def test_stop_at_without_a_committed_run_of_the_model_assumes_an_hour(repo: Path) -> None:
+    result = queue(repo, STOP_AT=f"@{int(time.time()) + 50 * 60}", FAKE_MINUTES="{}")
+    assert result.returncode == 0, result.stderr
+    assert calls(repo) == []  # 60 min + 20 % > 50 min, for both models
+    assert "A_A1_seed0 may take 72 min" in result.stdout and "B_A0_seed1 may take 72 min" in result.stdout
+
+
+def test_bf16_without_fast_hardware_is_refused_unless_allowed(repo: Path) -> None:
+    refused = queue(repo, FAKE_FAST_BF16="0")
+    assert refused.returncode == 3 and calls(repo) == []
+    assert "bf16 has no fast hardware here" in refused.stderr and "ALLOW_SLOW_BF16=1" in refused.stderr
+    allowed = queue(repo, FAKE_FAST_BF16="0", ALLOW_SLOW_BF16="1")
+    assert allowed.returncode == 0, allowed.stderr
+    assert calls(repo) == ["A A1 0 bf16", "B A0 1 bf16"]
+
+
+def test_fp32_needs_no_fast_bf16(repo: Path) -> None:
+    result = queue(repo, "converged", "fp32", FAKE_FAST_BF16="0")
+    assert result.returncode == 0, result.stderr
+    assert calls(repo) == ["A A1 0 fp32", "B A0 1 fp32"]
+
+
+def test_a_pause_file_holds_the_queue_before_the_next_run(repo: Path) -> None:
+    (repo / "scripts" / "PAUSE").write_text("")
+    process = subprocess.Popen(["bash", "scripts/run_queue.sh", "scripts/queue.txt"], cwd=repo, env=queue_env(repo),
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(4)
+        assert process.poll() is None and calls(repo) == []  # waiting, nothing started
+    finally:
+        process.kill()
+        process.wait()
