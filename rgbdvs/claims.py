@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from rgbdvs import stats
-from rgbdvs.welch import welch_interval
+from rgbdvs.welch import seeds_to_resolve, welch_half_width, welch_interval
 from rgbdvs.runs import Results
 from rgbdvs.splits import SETS, dataset_label
 
@@ -263,6 +263,48 @@ def claim_rows(table: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.
     if not rows:
         raise KeyError(f"claim_rows: the table has no A1 with A0 or W-Net; models {sorted(set(table['model']))}")
     return pd.DataFrame(rows)
+
+
+def paper_tm_gaps() -> dict[str, float]:
+    """The paper's A1 − A0 test TM per set, from its Table 1 (set A −0.008, set B −0.007)."""
+    from rgbdvs.tables import paper_table1
+
+    tm = paper_table1().set_index(["dataset", "model"])["tm"]
+    return {name: round(float(tm[(dataset_label(name), "A1")] - tm[(dataset_label(name), "A0")]), 3) for name in SETS}
+
+
+def seed_plan(table: pd.DataFrame, *, planned_seeds: int = 5, paper_gaps: dict[str, float] | None = None) -> pd.DataFrame:
+    """How many seeds Welch's check needs, for each set's A1-vs-A0 TM gap and night contrast.
+
+    From the per-seed values the claims use (``_welch``): each model's seed-to-seed SD, Welch's
+    half-width with the seeds there are and with ``planned_seeds`` per model, and the seeds per
+    model at which an interval centred on the paper's gap (TM only; ``paper_tm_gaps``) or on the
+    measured estimate would exclude zero (``welch.seeds_to_resolve``). A planning figure: it takes
+    SDs measured on two or three seeds for the true ones."""
+    paper_gaps = paper_tm_gaps() if paper_gaps is None else paper_gaps
+    quantities = (("TM A1 − A0", lambda run: run["tm"].mean(), True),
+                  ("(TM A1 − A0 at night) − (by day)", _night_minus_day, False))
+    rows = []
+    for set_name in sorted(table["set"].astype(str).unique()):
+        for quantity, value, has_paper in quantities:
+            a1, a0 = _seed_values(table, set_name, "A1", value), _seed_values(table, set_name, "A0", value)
+            if min(len(a1), len(a0)) < 2:
+                continue
+            now = welch_interval(a1, a0)
+            sd_a1, sd_a0 = float(np.std(a1, ddof=1)), float(np.std(a0, ddof=1))
+            paper = paper_gaps.get(set_name, np.nan) if has_paper else np.nan
+            rows.append({"set": set_name, "quantity": quantity, "estimate": now["difference"],
+                         "seeds_a1": len(a1), "seeds_a0": len(a0), "sd_a1": sd_a1, "sd_a0": sd_a0,
+                         "half_width_now": (now["ci_high"] - now["ci_low"]) / 2,
+                         "half_width_planned": welch_half_width(sd_a1, sd_a0, planned_seeds),
+                         "planned_seeds": planned_seeds, "paper_gap": paper,
+                         "seeds_for_paper_gap": seeds_to_resolve(sd_a1, sd_a0, paper) if np.isfinite(paper) else None,
+                         "seeds_for_estimate": seeds_to_resolve(sd_a1, sd_a0, now["difference"])})
+    frame = pd.DataFrame(rows)
+    for column in ("seeds_for_paper_gap", "seeds_for_estimate"):  # None: beyond welch.seeds_to_resolve's cap
+        if column in frame:
+            frame[column] = frame[column].astype("Int64")
+    return frame
 
 
 SPEED_CLAIMS = (("A0", "A1", "A0 is faster than A1"), ("A1", "W-Net", "one A1 is faster than four W-Nets"))

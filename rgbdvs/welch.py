@@ -16,7 +16,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["t_cdf", "t_quantile", "welch_interval"]
+__all__ = ["seeds_to_resolve", "t_cdf", "t_quantile", "welch_half_width", "welch_interval"]
 
 
 def t_cdf(t: float, df: float) -> float:
@@ -65,3 +65,33 @@ def welch_interval(values_a: Sequence[float], values_b: Sequence[float], *, conf
     df = (va + vb) ** 2 / (va ** 2 / (a.size - 1) + vb ** 2 / (b.size - 1))
     half = t_quantile(0.5 + confidence / 2, df) * se
     return {**out, "ci_low": difference - half, "ci_high": difference + half, "se": se, "df": df}
+
+
+def welch_half_width(sd_a: float, sd_b: float, seeds: int, *, confidence: float = 0.95) -> float:
+    """The half-width of Welch's interval with ``seeds`` seeds per model whose seed-to-seed standard
+    deviations are ``sd_a`` and ``sd_b``: a planning figure, which takes measured SDs for true ones."""
+    if seeds < 2:
+        raise ValueError(f"welch_half_width: need at least 2 seeds per model, got {seeds}")
+    va, vb = sd_a ** 2 / seeds, sd_b ** 2 / seeds
+    if va + vb == 0:
+        return 0.0
+    df = (va + vb) ** 2 / ((va ** 2 + vb ** 2) / (seeds - 1))
+    return t_quantile(0.5 + confidence / 2, df) * math.sqrt(va + vb)
+
+
+def seeds_to_resolve(sd_a: float, sd_b: float, effect: float, *, confidence: float = 0.95,
+                     max_seeds: int = 10_000) -> int | None:
+    """The fewest seeds per model at which ``welch_half_width`` falls below ``|effect|``, so that an
+    interval centred on an effect of that size excludes zero; None when more than ``max_seeds``."""
+    if effect == 0:
+        return None
+    resolves = lambda k: welch_half_width(sd_a, sd_b, k, confidence=confidence) < abs(effect)
+    if not resolves(max_seeds):
+        return None
+    low, high = 1, 2  # resolves(high) holds, resolves(low) does not (one seed has no interval)
+    while not resolves(high):
+        low, high = high, min(2 * high, max_seeds)
+    while high - low > 1:  # the half-width falls as seeds grow
+        mid = (low + high) // 2
+        low, high = (low, mid) if resolves(mid) else (mid, high)
+    return high

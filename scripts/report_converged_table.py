@@ -1,7 +1,12 @@
 #!/usr/bin/env python3
 """Print the rows of REPORT.md §7's converged table from the committed results/converged CSVs,
 so that the report's numbers are read, not typed:  python scripts/report_converged_table.py"""
+from pathlib import Path
+
 import pandas as pd
+
+from rgbdvs.claims import seed_plan
+from rgbdvs.stats import load_per_sample
 
 base = "results/converged"
 t = pd.read_csv(f"{base}/test_results.csv")
@@ -75,3 +80,15 @@ for s in "AB":
     print(f"set {s} at night, CARLA DVS, light 1 / ⅓ / ⅒: " + ", ".join(ci(r) for r in night.itertuples()))
     thin = cells[cells.metric.isin(["iou_pole", "iou_pedestrian", "iou_vehicle"])]
     print(f"set {s}: largest |IoU gap| of a thin class in any cell: {thin.difference.abs().max():.3f}")
+
+# REPORT.md §7: how many seeds per model Welch's check needs (rgbdvs.claims.seed_plan)
+plan = seed_plan(load_per_sample(Path(f"{base}/eval")), planned_seeds=5)
+num = lambda x: f"{x:+.3f}".replace("-", "−")
+count = lambda k: "> 10 000" if pd.isna(k) else f"{int(k)}"
+print("\n| set, quantity | estimate | seeds A1 / A0 | seed SD A1 / A0 | Welch ± now | Welch ± at 5 seeds "
+      "| seeds for the paper's gap | seeds for the estimate |")
+print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+for r in plan.itertuples():
+    paper = "—" if pd.isna(r.paper_gap) else f"{count(r.seeds_for_paper_gap)} ({num(r.paper_gap)})"
+    print(f"| {r.set}, {r.quantity} | {num(r.estimate)} | {r.seeds_a1} / {r.seeds_a0} | {r.sd_a1:.3f} / {r.sd_a0:.3f} "
+          f"| {r.half_width_now:.3f} | {r.half_width_planned:.3f} | {paper} | {count(r.seeds_for_estimate)} |")

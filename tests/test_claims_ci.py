@@ -1,11 +1,14 @@
 """rgbdvs.claims.claim_rows / decide_claims: CI verdicts on hand-built per-sample tables."""
 
+import math
+
 import numpy as np
 import pandas as pd
 import pytest
 
 from rgbdvs import stats
-from rgbdvs.claims import claim_rows, decide_claims, equivalence_verdict
+from rgbdvs.claims import claim_rows, decide_claims, equivalence_verdict, paper_tm_gaps, seed_plan
+from rgbdvs.welch import welch_half_width
 from rgbdvs.runs import Results
 
 N = 40  # samples: even index at night, odd by noon; sign of the "noise" flips every 2 samples
@@ -164,3 +167,29 @@ def test_night_claim_is_undecided_without_night_or_day_samples():
     row = claim_rows(days_only, n_boot=50, seed=0).set_index("quantity").loc["(TM A1 − A0 at night) − (by day)"]
     assert row["verdict"] == "undecided" and np.isnan(row["estimate"]) and "no night or no day" in row["note"]
     assert _verdicts(table)["A1's advantage over A0 is larger at night"] == "held"  # both present: decided
+
+
+def test_paper_tm_gaps_are_table_1s():
+    assert paper_tm_gaps() == {"A": -0.008, "B": -0.007}  # 0.188 − 0.196, 0.186 − 0.193
+
+
+def test_seed_plan_reads_the_seed_spread_the_claims_use():
+    # seeds 0-4: both models' seed means spread by 0.001·(s − 1), SD 0.001·√2.5; A1 = A0 − 0.05
+    plan = seed_plan(_table(day=-0.02, night=-0.08, seeds=(0, 1, 2, 3, 4)), planned_seeds=8,
+                     paper_gaps={"A": -0.0015}).set_index("quantity")
+    tm, sd = plan.loc["TM A1 − A0"], 0.001 * math.sqrt(2.5)
+    assert (tm["seeds_a1"], tm["seeds_a0"]) == (5, 5)
+    assert tm["estimate"] == pytest.approx(-0.05) and tm["sd_a1"] == pytest.approx(sd) == tm["sd_a0"]
+    # Welch with 5 seeds each: se = sd·√(2/5), df = 8, t = 2.3060
+    assert tm["half_width_now"] == pytest.approx(2.3060 * sd * math.sqrt(0.4), rel=1e-4)
+    assert tm["half_width_planned"] == pytest.approx(welch_half_width(sd, sd, 8))
+    # the paper's gap of 0.0015: k = 3 gives 2.7764·sd·√(2/3) = 0.0036, k = 6 gives 2.2281·sd·√(1/3) = 0.0020,
+    # k = 8 gives 2.1448·sd·√(1/4) = 0.0017, k = 9 gives 2.1199·sd·√(2/9) = 0.00158, k = 10: 0.00149
+    assert tm["seeds_for_paper_gap"] == 10 and tm["seeds_for_estimate"] == 2
+    night = plan.loc["(TM A1 − A0 at night) − (by day)"]
+    assert night["estimate"] == pytest.approx(-0.06) and night["sd_a1"] == pytest.approx(0.0, abs=1e-12)
+    assert pd.isna(night["paper_gap"]) and pd.isna(night["seeds_for_paper_gap"])
+
+
+def test_seed_plan_leaves_out_a_set_with_one_seed_of_a_model():
+    assert seed_plan(_table(seeds=(0,))).empty
