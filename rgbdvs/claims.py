@@ -35,7 +35,7 @@ COMPARABLE_TM = 0.035
 THIN_CLASSES = ("pole", "vehicle")
 # Below this IoU a model does not segment a class at all, and comparing two such models says nothing.
 MIN_CLASS_IOU = 0.01
-DAY = ("morning", "noon", "evening")
+DAY = stats.DAY  # the times of day that count as "by day"
 
 
 def _verdict(held: bool, gap: float, spread: float | None) -> str:
@@ -144,7 +144,7 @@ def training_basis(logs: dict) -> str:
     late = sum(epoch > (1 - LATE_BEST_SHARE) * len(log) for epoch, (_, log) in zip(best, runs))
     at_last = sum(epoch == len(log) for epoch, (_, log) in zip(best, runs))
     epochs = sorted({len(log) for _, log in runs})
-    span = f"{epochs[0]}" if len(epochs) == 1 else f"{epochs[0]}-{epochs[-1]}"
+    span = f"{epochs[0]}" if len(epochs) == 1 else f"{epochs[0]}–{epochs[-1]}"
     label = "converged" if late == 0 else "under-trained baseline"
     return (f"{label} ({span} epochs; best epoch in the last {LATE_BEST_SHARE:.0%} in {late} of {len(runs)} runs, "
             f"the last one in {at_last})")
@@ -206,6 +206,11 @@ def _night_minus_day(run: pd.DataFrame) -> float:
     return run.loc[tod == "night", "tm"].mean() - run.loc[tod.isin(DAY), "tm"].mean()
 
 
+def _signed(x: float) -> str:
+    """A signed number to 4 decimals with a true minus sign, as the report prints it."""
+    return f"{x:+.4f}".replace("-", "−")
+
+
 def _night_row(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> dict:
     claim, quantity = "A1's advantage over A0 is larger at night", "(TM A1 − A0 at night) − (by day)"
     tod = set(table.loc[table["set"].astype(str) == set_name, "time_of_day"].astype(str))
@@ -215,8 +220,8 @@ def _night_row(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> di
     night = stats.night_day_contrast(table, set_name=set_name, model_a="A1", model_b="A0", n_boot=n_boot, seed=seed)
     return _ci_row(claim, set_name, quantity, night["contrast"], night["ci_low"], night["ci_high"],
                    stats.verdict(night["ci_low"], night["ci_high"], "negative"),
-                   f"night gap {night['night_gap']:+.4f} ({night['n_night']} samples), "
-                   f"day gap {night['day_gap']:+.4f} ({night['n_day']})",
+                   f"night gap {_signed(night['night_gap'])} ({night['n_night']} samples), "
+                   f"day gap {_signed(night['day_gap'])} ({night['n_day']})",
                    _welch(table, set_name, _night_minus_day), "negative")
 
 
@@ -240,13 +245,22 @@ def _a1_a0_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> l
     return rows
 
 
-def _a1_wnet_row(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> dict:
+def _a1_wnet_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> list[dict]:
     comparison = stats.paired_bootstrap(table, set_name=set_name, model_a="A1", model_b="W-Net", n_boot=n_boot,
                                         seed=seed, conditions=(), claim_a_better=False)
     tm = comparison.set_index("metric").loc["tm"]
-    return _ci_row("A1 and W-Net are comparable in TM", set_name, "TM A1 − W-Net", tm["difference"], tm["ci_low"],
-                   tm["ci_high"], equivalence_verdict(tm["ci_low"], tm["ci_high"], COMPARABLE_TM),
-                   f"equivalence margin ±{COMPARABLE_TM}; {tm['seeds_a']} / {tm['seeds_b']} seeds")
+    return [_ci_row("A1 and W-Net are comparable in TM", set_name, "TM A1 − W-Net", tm["difference"], tm["ci_low"],
+                    tm["ci_high"], equivalence_verdict(tm["ci_low"], tm["ci_high"], COMPARABLE_TM),
+                    f"equivalence margin ±{COMPARABLE_TM}; {tm['seeds_a']} / {tm['seeds_b']} seeds")]
+
+
+# The model pairs the comparative claims compare, each with the function that writes its rows.
+CLAIM_PAIRS = {("A1", "A0"): _a1_a0_rows, ("A1", "W-Net"): _a1_wnet_rows}
+
+
+def has_comparative_claims(models) -> bool:
+    """Whether ``claim_rows`` has a claim to decide for runs of these models (one pair of CLAIM_PAIRS)."""
+    return any(set(pair) <= set(models) for pair in CLAIM_PAIRS)
 
 
 def claim_rows(table: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
@@ -256,10 +270,9 @@ def claim_rows(table: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.
     rows = []
     for set_name in sorted(table["set"].astype(str).unique()):
         have = set(table.loc[table["set"].astype(str) == set_name, "model"])
-        if {"A0", "A1"} <= have:
-            rows += _a1_a0_rows(table, set_name, n_boot, seed)
-        if {"A1", "W-Net"} <= have:
-            rows.append(_a1_wnet_row(table, set_name, n_boot, seed))
+        for pair, rows_of in CLAIM_PAIRS.items():
+            if set(pair) <= have:
+                rows += rows_of(table, set_name, n_boot, seed)
     if not rows:
         raise KeyError(f"claim_rows: the table has no A1 with A0 or W-Net; models {sorted(set(table['model']))}")
     return pd.DataFrame(rows)
@@ -338,14 +351,11 @@ def claims_table(table: pd.DataFrame, *, table1: pd.DataFrame | None, logs: dict
 
 def claims_markdown(frame: pd.DataFrame) -> str:
     """``claims_table``'s rows as a Markdown table (estimates and CIs to 4 decimals), its basis above."""
-    def number(x: float) -> str:
-        return f"{x:+.4f}".replace("-", "−")
-
     lines = [f"Training basis: {frame['basis'].iloc[0]}.", "",
              "| claim | quantity | estimate [95 % CI] | verdict | note |", "| --- | --- | --- | --- | --- |"]
     for row in frame.itertuples():
         value = "—" if not np.isfinite(row.estimate) else (
-            f"{number(row.estimate)} [{number(row.ci_low)}, {number(row.ci_high)}]")
+            f"{_signed(row.estimate)} [{_signed(row.ci_low)}, {_signed(row.ci_high)}]")
         lines.append(f"| {row.claim} | {row.quantity} | {value} | {row.verdict} | {row.note} |")
     return "\n".join(lines) + "\n"
 

@@ -393,8 +393,9 @@ CLAIMS_BOOT, CLAIMS_SEED = 2000, 0
 
 
 def _claims_units(ctx: Context) -> list[None]:
-    models = {t.model for t in ctx.plan.run_list()}
-    return [None] if "A1" in models and models & {"A0", "W-Net"} else []  # claim_rows' pairs
+    from rgbdvs.claims import has_comparative_claims
+
+    return [None] if has_comparative_claims({t.model for t in ctx.plan.run_list()}) else []
 
 
 def _claims_outputs(ctx: Context, _: None) -> list[Path]:
@@ -461,13 +462,18 @@ def _sweep_key(ctx: Context, set_name: str) -> dict[str, Any]:
             "precision": ctx.plan.precision}
 
 
-def _sweep_outputs(ctx: Context, set_name: str) -> list[Path]:
-    """The set's gaps and figures, then each run's per-sample scores on the sweep set (in the
-    committed record too, so a changed score file reruns the stage)."""
+def _sweep_tables(ctx: Context, set_name: str) -> tuple[Path, Path, Path, Path]:
+    """The set's gaps by RGB SNR and by night light, and their figures."""
     folder = ctx.plan.out / "sweep"
-    return [folder / f"{set_name}_gaps_snr.csv", folder / f"{set_name}_gaps_night_light.csv",
-            folder / f"{set_name}_sweep.png", folder / f"{set_name}_sweep_night_light.png",
-            *(folder / "eval" / f"{tag}_per_sample.csv" for tag in _sweep_runs(ctx, set_name))]
+    return (folder / f"{set_name}_gaps_snr.csv", folder / f"{set_name}_gaps_night_light.csv",
+            folder / f"{set_name}_sweep.png", folder / f"{set_name}_sweep_night_light.png")
+
+
+def _sweep_outputs(ctx: Context, set_name: str) -> list[Path]:
+    """``_sweep_tables``, then each run's per-sample scores on the sweep set (in the committed
+    record too, so a changed score file reruns the stage)."""
+    eval_dir = ctx.plan.out / "sweep" / "eval"
+    return [*_sweep_tables(ctx, set_name), *(eval_dir / f"{tag}_per_sample.csv" for tag in _sweep_runs(ctx, set_name))]
 
 
 def run_sweep(ctx: Context, set_name: str) -> None:
@@ -490,7 +496,7 @@ def run_sweep(ctx: Context, set_name: str) -> None:
         frame = evaluate(model, test, device=plan.device, progress=plan.progress, precision=plan.precision).per_sample
         write_text(eval_dir / f"{tag}_per_sample.csv", frame.to_csv(index=False))
     table = _rows_of(load_per_sample(eval_dir), _sweep_runs(ctx, set_name))
-    snr_csv, night_csv, png, night_png = _sweep_outputs(ctx, set_name)[:4]
+    snr_csv, night_csv, png, night_png = _sweep_tables(ctx, set_name)
     by_snr = sweep_gaps(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
     write_csv(by_snr, snr_csv)
     night = table[table["time_of_day"].astype(str) == "night"]

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from rgbdvs import stats
-from rgbdvs.claims import claim_rows, decide_claims, equivalence_verdict, paper_tm_gaps, seed_plan
+from rgbdvs.claims import claim_rows, claims_markdown, decide_claims, equivalence_verdict, paper_tm_gaps, seed_plan
 from rgbdvs.welch import welch_half_width
 from rgbdvs.runs import Results
 
@@ -193,3 +193,12 @@ def test_seed_plan_reads_the_seed_spread_the_claims_use():
 
 def test_seed_plan_leaves_out_a_set_with_one_seed_of_a_model():
     assert seed_plan(_table(seeds=(0,))).empty
+
+
+def test_claim_notes_and_markdown_print_a_true_minus_sign():
+    frame = claim_rows(_table(day=-0.02, night=-0.08), n_boot=200, seed=0)
+    note = frame.loc[frame["claim"].str.startswith("A1's advantage over A0 is larger at night"), "note"].iloc[0]
+    assert "night gap −0.0800" in note and "day gap −0.0200" in note
+    frame.insert(0, "basis", "converged (73–152 epochs)")
+    markdown = claims_markdown(frame)
+    assert "−0.0500 [" in markdown and not any(f"-{d}" in markdown for d in "0123456789")
