@@ -2,7 +2,8 @@
 
 Stages, in order: ``data`` (synthetic sets A and B in the authors' layout), ``train`` (A0 and
 A1 per seed, W-Net), ``evaluate`` (test metrics at batch size 1, FPS), ``table1``, ``figure3``,
-``figure4``. Checkpoints and data go under ``runs/<scale>/`` (not committed), everything the
+``figure4``, then the analyses beyond Table 1: ``gaps``, ``claims``, ``ablation``, ``sweep`` and
+``sweep_ablation`` (A1's DVS ablation on the sweep set). Checkpoints and data go under ``runs/<scale>/`` (not committed), everything the
 report cites under ``results/<scale>/``.
 
 Stage cache: every stage's unit is keyed by a hash of its configuration and of the *content* of
@@ -26,7 +27,7 @@ Committed runs: after its evaluation, each finished run is also stored small und
 manifest of sha256s written last). Where no run of that tag exists under runs/ (a fresh clone),
 a committed run whose files match its manifest and whose configuration matches is taken as done
 for train and evaluate ("committed"); its compact checkpoint's sha256 goes into provenance.json.
-A stage that reads only runs (Table 1, figures, gaps, ablation, sweep) also leaves a record under
+A stage that reads only runs (Table 1, figures, gaps, claims, ablation, the sweeps) also leaves a record under
 ``results/<scale>/stages/`` (its key over the committed runs' manifests, its outputs' sha256), taken
 as "committed" on a fresh clone; a set that only committed stages read is then not generated.
 ``committed_only`` (``--committed-only``) restricts the plan to the runs committed so far.
@@ -476,21 +477,28 @@ def _sweep_outputs(ctx: Context, set_name: str) -> list[Path]:
     return [*_sweep_tables(ctx, set_name), *(eval_dir / f"{tag}_per_sample.csv" for tag in _sweep_runs(ctx, set_name))]
 
 
-def run_sweep(ctx: Context, set_name: str) -> None:
-    """Write the set's sweep test set, score every A0/A1 run on it, and the gaps by RGB SNR
-    (boundary contrast-to-noise; DVS model × ego) and, at night, by night light level."""
-    from rgbdvs.checkpoint import model_from_checkpoint
+def _sweep_test_set(ctx: Context, set_name: str):
+    """The set's sweep test set, written first where it is not stored yet (resumable)."""
     from rgbdvs.data import AuthorsLayoutDataset
-    from rgbdvs.evaluate import evaluate
-    from rgbdvs.stats import load_per_sample, write_csv
     from rgbdvs.sweep import write_sweep_set
-    from rgbdvs.sweep_gaps import sweep_figure, sweep_gaps
 
     plan, scale = ctx.plan, ctx.plan.scale
     root = plan.runs / "sweep" / set_name
     write_sweep_set(root, set_name, scale.sweep_samples, seed=scale.data_seed, image_size=scale.image_size,
                     workers=scale.data_workers, progress=plan.progress)
-    test, eval_dir = AuthorsLayoutDataset(root, (set_name, "test")), plan.out / "sweep" / "eval"
+    return AuthorsLayoutDataset(root, (set_name, "test"))
+
+
+def run_sweep(ctx: Context, set_name: str) -> None:
+    """Write the set's sweep test set, score every A0/A1 run on it, and the gaps by RGB SNR
+    (boundary contrast-to-noise; DVS model × ego) and, at night, by night light level."""
+    from rgbdvs.checkpoint import model_from_checkpoint
+    from rgbdvs.evaluate import evaluate
+    from rgbdvs.stats import load_per_sample, write_csv
+    from rgbdvs.sweep_gaps import sweep_figure, sweep_gaps
+
+    plan = ctx.plan
+    test, eval_dir = _sweep_test_set(ctx, set_name), plan.out / "sweep" / "eval"
     for tag in _sweep_runs(ctx, set_name):
         model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
         frame = evaluate(model, test, device=plan.device, progress=plan.progress, precision=plan.precision).per_sample
@@ -505,6 +513,49 @@ def run_sweep(ctx: Context, set_name: str) -> None:
     sweep_figure(by_snr, groups=("dvs_model", "ego"), x_label="RGB boundary contrast / noise (median of bin)",
                  path=png)
     sweep_figure(by_light, groups=("dvs_model",), x_label="night light (1 = the generator's night)", path=night_png)
+
+
+# --- does A1 lean on its DVS more where the RGB is poorer? (rgbdvs.sweep_ablation) -------------
+def _sweep_a1_runs(ctx: Context, set_name: str) -> list[RunTag]:
+    return [t for t in _sweep_runs(ctx, set_name) if t.model == "A1"]
+
+
+def _sweep_ablation_key(ctx: Context, set_name: str) -> dict[str, Any]:
+    from rgbdvs.ablation import ABLATIONS
+
+    return {"sweep": _sweep_key(ctx, set_name)["sweep"], "modes": ABLATIONS,
+            "train": _hashes_of(ctx, "train", _sweep_a1_runs(ctx, set_name))}
+
+
+def _sweep_ablation_outputs(ctx: Context, set_name: str) -> list[Path]:
+    folder = ctx.plan.out / "sweep"
+    return [folder / f"{set_name}_dvs_ablation_snr.csv", folder / f"{set_name}_dvs_ablation_night_light.csv",
+            folder / f"{set_name}_dvs_ablation.png"]
+
+
+def run_sweep_ablation(ctx: Context, set_name: str) -> None:
+    """Every A1 run of the set on the sweep set intact, with its DVS zeroed and swapped; the change
+    by RGB SNR (DVS model × ego) and, at night, by night light; the figure for CARLA's DVS."""
+    from rgbdvs.ablation import ablate_dvs
+    from rgbdvs.checkpoint import model_from_checkpoint
+    from rgbdvs.stats import write_csv
+    from rgbdvs.sweep_ablation import ablation_changes, ablation_table
+    from rgbdvs.sweep_gaps import sweep_figure
+
+    plan, test = ctx.plan, _sweep_test_set(ctx, set_name)
+    results = {}
+    for tag in _sweep_a1_runs(ctx, set_name):
+        model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
+        results[tag.seed] = ablate_dvs(model, test, seed=tag.seed, device=plan.device, progress=plan.progress)
+    table = ablation_table(results, set_name=set_name)
+    snr_csv, night_csv, png = _sweep_ablation_outputs(ctx, set_name)
+    by_snr = ablation_changes(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
+    write_csv(by_snr, snr_csv)
+    night = table[table["time_of_day"].astype(str) == "night"]
+    write_csv(ablation_changes(night, set_name=set_name, x="night_light", groups=("dvs_model",), bins=None), night_csv)
+    carla = by_snr[by_snr["dvs_model"].astype(str) == "carla"]
+    sweep_figure(carla, groups=("mode", "ego"), path=png,
+                 x_label="RGB boundary contrast / noise (median of bin), CARLA's DVS")
 
 
 # --- committed runs: a finished run stored small under results/<scale>/runs/<tag>/ ---------------
@@ -822,6 +873,11 @@ STAGES_LIST = (
                                              "stats.py", "sweep_gaps.py"),
           _sweep_units, _sweep_key, _sweep_outputs, run_sweep, label=str, shareable=True,
           fresh=lambda ctx, set_name: shutil.rmtree(ctx.plan.runs / "sweep" / set_name, ignore_errors=True)),
+    Stage("sweep_ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py", "degradation.py", "sweep.py",
+                                                      "rgb_signal.py", "stats.py", "sweep_gaps.py",
+                                                      "sweep_ablation.py"),
+          lambda ctx: [s for s in _sweep_units(ctx) if _sweep_a1_runs(ctx, s)], _sweep_ablation_key,
+          _sweep_ablation_outputs, run_sweep_ablation, label=str, shareable=True),
 )
 STAGE = {stage.name: stage for stage in STAGES_LIST}
 STAGES = tuple(STAGE)

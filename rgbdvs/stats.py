@@ -53,7 +53,7 @@ import pandas as pd
 from rgbdvs.constants import CLASSES
 
 __all__ = ["CONDITIONS", "DIRECTIONS", "VERDICTS", "Draws", "compare_pairs", "draw", "load_per_sample",
-           "night_day_contrast", "paired_bootstrap", "verdict", "write_csv"]
+           "night_day_contrast", "paired_bootstrap", "run_rows", "verdict", "with_ego", "write_csv"]
 
 CONDITIONS = ("time_of_day", "ego", "weather")
 DIRECTIONS = ("negative", "positive")  # the sign of A − B that the paper claims
@@ -74,15 +74,26 @@ def load_per_sample(directory: str | Path) -> pd.DataFrame:
         match = _FILE.match(path.stem)
         if match is None:
             raise ValueError(f"load_per_sample: {path} is not named <set>_<model>_seed<k>_per_sample.csv")
-        frame = pd.read_csv(path).rename(columns={"seed": "data_seed"})
+        frame = pd.read_csv(path)
         if "set" in frame and not (frame["set"].astype(str) == match["set"]).all():
             raise ValueError(f"load_per_sample: {path} holds rows of set(s) "
                              f"{sorted(frame['set'].astype(str).unique())}, its name says {match['set']!r}")
-        frame["set"], frame["model"], frame["run_seed"] = match["set"], match["model"], int(match["run_seed"])
-        frames.append(frame)
+        frames.append(run_rows(frame, set_name=match["set"], model=match["model"], run_seed=int(match["run_seed"])))
     if not frames:
         raise FileNotFoundError(f"load_per_sample: no *_per_sample.csv under {directory}")
-    table = pd.concat(frames, ignore_index=True)
+    return with_ego(pd.concat(frames, ignore_index=True))
+
+
+def run_rows(frame: pd.DataFrame, *, set_name: str, model: str, run_seed: int) -> pd.DataFrame:
+    """One run's per-sample table (``evaluate``'s) as ``load_per_sample`` stacks it: the data's
+    ``seed`` column renamed ``data_seed``, the run's set, model and training seed added."""
+    frame = frame.rename(columns={"seed": "data_seed"})
+    frame["set"], frame["model"], frame["run_seed"] = set_name, model, int(run_seed)
+    return frame
+
+
+def with_ego(table: pd.DataFrame) -> pd.DataFrame:
+    """``table`` with an ``ego`` column, "moving" or "still" from ``ego_speed`` (where it has one)."""
     if "ego_speed" in table:
         table["ego"] = np.where(table["ego_speed"] > 0, "moving", "still")
     return table

@@ -119,8 +119,9 @@ def sweep_figure(gaps: pd.DataFrame, *, groups: Sequence[str] = (), x_label: str
             ax.xaxis.set_minor_locator(NullLocator())
         ticks = sorted(rows["x_mid"].unique())
         ax.set_xticks(ticks, [f"{t:.3g}" for t in ticks])
-        better = "< 0: A1 better" if stats.better_direction(metric) == "negative" else "> 0: A1 better"
-        ax.set_title(f"{metric}: A1 − A0 ({better})", fontsize=8)
+        model_a, model_b = rows["model_a"].iloc[0], rows["model_b"].iloc[0]
+        better = f"{'<' if stats.better_direction(metric) == 'negative' else '>'} 0: {model_a} better"
+        ax.set_title(f"{metric}: {model_a} − {model_b} ({better})", fontsize=8)
         ax.set_xlabel(x_label or str(gaps["x"].iloc[0]), fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
