@@ -528,15 +528,17 @@ def _sweep_ablation_key(ctx: Context, set_name: str) -> dict[str, Any]:
 
 
 def _sweep_ablation_outputs(ctx: Context, set_name: str) -> list[Path]:
+    from rgbdvs.ablation import ABLATIONS
+
     folder = ctx.plan.out / "sweep"
     return [folder / f"{set_name}_dvs_ablation_snr.csv", folder / f"{set_name}_dvs_ablation_night_light.csv",
-            folder / f"{set_name}_dvs_ablation.png"]
+            *(folder / f"{set_name}_dvs_ablation_{mode}.png" for mode in ABLATIONS)]
 
 
 def run_sweep_ablation(ctx: Context, set_name: str) -> None:
     """Every A1 run of the set on the sweep set intact, with its DVS zeroed and swapped; the change
-    by RGB SNR (DVS model × ego) and, at night, by night light; the figure for CARLA's DVS."""
-    from rgbdvs.ablation import ablate_dvs
+    by RGB SNR (DVS model × ego) and, at night, by night light; a figure per ablation."""
+    from rgbdvs.ablation import ABLATIONS, ablate_dvs
     from rgbdvs.checkpoint import model_from_checkpoint
     from rgbdvs.stats import write_csv
     from rgbdvs.sweep_ablation import ablation_changes, ablation_table
@@ -548,14 +550,14 @@ def run_sweep_ablation(ctx: Context, set_name: str) -> None:
         model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
         results[tag.seed] = ablate_dvs(model, test, seed=tag.seed, device=plan.device, progress=plan.progress)
     table = ablation_table(results, set_name=set_name)
-    snr_csv, night_csv, png = _sweep_ablation_outputs(ctx, set_name)
+    snr_csv, night_csv, *pngs = _sweep_ablation_outputs(ctx, set_name)
     by_snr = ablation_changes(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
     write_csv(by_snr, snr_csv)
     night = table[table["time_of_day"].astype(str) == "night"]
     write_csv(ablation_changes(night, set_name=set_name, x="night_light", groups=("dvs_model",), bins=None), night_csv)
-    carla = by_snr[by_snr["dvs_model"].astype(str) == "carla"]
-    sweep_figure(carla, groups=("mode", "ego"), path=png,
-                 x_label="RGB boundary contrast / noise (median of bin), CARLA's DVS")
+    for mode, png in zip(ABLATIONS, pngs):
+        sweep_figure(by_snr[by_snr["mode"] == mode], groups=("dvs_model", "ego"), path=png,
+                     x_label="RGB boundary contrast / noise (median of bin)")
 
 
 # --- committed runs: a finished run stored small under results/<scale>/runs/<tag>/ ---------------
