@@ -92,3 +92,21 @@ for r in plan.itertuples():
     paper = "—" if pd.isna(r.paper_gap) else f"{count(r.seeds_for_paper_gap)} ({num(r.paper_gap)})"
     print(f"| {r.set}, {r.quantity} | {num(r.estimate)} | {r.seeds_a1} / {r.seeds_a0} | {r.sd_a1:.3f} / {r.sd_a0:.3f} "
           f"| {r.half_width_now:.3f} | {r.half_width_planned:.3f} | {paper} | {count(r.seeds_for_estimate)} |")
+
+# REPORT.md §8: A1's TM change with its DVS ablated on the sweep set (sweep_ablation stage), CARLA's DVS
+for s in "AB":
+    path = Path(f"{base}/sweep/{s}_dvs_ablation_snr.csv")
+    if not path.is_file():
+        continue
+    cells = pd.read_csv(path)
+    snr = cells[(cells.metric == "tm") & (cells.dvs_model == "carla")].sort_values("x_mid")
+    mids = sorted(snr.x_mid.unique())
+    print(f"\nset {s}, A1 seeds {sorted(set(snr.seeds))}: TM change, ablated − intact (CARLA DVS), by CNR quartile:")
+    print("| ablation, ego | " + " | ".join(f"CNR ≈ {m:.2g}" for m in mids) + " |")
+    print("| --- |" + " --- |" * len(mids))
+    for (mode, ego), rows in snr.groupby(["mode", "ego"], sort=False):
+        print(f"| {mode}, {ego} | " + " | ".join(ci(r) for r in rows.itertuples()) + " |")
+    night = pd.read_csv(f"{base}/sweep/{s}_dvs_ablation_night_light.csv")
+    night = night[night.metric == "tm"].sort_values("x_mid", ascending=False)
+    for (mode, model), rows in night[night.dvs_model.isin(["carla", "linear"])].groupby(["mode", "dvs_model"], sort=False):
+        print(f"set {s} at night, {mode}, {model} DVS, light 1 / ⅓ / ⅒: " + ", ".join(ci(r) for r in rows.itertuples()))
