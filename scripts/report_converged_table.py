@@ -101,7 +101,7 @@ for s in "AB":
     cells = pd.read_csv(path)
     snr = cells[(cells.metric == "tm") & (cells.dvs_model == "carla")].sort_values("x_mid")
     mids = sorted(snr.x_mid.unique())
-    print(f"\nset {s}, A1 seeds {sorted(set(snr.seeds))}: TM change, ablated − intact (CARLA DVS), by CNR quartile:")
+    print(f"\nset {s}, {int(snr.seeds.max())} A1 seeds: TM change, ablated − intact (CARLA DVS), by CNR quartile:")
     print("| ablation, ego | " + " | ".join(f"CNR ≈ {m:.2g}" for m in mids) + " |")
     print("| --- |" + " --- |" * len(mids))
     for (mode, ego), rows in snr.groupby(["mode", "ego"], sort=False):
