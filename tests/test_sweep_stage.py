@@ -47,11 +47,16 @@ def _fake_sweep(monkeypatch, written):
     monkeypatch.setattr(data, "AuthorsLayoutDataset", dataset)
 
 
-def test_sweep_scores_every_a0_a1_run_and_writes_gaps_by_snr_and_night_light(tmp_path, stand_ins, monkeypatch):  # noqa: F811
+def _run_swept(tmp_path, monkeypatch, stage: str):
+    """``stage`` of set A on the swept tiny scale, the sweep set faked: (sets written, results/…/sweep, result)."""
     written = []
     _fake_sweep(monkeypatch, written)
-    result = _run(tmp_path, scale=SWEPT, sets=("A",), stages=["sweep"])
-    out = tmp_path / "results" / SWEPT.name / "sweep"
+    result = _run(tmp_path, scale=SWEPT, sets=("A",), stages=[stage])
+    return written, tmp_path / "results" / SWEPT.name / "sweep", result
+
+
+def test_sweep_scores_every_a0_a1_run_and_writes_gaps_by_snr_and_night_light(tmp_path, stand_ins, monkeypatch):  # noqa: F811
+    written, out, result = _run_swept(tmp_path, monkeypatch, "sweep")
     assert written == [("A", 48)]
     per_sample = sorted(p.name for p in (out / "eval").glob("*_per_sample.csv"))
     assert per_sample == [f"A_{m}_seed{s}_per_sample.csv" for m in ("A0", "A1") for s in (0, 1)]  # not W-Net
@@ -85,11 +90,8 @@ def test_no_sweep_where_the_scale_has_none(tmp_path, stand_ins):  # noqa: F811
 
 
 def test_sweep_ablation_changes_every_a1_run_by_snr_and_night_light(tmp_path, stand_ins, monkeypatch):  # noqa: F811
-    written = []
-    _fake_sweep(monkeypatch, written)
-    result = _run(tmp_path, scale=SWEPT, sets=("A",), stages=["sweep_ablation"])
-    out = tmp_path / "results" / SWEPT.name / "sweep"
-    assert written == [("A", 48)]
+    written, out, result = _run_swept(tmp_path, monkeypatch, "sweep_ablation")
+    assert written == [("A", 48)] and "sweep_ablation/A" in {r.name for r in result.stages}
     snr = pd.read_csv(out / "A_dvs_ablation_snr.csv")
     assert set(snr["mode"]) == {"zero", "swap"} and set(snr["model_a"]) == {"A1-zero", "A1-swap"}
     assert set(snr["model_b"]) == {"A1"} and set(snr["seeds"]) == {2} and set(snr["metric"]) == {"tm", "mae", "iou"}
