@@ -419,11 +419,13 @@ def run_claims(ctx: Context, _: None) -> None:
 
 
 def _ablation_runs(ctx: Context) -> list[RunTag]:
-    return [t for t in ctx.plan.run_list() if t.model == "A1"]
+    # the class-mean arm too: the one model that segments the thin classes, so the only one whose
+    # per-class change can say whether the events help on poles and vehicles
+    return [t for t in ctx.plan.run_list() if t.model in ("A1", CLASSMEAN_ARM)]
 
 
 def run_ablation(ctx: Context, _: None) -> None:
-    """A1 with its DVS zeroed and swapped (rgbdvs.ablation), every A1 run, one table."""
+    """A1 with its DVS zeroed and swapped (rgbdvs.ablation), every A1 and class-mean arm run, one table."""
     import pandas as pd
 
     from rgbdvs.ablation import ablate_dvs

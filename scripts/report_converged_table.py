@@ -53,10 +53,15 @@ for s in "AB":
     print(f"(set {s}: TM gap by day, morning / noon / evening: {' / '.join(f'{x:+.3f}' for x in day)})")
 cls = lambda m, s: ", ".join(f(cm(m, s)[c]) for c in ("pole", "pedestrian", "vehicle"))
 print(f"| IoU pole, pedestrian, vehicle | {cls('A0','A')} / {cls('A0','B')} | {cls('A1','A')} / {cls('A1','B')} | vehicle {gap('A','iou_vehicle')} | vehicle {gap('B','iou_vehicle')} |")
-abl = lambda s, mode: a[(a.set == s) & (a.metric == 'tm') & (a.subset == 'all') & (a["mode"] == mode)].change.mean()
+abl = lambda s, mode, metric='tm', model='A1': a[(a.set == s) & (a.metric == metric) & (a.subset == 'all') & (a["mode"] == mode) & (a.model == model)].change.mean()
 print(f"| DVS zeroed / another sample's DVS: change in A1's TM | | | {abl('A','zero'):+.3f} / {abl('A','swap'):+.3f} | {abl('B','zero'):+.3f} / {abl('B','swap'):+.3f} |")
 
 for s in "AB":  # the class-mean Dice arm, where its run is committed
+    if seeds("A1-classmean", s) and (a.model == "A1-classmean").any():
+        print(f"(A1-classmean, set {s}: change with its DVS zeroed / swapped: TM "
+              + ", ".join(f"{abl(s, m, 'tm', 'A1-classmean'):+.3f}" for m in ("zero", "swap")) + "; IoU "
+              + "; ".join(f"{c} " + " / ".join(f"{abl(s, m, 'iou_' + c, 'A1-classmean'):+.3f}" for m in ("zero", "swap"))
+                          for c in ("pole", "pedestrian", "vehicle")) + ")")
     if seeds("A1-classmean", s):
         print(f"(A1-classmean, set {s}: TM {f(mean('A1-classmean', s, 'tm'))}, joint IoU {f(mean('A1-classmean', s, 'iou'))}; "
               f"IoU pole, pedestrian, vehicle {cls('A1-classmean', s)}; class-mean IoU {f(cm('A1-classmean', s).mean())}; "

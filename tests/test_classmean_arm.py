@@ -72,3 +72,11 @@ def test_ablation_runs_on_committed_runs_of_a_fresh_clone(tmp_path, stand_ins): 
     assert list(again.columns) == list(first.columns) and len(again) == len(first) > 0
     # the committed weights are float16: close to, not equal to, the full checkpoint's
     pd.testing.assert_frame_equal(again[numbers], first[numbers], atol=5e-3, rtol=0)
+
+
+def test_the_dvs_ablation_covers_the_arm_beside_a1(tmp_path, stand_ins):  # noqa: F811
+    _run(tmp_path, scale=ARMED, sets=("A",), stages=["ablation"])
+    ablation = pd.read_csv(tmp_path / "results" / ARMED.name / "ablation.csv")
+    assert set(ablation["model"]) == {"A1", CLASSMEAN_ARM}
+    arm = ablation[ablation["model"] == CLASSMEAN_ARM]
+    assert set(arm["run_seed"]) == {3} and {"iou_pole", "iou_vehicle", "tm"} <= set(arm["metric"])
