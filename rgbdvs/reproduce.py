@@ -3,8 +3,8 @@
 Stages, in order: ``data`` (synthetic sets A and B in the authors' layout), ``train`` (A0 and
 A1 per seed, W-Net), ``evaluate`` (test metrics at batch size 1, FPS), ``table1``, ``figure3``,
 ``figure4``, then the analyses beyond Table 1: ``gaps``, ``claims``, ``ablation``, ``sweep`` and
-``sweep_ablation`` (A1's DVS ablation on the sweep set). Checkpoints and data go under ``runs/<scale>/`` (not committed), everything the
-report cites under ``results/<scale>/``.
+``sweep_ablation`` (A1's DVS ablation on the sweep set). Checkpoints and data go under
+``runs/<scale>/`` (not committed), everything the report cites under ``results/<scale>/``.
 
 Stage cache: every stage's unit is keyed by a hash of its configuration and of the *content* of
 what the stages it reads wrote. Its stamp (``runs/<scale>/stages/``) records the size and blake2b
@@ -27,8 +27,8 @@ Committed runs: after its evaluation, each finished run is also stored small und
 manifest of sha256s written last). Where no run of that tag exists under runs/ (a fresh clone),
 a committed run whose files match its manifest and whose configuration matches is taken as done
 for train and evaluate ("committed"); its compact checkpoint's sha256 goes into provenance.json.
-A stage that reads only runs (Table 1, figures, gaps, claims, ablation, the sweeps) also leaves a record under
-``results/<scale>/stages/`` (its key over the committed runs' manifests, its outputs' sha256), taken
+A stage that reads only runs (Table 1, figures, gaps, claims, ablation, the sweeps) also leaves a
+record under ``results/<scale>/stages/`` (its key over the committed runs' manifests, its outputs' sha256), taken
 as "committed" on a fresh clone; a set that only committed stages read is then not generated.
 ``committed_only`` (``--committed-only``) restricts the plan to the runs committed so far.
 
