@@ -59,12 +59,18 @@ def welch_interval(values_a: Sequence[float], values_b: Sequence[float], *, conf
     if min(a.size, b.size) < 2:
         return out
     va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
-    se = math.sqrt(va + vb)
-    if se == 0:
+    if va + vb == 0:
         return {**out, "ci_low": difference, "ci_high": difference, "se": 0.0}
-    df = (va + vb) ** 2 / (va ** 2 / (a.size - 1) + vb ** 2 / (b.size - 1))
-    half = t_quantile(0.5 + confidence / 2, df) * se
+    se, df, half = _welch(va, vb, a.size, b.size, confidence)
     return {**out, "ci_low": difference - half, "ci_high": difference + half, "se": se, "df": df}
+
+
+def _welch(va: float, vb: float, k_a: int, k_b: int, confidence: float) -> tuple[float, float, float]:
+    """Welch's standard error, Welch–Satterthwaite degrees of freedom and half-width, from each
+    mean's variance (``var / k``) and its count; the variances must not both be 0."""
+    df = (va + vb) ** 2 / (va ** 2 / (k_a - 1) + vb ** 2 / (k_b - 1))
+    se = math.sqrt(va + vb)
+    return se, df, t_quantile(0.5 + confidence / 2, df) * se
 
 
 def welch_half_width(sd_a: float, sd_b: float, seeds: int, *, confidence: float = 0.95) -> float:
@@ -73,10 +79,7 @@ def welch_half_width(sd_a: float, sd_b: float, seeds: int, *, confidence: float 
     if seeds < 2:
         raise ValueError(f"welch_half_width: need at least 2 seeds per model, got {seeds}")
     va, vb = sd_a ** 2 / seeds, sd_b ** 2 / seeds
-    if va + vb == 0:
-        return 0.0
-    df = (va + vb) ** 2 / ((va ** 2 + vb ** 2) / (seeds - 1))
-    return t_quantile(0.5 + confidence / 2, df) * math.sqrt(va + vb)
+    return 0.0 if va + vb == 0 else _welch(va, vb, seeds, seeds, confidence)[2]
 
 
 def seeds_to_resolve(sd_a: float, sd_b: float, effect: float, *, confidence: float = 0.95,

@@ -36,9 +36,14 @@ def gap(set_, metric, cond="all", value="all", a_="A1", b_="A0"):
     return ci(r.iloc[0])
 
 
+def num(x):
+    """A signed number to 3 decimals with the report's minus sign."""
+    return f"{x:+.3f}".replace("-", "−")
+
+
 def ci(r):
-    """A gap row as "difference [low, high]", with the report's minus sign."""
-    return f"{r.difference:+.3f} [{r.ci_low:+.3f}, {r.ci_high:+.3f}]".replace("-", "−")
+    """A gap row as "difference [low, high]"."""
+    return f"{num(r.difference)} [{num(r.ci_low)}, {num(r.ci_high)}]"
 
 
 f = lambda x: f"{x:.3f}"
@@ -57,16 +62,17 @@ abl = lambda s, mode, metric='tm', model='A1': a[(a.set == s) & (a.metric == met
 print(f"| DVS zeroed / another sample's DVS: change in A1's TM | | | {abl('A','zero'):+.3f} / {abl('A','swap'):+.3f} | {abl('B','zero'):+.3f} / {abl('B','swap'):+.3f} |")
 
 for s in "AB":  # the class-mean Dice arm, where its run is committed
-    if seeds("A1-classmean", s) and (a.model == "A1-classmean").any():
+    if not seeds("A1-classmean", s):
+        continue
+    if (a.model == "A1-classmean").any():
         print(f"(A1-classmean, set {s}: change with its DVS zeroed / swapped: TM "
               + ", ".join(f"{abl(s, m, 'tm', 'A1-classmean'):+.3f}" for m in ("zero", "swap")) + "; IoU "
               + "; ".join(f"{c} " + " / ".join(f"{abl(s, m, 'iou_' + c, 'A1-classmean'):+.3f}" for m in ("zero", "swap"))
                           for c in ("pole", "pedestrian", "vehicle")) + ")")
-    if seeds("A1-classmean", s):
-        print(f"(A1-classmean, set {s}: TM {f(mean('A1-classmean', s, 'tm'))}, joint IoU {f(mean('A1-classmean', s, 'iou'))}; "
-              f"IoU pole, pedestrian, vehicle {cls('A1-classmean', s)}; class-mean IoU {f(cm('A1-classmean', s).mean())}; "
-              f"arm − A1, TM {gap(s, 'tm', a_='A1-classmean', b_='A1')}; IoU pole {gap(s, 'iou_pole', a_='A1-classmean', b_='A1')}, "
-              f"pedestrian {gap(s, 'iou_pedestrian', a_='A1-classmean', b_='A1')}, vehicle {gap(s, 'iou_vehicle', a_='A1-classmean', b_='A1')})")
+    print(f"(A1-classmean, set {s}: TM {f(mean('A1-classmean', s, 'tm'))}, joint IoU {f(mean('A1-classmean', s, 'iou'))}; "
+          f"IoU pole, pedestrian, vehicle {cls('A1-classmean', s)}; class-mean IoU {f(cm('A1-classmean', s).mean())}; "
+          f"arm − A1, TM {gap(s, 'tm', a_='A1-classmean', b_='A1')}; IoU pole {gap(s, 'iou_pole', a_='A1-classmean', b_='A1')}, "
+          f"pedestrian {gap(s, 'iou_pedestrian', a_='A1-classmean', b_='A1')}, vehicle {gap(s, 'iou_vehicle', a_='A1-classmean', b_='A1')})")
 
 # REPORT.md §8: A1 − A0 TM on the sweep set by RGB CNR quartile (moving ego), and at night by light level
 label = {"carla": "carla", "carla_sigma": "carla σ = 0.03", "linear": "linear"}
@@ -88,7 +94,6 @@ for s in "AB":
 
 # REPORT.md §7: how many seeds per model Welch's check needs (rgbdvs.claims.seed_plan)
 plan = seed_plan(load_per_sample(Path(f"{base}/eval")), planned_seeds=5)
-num = lambda x: f"{x:+.3f}".replace("-", "−")
 count = lambda k: "> 10 000" if pd.isna(k) else f"{int(k)}"
 print("\n| set, quantity | estimate | seeds A1 / A0 | seed SD A1 / A0 | Welch ± now | Welch ± at 5 seeds "
       "| seeds for the paper's gap | seeds for the estimate |")
