@@ -4,8 +4,11 @@ Both ablations keep everything else of each test sample (RGB, targets, meta), so
 in a metric is paired per sample: ablated minus intact, positive TM change = worse without
 the sample's own events. "swap" gives each sample the DVS of another test sample through a
 seeded derangement (no sample keeps its own), which keeps the event statistics realistic
-while breaking their link to the scene; "zero" removes the events altogether (an input A1
-never saw in training, so it also measures sensitivity to an out-of-range input).
+while breaking their link to the scene; "swap_matched" does the same with a donor of the same
+kind (equal ``match(meta)``, e.g. the same DVS model and ego motion), so that the donor's event
+density and statistics cannot stand in for the scene's own events; "zero" removes the events
+altogether (an input A1 never saw in training, so it also measures sensitivity to an
+out-of-range input).
 
 Built on :func:`rgbdvs.evaluate.evaluate` (batch 1, the same per-sample table). An A0 model
 never reads ``dvs``, so for it every change is exactly 0.
@@ -15,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Hashable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -23,11 +26,14 @@ import torch
 from torch.utils.data import Dataset, Subset
 
 from rgbdvs.constants import CLASSES
+from rgbdvs.data import dataset_meta
 from rgbdvs.evaluate import Evaluation, evaluate
 
-__all__ = ["ABLATIONS", "AblationResult", "DVSAblation", "ablate_dvs", "derangement", "dvs_changes"]
+__all__ = ["ABLATIONS", "AblationResult", "DVSAblation", "MODES", "ablate_dvs", "derangement",
+           "derangement_within", "dvs_changes"]
 
-ABLATIONS = ("zero", "swap")
+ABLATIONS = ("zero", "swap")  # the ablations of the test set (reproduce stage "ablation")
+MODES = (*ABLATIONS, "swap_matched")  # every mode DVSAblation knows; "swap_matched" needs donor groups
 SUBSETS = {"all": None, "night": ("time_of_day", "night")}
 
 
@@ -43,14 +49,39 @@ def derangement(n: int, *, seed: int | np.random.Generator = 0) -> np.ndarray:
             return perm
 
 
-class DVSAblation(Dataset):
-    """``base``'s samples with ``dvs`` zeroed ("zero") or taken from sample ``perm[i]`` ("swap")."""
+def derangement_within(groups: Sequence[Hashable], *, seed: int | np.random.Generator = 0) -> np.ndarray:
+    """A permutation ``perm`` of range(len(groups)) with ``perm[i] != i`` and ``groups[perm[i]] ==
+    groups[i]``: a derangement inside each group (groups taken in order of first appearance)."""
+    members: dict[Hashable, list[int]] = {}
+    for i, group in enumerate(groups):
+        members.setdefault(group, []).append(i)
+    lone = [(group, idx[0]) for group, idx in members.items() if len(idx) < 2]
+    if lone:
+        raise ValueError(f"derangement_within: {len(lone)} group(s) hold a single sample, which has no other to "
+                         f"take the DVS from, e.g. group {lone[0][0]!r} (sample {lone[0][1]})")
+    rng = np.random.default_rng(seed)
+    perm = np.empty(len(groups), dtype=np.int64)
+    for idx in members.values():
+        idx = np.asarray(idx)
+        perm[idx] = idx[derangement(len(idx), seed=rng)]
+    return perm
 
-    def __init__(self, base: Dataset, mode: str, *, seed: int = 0) -> None:
-        if mode not in ABLATIONS:
-            raise KeyError(f"DVSAblation: unknown mode {mode!r}; valid: {', '.join(ABLATIONS)}")
+
+class DVSAblation(Dataset):
+    """``base``'s samples with ``dvs`` zeroed ("zero") or taken from sample ``perm[i]`` ("swap";
+    "swap_matched": a donor of the same ``groups`` entry, one hashable per sample)."""
+
+    def __init__(self, base: Dataset, mode: str, *, seed: int = 0, groups: Sequence[Hashable] | None = None) -> None:
+        if mode not in MODES:
+            raise KeyError(f"DVSAblation: unknown mode {mode!r}; valid: {', '.join(MODES)}")
+        if (mode == "swap_matched") != (groups is not None):
+            raise ValueError(f"DVSAblation: groups are needed by mode 'swap_matched' and only by it (mode {mode!r}, "
+                             f"groups {'given' if groups is not None else 'not given'})")
+        if groups is not None and len(groups) != len(base):
+            raise ValueError(f"DVSAblation: {len(groups)} groups for {len(base)} samples")
         self.base, self.mode = base, mode
-        self.perm = derangement(len(base), seed=seed) if mode == "swap" else None
+        self.perm = (derangement(len(base), seed=seed) if mode == "swap"
+                     else derangement_within(groups, seed=seed) if mode == "swap_matched" else None)
 
     def __len__(self) -> int:
         return len(self.base)
@@ -117,14 +148,20 @@ class AblationResult:
 
 
 def ablate_dvs(model: torch.nn.Module, dataset: Dataset, *, modes: Sequence[str] = ABLATIONS, seed: int = 0,
-               device: str | torch.device = "cpu", limit: int | None = None, progress: bool = False) -> AblationResult:
-    """Evaluate ``model`` on ``dataset`` intact and under each DVS ablation; the derangement of
-    "swap" is drawn from ``seed`` over the evaluated samples (the first ``limit`` when given)."""
+               match: Callable[[dict], Hashable] | None = None, device: str | torch.device = "cpu",
+               limit: int | None = None, progress: bool = False) -> AblationResult:
+    """Evaluate ``model`` on ``dataset`` intact and under each DVS ablation; the derangements of
+    "swap" and "swap_matched" (donors of equal ``match(meta)``) are drawn from ``seed`` over the
+    evaluated samples (the first ``limit`` when given)."""
     if limit is not None:
         dataset = Subset(dataset, range(min(limit, len(dataset))))
+    if ("swap_matched" in modes) != (match is not None):
+        raise ValueError(f"ablate_dvs: match is needed by mode 'swap_matched' and only by it (modes {list(modes)})")
+    groups = [match(meta) for meta in dataset_meta(dataset)] if match is not None else None
     intact = evaluate(model, dataset, device=device, progress=progress)
     ablated, frames = {}, []
     for mode in modes:
-        ablated[mode] = evaluate(model, DVSAblation(dataset, mode, seed=seed), device=device, progress=progress)
+        ablation = DVSAblation(dataset, mode, seed=seed, groups=groups if mode == "swap_matched" else None)
+        ablated[mode] = evaluate(model, ablation, device=device, progress=progress)
         frames.append(dvs_changes(intact.per_sample, ablated[mode].per_sample, mode=mode))
     return AblationResult(intact=intact, ablated=ablated, changes=pd.concat(frames, ignore_index=True))

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 import torch
 import yaml
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, Subset
 
 from rgbdvs.constants import CLASSES, VIEW_SUFFIX, VIEWS
 from rgbdvs.degradation import META_TYPES as DEGRADATION_META_TYPES
@@ -413,6 +413,20 @@ def meta_record(row: dict, path: Path, fid: str) -> dict:
         raise DataFileError(path, f"row of {fid}: {exc}") from exc
 
 
+def dataset_meta(dataset) -> list[dict]:
+    """Every sample's meta, without reading images where the dataset allows it: ``meta_of``
+    (AuthorsLayoutDataset), a Subset of such a dataset, or a list ``dataset.meta``."""
+    if isinstance(dataset, Subset):
+        base = dataset_meta(dataset.dataset)
+        return [base[i] for i in dataset.indices]
+    if hasattr(dataset, "meta_of"):
+        return [dataset.meta_of(i) for i in range(len(dataset))]
+    meta = getattr(dataset, "meta", None)
+    if isinstance(meta, (list, tuple)):
+        return list(meta)
+    return [dataset[i]["meta"] for i in range(len(dataset))]
+
+
 def _tensor(image: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(image_to_tensor(image))
 
@@ -445,7 +459,11 @@ class AuthorsLayoutDataset(Dataset):
     def __len__(self) -> int:
         return len(self.ids)
 
-    def _meta(self, i: int, fid: str) -> dict:
+    def meta_of(self, i: int) -> dict:
+        """Sample ``i``'s metadata (as ``self[i]["meta"]``), without reading its files."""
+        if not 0 <= i < len(self.ids):
+            raise IndexError(f"AuthorsLayoutDataset({self.folder}): index {i} out of range {len(self.ids)}")
+        fid = self.ids[i]
         row = self.meta.get(fid)
         town = f"town0{self.folder[2:]}" if self.folder[2:].isdigit() else "unknown"
         if row is None:  # e.g. the authors' release, which has no metadata table
@@ -470,5 +488,5 @@ class AuthorsLayoutDataset(Dataset):
                 out["depth"].append(_tensor(read_png(path, "depth", size)[..., None]))
             elif kind == "mask":
                 out["seg"].append(torch.from_numpy(read_mask(path, size).astype(np.float32)))
-        return {k: torch.stack(v) for k, v in out.items()} | {"meta": self._meta(i, fid)}
+        return {k: torch.stack(v) for k, v in out.items()} | {"meta": self.meta_of(i)}
 

@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from rgbdvs.constants import CLASSES, MODALITY_CHANNELS, VIEW_LETTER, VIEWS
+from rgbdvs.data import dataset_meta
 from rgbdvs.encoding import mask_to_palette
 from rgbdvs.fileio import atomic_write
 from rgbdvs.batching import collate, model_inputs, to_device
@@ -109,17 +110,6 @@ def dvs_image(dvs: np.ndarray) -> np.ndarray:
     return out
 
 
-def sample_meta(dataset) -> list[dict[str, Any]]:
-    """Every sample's meta without reading images where the dataset allows it: a list
-    ``dataset.meta``, or AuthorsLayoutDataset's metadata table keyed by ``dataset.ids``."""
-    meta = getattr(dataset, "meta", None)
-    if isinstance(meta, dict) and meta and hasattr(dataset, "ids"):
-        return [dict(meta.get(fid, {})) for fid in dataset.ids]
-    if isinstance(meta, (list, tuple)):
-        return list(meta)
-    return [dataset[i]["meta"] for i in range(len(dataset))]
-
-
 def _matches(value: Any, wanted: Any) -> bool:
     return value in wanted if isinstance(wanted, (tuple, list, set, frozenset)) else value == wanted
 
@@ -128,7 +118,7 @@ def pick_sample(dataset, *, describe: str = "", **conditions: Any) -> int:
     """Index of the first sample whose meta matches all ``conditions`` (a value, or a tuple of
     accepted values: ``time_of_day=("morning", "noon", "evening")`` is "day"); falls back to the
     first sample matching the first condition, then to 0, printing a note."""
-    metas = sample_meta(dataset)
+    metas = dataset_meta(dataset)
     for i, meta in enumerate(metas):
         if all(_matches(meta.get(k), v) for k, v in conditions.items()):
             return i

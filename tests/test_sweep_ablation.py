@@ -9,9 +9,11 @@ import pandas as pd
 import pytest
 
 from rgbdvs.ablation import AblationResult
-from rgbdvs.sweep_ablation import ABLATED_MODEL, LINEAR_METRICS, NO_CHANGE, ablation_changes, ablation_table
+from rgbdvs.sweep_ablation import (ABLATED_MODEL, LINEAR_METRICS, NO_CHANGE, ablation_changes, ablation_table,
+                                   donor_key)
 
 N = 40  # sweep samples: boundary CNR 0..7.8, the low half (< 4) loses 0.1 TM without its events
+# (and 0.05 with a matched donor's)
 
 
 def _per_sample(tm: np.ndarray) -> pd.DataFrame:
@@ -29,7 +31,8 @@ def _results(zero_cost: float = 0.1) -> dict[int, AblationResult]:
     for run_seed, offset in ((0, 0.0), (1, 0.02)):  # the second seed is 0.02 worse, intact or not
         intact = base + offset
         ablated = {"zero": SimpleNamespace(per_sample=_per_sample(intact + np.where(low, zero_cost, 0.0))),
-                   "swap": SimpleNamespace(per_sample=_per_sample(intact))}
+                   "swap": SimpleNamespace(per_sample=_per_sample(intact)),
+                   "swap_matched": SimpleNamespace(per_sample=_per_sample(intact + np.where(low, 0.05, 0.0)))}
         out[run_seed] = AblationResult(intact=SimpleNamespace(per_sample=_per_sample(intact)), ablated=ablated,
                                        changes=pd.DataFrame())
     return out
@@ -38,7 +41,7 @@ def _results(zero_cost: float = 0.1) -> dict[int, AblationResult]:
 def test_the_table_holds_each_seeds_change_and_a_reference_of_none():
     table = ablation_table(_results(), set_name="A")
     assert sorted(set(table["model"])) == sorted([*ABLATED_MODEL.values(), NO_CHANGE])
-    assert table.groupby(["model", "run_seed"]).size().eq(N).all() and len(table) == (2 * 2 + 1) * N
+    assert table.groupby(["model", "run_seed"]).size().eq(N).all() and len(table) == (2 * 3 + 1) * N
     zero = table[(table["model"] == "A1-zero") & (table["run_seed"] == 1)]
     np.testing.assert_allclose(zero["tm"], np.where(0.2 * np.arange(N) < 4, 0.1, 0.0), atol=1e-12)
     assert (table.loc[table["model"] == NO_CHANGE, list(LINEAR_METRICS)] == 0).all().all()
@@ -66,6 +69,17 @@ def test_the_change_is_ablated_minus_intact_in_each_bin():
     # paired within each seed: the second seed's 0.02 worse TM cancels, and every low-CNR change is 0.1
     assert zero_low["ci_low"] == pytest.approx(0.1) and zero_low["ci_high"] == pytest.approx(0.1)
     assert (by.loc["swap", "difference"].abs() < 1e-12).all()  # another sample's DVS changed nothing here
+    assert by.loc[("swap_matched", "[0, 4]"), "difference"] == pytest.approx(0.05)
+
+
+def test_a_matched_donor_is_of_the_same_dvs_model_ego_time_of_day_and_night_light():
+    day = {"dvs_model": "linear", "ego_speed": 3.0, "time_of_day": "noon", "night_light": 0.1}
+    night = {"dvs_model": "carla", "ego_speed": 0.0, "time_of_day": "night", "night_light": 1 / 3}
+    assert donor_key(day) == ("linear", True, "noon", None)  # the light level acts only at night
+    assert donor_key(day) == donor_key(day | {"night_light": 1.0})
+    assert donor_key(night) == ("carla", False, "night", 1 / 3)
+    assert donor_key(night) != donor_key(night | {"night_light": 0.1})
+    assert donor_key(night) != donor_key(night | {"ego_speed": 0.5})
 
 
 def test_a_class_iou_is_refused():

@@ -93,12 +93,13 @@ def test_sweep_ablation_changes_every_a1_run_by_snr_and_night_light(tmp_path, st
     written, out, result = _run_swept(tmp_path, monkeypatch, "sweep_ablation")
     assert written == [("A", 48)] and "sweep_ablation/A" in {r.name for r in result.stages}
     snr = pd.read_csv(out / "A_dvs_ablation_snr.csv")
-    assert set(snr["mode"]) == {"zero", "swap"} and set(snr["model_a"]) == {"A1-zero", "A1-swap"}
+    assert set(snr["mode"]) == {"zero", "swap", "swap_matched"}
+    assert set(snr["model_a"]) == {"A1-zero", "A1-swap", "A1-swap_matched"}
     assert set(snr["model_b"]) == {"A1"} and set(snr["seeds"]) == {2} and set(snr["metric"]) == {"tm", "mae", "iou"}
     assert (snr.groupby(["mode", "metric"])["n_samples"].sum() == 48).all() and snr["x_bin"].nunique() == 4
     night = pd.read_csv(out / "A_dvs_ablation_night_light.csv")
     assert sorted(night["x_mid"].unique()) == sorted(NIGHT_LIGHT) and set(night["n_samples"]) == {16}
-    assert all((out / f"A_dvs_ablation_{mode}.png").stat().st_size > 0 for mode in ("zero", "swap"))
+    assert all((out / f"A_dvs_ablation_{mode}.png").stat().st_size > 0 for mode in ("zero", "swap", "swap_matched"))
     assert not (out / "eval").exists()  # it scores no A0 and leaves the sweep's own files alone
     again = _run(tmp_path, scale=SWEPT, sets=("A",), stages=["sweep_ablation"])
     assert {r.name: r.cached for r in again.stages}["sweep_ablation/A"] and written == [("A", 48)]
