@@ -14,6 +14,7 @@ import pytest
 import torch
 from standins import RandomSamples, TinyNet
 
+from rgbdvs import data as real_data
 from rgbdvs import reproduce
 from rgbdvs.__main__ import parser
 from rgbdvs.scales import SCALES, Scale, get_scale
@@ -43,6 +44,7 @@ def stand_ins(monkeypatch):
 
     fake = types.ModuleType("rgbdvs.data")
     fake.write_dataset, fake.AuthorsLayoutDataset = write_dataset, AuthorsLayoutDataset
+    fake.dataset_meta = real_data.dataset_meta  # reads the stand-ins' metadata alike
     monkeypatch.setitem(sys.modules, "rgbdvs.data", fake)
     monkeypatch.setitem(MODEL_REGISTRY, "A0", lambda: TinyNet(use_dvs=False))
     monkeypatch.setitem(MODEL_REGISTRY, "A1", lambda: TinyNet())
