@@ -13,7 +13,7 @@ def _names(text: str) -> list[str]:
 
 
 def parser() -> argparse.ArgumentParser:
-    from rgbdvs.constants import ARMS, CLASSMEAN_ARM, PAPER_MODELS
+    from rgbdvs.constants import ARMS, CLASSMEAN_ARMS, PAPER_MODELS
     from rgbdvs.reproduce import STAGES
     from rgbdvs.splits import SETS
 
@@ -31,7 +31,7 @@ def parser() -> argparse.ArgumentParser:
                         "instead of generating synthetic data")
     r.add_argument("--only", type=_names, default=None,
                    help=f"models, comma-separated, of {','.join(ARMS)} (default: {','.join(PAPER_MODELS)}, "
-                        f"and {CLASSMEAN_ARM} where the scale trains that arm)")
+                        f"and {','.join(CLASSMEAN_ARMS)} where the scale trains those arms)")
     r.add_argument("--sets", type=_names, default=list(SETS), help="sets, comma-separated (default: A,B)")
     r.add_argument("--stages", type=_names, default=None,
                    help=f"stages, comma-separated, with what they need (default: all of {','.join(STAGES)})")

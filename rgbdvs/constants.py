@@ -16,10 +16,12 @@ CLASSES = ("pole", "road", "road_line", "sidewalk", "pedestrian", "vehicle")
 
 # The models Table 1 compares, in its row order (rgbdvs.models.MODEL_REGISTRY builds them).
 PAPER_MODELS = ("A0", "A1", "W-Net")
-# An arm beyond the paper (the converged scale): A1 trained with the class-mean Dice
-# (losses "paper_classmean"), to show whether the small classes are learnable at all.
-CLASSMEAN_ARM = "A1-classmean"
-ARMS = PAPER_MODELS + (CLASSMEAN_ARM,)
+# Arms beyond the paper (the converged scale): A0 and A1 trained with the class-mean Dice
+# (losses "paper_classmean"), to show whether the small classes are learnable at all and, once
+# they are learnt, whether the events help on them (the paper's Fig. 4 claim). Arm → its model.
+CLASSMEAN_ARMS = {"A0-classmean": "A0", "A1-classmean": "A1"}
+CLASSMEAN_ARM = "A1-classmean"  # the arm that reads DVS (ablations)
+ARMS = PAPER_MODELS + tuple(CLASSMEAN_ARMS)
 # The test metrics of Table 1 (rgbdvs.metrics, Eqs. 8-10), in its column order.
 METRICS = ("mae", "iou", "tm")
 # A segmentation channel is "on" where its value is > this (strictly, as the authors' IoU):

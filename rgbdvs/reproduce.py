@@ -54,7 +54,7 @@ import pandas as pd
 import torch
 
 from rgbdvs import provenance
-from rgbdvs.constants import ARMS, CLASSMEAN_ARM, PAPER_MODELS
+from rgbdvs.constants import ARMS, CLASSMEAN_ARM, CLASSMEAN_ARMS, PAPER_MODELS
 from rgbdvs.fileio import copy_file, write_text
 from rgbdvs.precision import PRECISIONS
 from rgbdvs.locking import RunsLock
@@ -96,7 +96,7 @@ class Plan:
     data_root: Path | None = None  # an existing set in the authors' layout (e.g. their release)
     progress: bool = True
     precision: str = "fp32"  # rgbdvs.precision; in every TrainConfig, hence in the stage-cache keys
-    classmean_seeds: tuple[int, ...] = ()  # the A1-classmean arm's seeds (scale.classmean_seeds)
+    classmean_seeds: tuple[int, ...] = ()  # the class-mean arms' seeds (scale.classmean_seeds)
     only: frozenset[str] | None = None  # --committed-only: the run tags kept (those committed)
 
     def train_config(self, model: str, seed: int) -> TrainConfig:
@@ -105,13 +105,15 @@ class Plan:
         if model == "W-Net":
             return TrainConfig.for_wnet(model_options={"width": s.wnet_width}, batch_size=s.wnet_batch_size,
                                         max_epochs=s.wnet_max_epochs, **common)
-        if model == CLASSMEAN_ARM:
-            return TrainConfig(model="A1", loss="paper_classmean", batch_size=s.batch_size,
+        if model in CLASSMEAN_ARMS:
+            return TrainConfig(model=CLASSMEAN_ARMS[model], loss="paper_classmean", batch_size=s.batch_size,
                                max_epochs=s.max_epochs, **common)
         return TrainConfig(model=model, batch_size=s.batch_size, max_epochs=s.max_epochs, **common)
 
     def runs_of(self, model: str) -> tuple[int, ...]:
-        return {"W-Net": self.wnet_seeds, CLASSMEAN_ARM: self.classmean_seeds}.get(model, self.seeds)
+        if model in CLASSMEAN_ARMS:
+            return self.classmean_seeds
+        return self.wnet_seeds if model == "W-Net" else self.seeds
 
     def run_list(self) -> list[RunTag]:
         tags = [RunTag(st, m, seed) for st in self.sets for m in self.models for seed in self.runs_of(m)]
@@ -368,8 +370,10 @@ def _rows_of(table: pd.DataFrame, tags: Sequence[RunTag]) -> pd.DataFrame:
 
 
 # (A, B, does the paper claim A beats B): A1 − A0 is the paper's claim; A1 − W-Net "comparable";
-# the class-mean arm − A1 has no claim (does a class-mean Dice segment the small classes?).
-GAP_PAIRS = (("A1", "A0", True), ("A1", "W-Net", False), (CLASSMEAN_ARM, "A1", False))
+# the class-mean A1 arm − A1 has no claim (does a class-mean Dice segment the small classes?); the
+# class-mean arms A1 − A0 carry the paper's claim to a loss that learns the thin classes.
+GAP_PAIRS = (("A1", "A0", True), ("A1", "W-Net", False), (CLASSMEAN_ARM, "A1", False),
+             (CLASSMEAN_ARM, "A0-classmean", True))
 
 
 def _gaps_outputs(ctx: Context, _: None) -> list[Path]:
@@ -419,8 +423,8 @@ def run_claims(ctx: Context, _: None) -> None:
 
 
 def _ablation_runs(ctx: Context) -> list[RunTag]:
-    # the class-mean arm too: the one model that segments the thin classes, so the only one whose
-    # per-class change can say whether the events help on poles and vehicles
+    # the class-mean A1 arm too: it segments the thin classes, so its per-class change can say
+    # whether the events help on poles and vehicles (A0 and its arm read no DVS)
     return [t for t in ctx.plan.run_list() if t.model in ("A1", CLASSMEAN_ARM)]
 
 
@@ -1165,12 +1169,12 @@ def make_plan(scale: str | Scale | None, *, seeds: Sequence[int] | None, models:
         raise ValueError(f"reproduce: precision must be one of {PRECISIONS}, got {precision!r}")
     if data_root is not None and not Path(data_root).is_dir():
         raise ValueError(f"--data {data_root}: no such folder")
-    if models is None:  # the paper's models, and the class-mean arm where the scale trains it
-        models = PAPER_MODELS + ((CLASSMEAN_ARM,) if scale.classmean_seeds else ())
-    elif CLASSMEAN_ARM in models and not (seeds or scale.classmean_seeds):
-        raise ValueError(f"scale {scale.name} trains no {CLASSMEAN_ARM} arm (classmean_seeds is empty); "
+    if models is None:  # the paper's models, and the class-mean arms where the scale trains them
+        models = PAPER_MODELS + (tuple(CLASSMEAN_ARMS) if scale.classmean_seeds else ())
+    elif not (seeds or scale.classmean_seeds) and (arms := [m for m in models if m in CLASSMEAN_ARMS]):
+        raise ValueError(f"scale {scale.name} trains no {', '.join(arms)} arm (classmean_seeds is empty); "
                          f"give --seeds to train it anyway")
-    first = tuple(seeds)[:1] if seeds else None  # W-Net and the arm: the first of the given seeds
+    first = tuple(seeds)[:1] if seeds else None  # W-Net and the arms: the first of the given seeds
     only = None
     if committed_only:
         folder = Path(out) / scale.name / "runs"

@@ -37,7 +37,7 @@ class Scale:
     # The generator's DVS model (rgbdvs.synthetic.carla_dvs): "linear" (ci, medium: their
     # committed data and results) or "carla" (events from the 8-bit frames, as CARLA's camera).
     dvs_source: str = "linear"
-    # Seeds of the extra A1 arm trained with the class-mean Dice ("paper_classmean"); () = none.
+    # Seeds of the extra A0 and A1 arms trained with the class-mean Dice ("paper_classmean"); () = none.
     classmean_seeds: tuple[int, ...] = ()
     # Samples of the degradation sweep test set per set (rgbdvs.sweep; reproduce's "sweep" stage
     # evaluates every A0/A1 run on it); 0 = no sweep.
@@ -163,7 +163,7 @@ def get_scale(name: str | None = None) -> Scale:
 
 def _runs_per_set(scale: Scale) -> dict[str, int]:
     return {"A0": len(scale.seeds), "A1": len(scale.seeds), "W-Net": len(scale.wnet_seeds),
-            "A1 class-mean Dice": len(scale.classmean_seeds)}
+            "A0 class-mean Dice": len(scale.classmean_seeds), "A1 class-mean Dice": len(scale.classmean_seeds)}
 
 
 def plan_budget(scale: Scale, samples_per_s_train: float, samples_per_s_eval: float, *,

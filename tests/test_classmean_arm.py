@@ -1,4 +1,4 @@
-"""The class-mean Dice arm of reproduce (A1 trained with losses "paper_classmean"), on stand-ins."""
+"""The class-mean Dice arms of reproduce (A0 and A1 trained with losses "paper_classmean"), on stand-ins."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from test_reproduce import TINY, _run, stand_ins  # noqa: F401 (stand_ins: a fix
 
 from rgbdvs import reproduce
 from rgbdvs.checkpoint import load_compact
-from rgbdvs.constants import CLASSMEAN_ARM
+from rgbdvs.constants import CLASSMEAN_ARM, CLASSMEAN_ARMS
 from rgbdvs.runs import RunTag
 
 ARMED = dataclasses.replace(TINY, name="tiny-armed", classmean_seeds=(3,))
@@ -23,15 +23,16 @@ def _plan(scale, **kwargs):
     return reproduce.make_plan(scale, **{**options, **kwargs})
 
 
-def test_the_arm_is_planned_only_where_the_scale_trains_it():
-    assert CLASSMEAN_ARM not in _plan(TINY).models
+def test_the_arms_are_planned_only_where_the_scale_trains_them():
+    assert not set(CLASSMEAN_ARMS) & set(_plan(TINY).models)
     plan = _plan(ARMED)
-    assert plan.models[-1] == CLASSMEAN_ARM and plan.runs_of(CLASSMEAN_ARM) == (3,)
+    assert plan.models[-2:] == ("A0-classmean", "A1-classmean") and plan.runs_of("A0-classmean") == (3,)
     assert RunTag("A", CLASSMEAN_ARM, 3) in plan.run_list() and RunTag("A", CLASSMEAN_ARM, 0) not in plan.run_list()
-    config = plan.train_config(CLASSMEAN_ARM, 3)
-    assert (config.model, config.loss) == ("A1", "paper_classmean")
-    paper = plan.train_config("A1", 3).to_dict()
-    assert {k for k, v in config.to_dict().items() if paper[k] != v} == {"loss"}
+    for arm, model in (("A0-classmean", "A0"), ("A1-classmean", "A1")):
+        config = plan.train_config(arm, 3)
+        assert (config.model, config.loss) == (model, "paper_classmean")
+        paper = plan.train_config(model, 3).to_dict()
+        assert {k for k, v in config.to_dict().items() if paper[k] != v} == {"loss"}
 
 
 def test_given_seeds_train_the_arm_with_the_first_and_a_scale_without_it_needs_seeds():
@@ -40,19 +41,24 @@ def test_given_seeds_train_the_arm_with_the_first_and_a_scale_without_it_needs_s
                                                                          RunTag("B", CLASSMEAN_ARM, 2)]
     with pytest.raises(ValueError, match="tiny trains no A1-classmean arm"):
         _plan(TINY, models=[CLASSMEAN_ARM])
+    with pytest.raises(ValueError, match="tiny trains no A0-classmean, A1-classmean arm"):
+        _plan(TINY, models=["A0", *CLASSMEAN_ARMS])
 
 
-def test_the_arm_is_trained_evaluated_compared_with_a1_and_kept_out_of_figure4(tmp_path, stand_ins):  # noqa: F811
+def test_the_arms_are_trained_evaluated_compared_and_kept_out_of_figure4(tmp_path, stand_ins):  # noqa: F811
     result = _run(tmp_path, scale=ARMED, sets=("A",))
     out = tmp_path / "results" / ARMED.name
     tag = RunTag("A", CLASSMEAN_ARM, 3)
     assert load_compact(out / "runs" / str(tag) / "best.compact.pt")["config"]["loss"] == "paper_classmean"
+    assert load_compact(out / "runs" / "A_A0-classmean_seed3" / "best.compact.pt")["config"]["model"] == "A0"
     table = pd.read_csv(out / "table1.csv")
-    assert list(table["model"]) == ["A0", "A1", "W-Net", CLASSMEAN_ARM]
-    assert table["paper_tm"].isna().tolist() == [False, False, False, True]
+    assert list(table["model"]) == ["A0", "A1", "W-Net", "A0-classmean", CLASSMEAN_ARM]
+    assert table["paper_tm"].isna().tolist() == [False, False, False, True, True]
     gaps = pd.read_csv(out / "gaps.csv")
     arm = gaps[gaps["model_a"] == CLASSMEAN_ARM]
-    assert set(arm["model_b"]) == {"A1"} and arm["verdict"].isna().all()  # no claim, no verdict
+    assert set(arm["model_b"]) == {"A1", "A0-classmean"}
+    assert arm.loc[arm["model_b"] == "A1", "verdict"].isna().all()  # no claim, no verdict
+    assert arm.loc[arm["model_b"] == "A0-classmean", "verdict"].notna().all()  # the paper's claim, learnt classes
     assert {"iou_pole", "iou_class_mean"} <= set(arm["metric"])
     assert not any(CLASSMEAN_ARM in label for label in reproduce._figure4_runs(reproduce.Context(_plan(
         ARMED, out=tmp_path / "results", runs=tmp_path / "runs"))))

@@ -143,3 +143,17 @@ def test_a_pause_file_holds_the_queue_before_the_next_run(repo: Path) -> None:
     finally:
         process.kill()
         process.wait()
+
+
+@pytest.mark.parametrize("queue, scale, sets", [("queue_converged.txt", "converged", ("A", "B")),
+                                                ("queue_dark.txt", "converged_night10", ("A",))])  # set A only
+def test_a_queue_lists_every_run_of_its_scale_once(queue, scale, sets):
+    from rgbdvs.reproduce import make_plan
+
+    lines = [line.split() for line in (ROOT / "scripts" / queue).read_text().splitlines()
+             if line.strip() and not line.lstrip().startswith("#")]
+    queued = [f"{set_name}_{model}_seed{seed}" for set_name, model, seed in lines]
+    plan = make_plan(scale, seeds=None, models=None, sets=sets, device="cpu", out="o", runs="r",
+                     data_root=None, progress=False)
+    assert len(queued) == len(set(queued))
+    assert set(queued) == {str(tag) for tag in plan.run_list()}
