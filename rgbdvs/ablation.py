@@ -29,11 +29,11 @@ from rgbdvs.constants import CLASSES
 from rgbdvs.data import dataset_meta
 from rgbdvs.evaluate import Evaluation, evaluate
 
-__all__ = ["ABLATIONS", "AblationResult", "DVSAblation", "MODES", "ablate_dvs", "derangement",
-           "derangement_within", "dvs_changes"]
+__all__ = ["ABLATIONS", "AblationResult", "DVSAblation", "ablate_dvs", "derangement", "derangement_within",
+           "donor_key", "dvs_changes"]
 
-ABLATIONS = ("zero", "swap")  # the ablations of the test set (reproduce stage "ablation")
-MODES = (*ABLATIONS, "swap_matched")  # every mode DVSAblation knows; "swap_matched" needs donor groups
+# "swap_matched" needs donor groups (ablate_dvs: ``match``, e.g. donor_key)
+ABLATIONS = ("zero", "swap", "swap_matched")
 SUBSETS = {"all": None, "night": ("time_of_day", "night")}
 
 
@@ -49,22 +49,51 @@ def derangement(n: int, *, seed: int | np.random.Generator = 0) -> np.ndarray:
             return perm
 
 
+def _common_prefix(a: Hashable, b: Hashable) -> int:
+    if not (isinstance(a, tuple) and isinstance(b, tuple)):
+        return 0
+    n = 0
+    while n < min(len(a), len(b)) and a[n] == b[n]:
+        n += 1
+    return n
+
+
 def derangement_within(groups: Sequence[Hashable], *, seed: int | np.random.Generator = 0) -> np.ndarray:
     """A permutation ``perm`` of range(len(groups)) with ``perm[i] != i`` and ``groups[perm[i]] ==
-    groups[i]``: a derangement inside each group (groups taken in order of first appearance)."""
+    groups[i]``: a derangement inside each group (groups taken in order of first appearance).
+
+    A sample alone in its group joins the group of two or more whose key (a tuple, coarse to
+    fine) shares the longest prefix with its own (ties: the larger group, then the first): the
+    donor of the nearest kind. Where no group has two samples, all form one group."""
     members: dict[Hashable, list[int]] = {}
     for i, group in enumerate(groups):
         members.setdefault(group, []).append(i)
-    lone = [(group, idx[0]) for group, idx in members.items() if len(idx) < 2]
-    if lone:
-        raise ValueError(f"derangement_within: {len(lone)} group(s) hold a single sample, which has no other to "
-                         f"take the DVS from, e.g. group {lone[0][0]!r} (sample {lone[0][1]})")
+    shared = {g: idx for g, idx in members.items() if len(idx) >= 2}
+    lone = [idx[0] for idx in members.values() if len(idx) < 2]
+    if lone and not shared:
+        shared = {None: list(range(len(groups)))}
+        lone = []
+    joined = {g: list(idx) for g, idx in shared.items()}
+    for i in lone:
+        best = max(shared, key=lambda g: (_common_prefix(groups[i], g), len(shared[g]), -list(shared).index(g)))
+        joined[best].append(i)
     rng = np.random.default_rng(seed)
     perm = np.empty(len(groups), dtype=np.int64)
-    for idx in members.values():
-        idx = np.asarray(idx)
+    for idx in joined.values():
+        idx = np.asarray(sorted(idx))
         perm[idx] = idx[derangement(len(idx), seed=rng)]
     return perm
+
+
+def donor_key(meta: dict) -> tuple:
+    """The kind of scene whose events a "swap_matched" donor shares, coarse to fine: DVS model
+    (the sweep's ``dvs_model``, else the data's ``dvs_source``), ego moving or still, time of day,
+    and the night light level at night (where the data vary it; by day it does not act). Fields
+    a dataset's metadata lacks (the authors' release) are None, which makes the key coarser."""
+    night = meta.get("time_of_day") == "night"
+    light = meta.get("night_light")
+    return (meta.get("dvs_model", meta.get("dvs_source")), float(meta.get("ego_speed", 0.0)) > 0,
+            meta.get("time_of_day"), float(light) if night and light is not None else None)
 
 
 class DVSAblation(Dataset):
@@ -72,8 +101,8 @@ class DVSAblation(Dataset):
     "swap_matched": a donor of the same ``groups`` entry, one hashable per sample)."""
 
     def __init__(self, base: Dataset, mode: str, *, seed: int = 0, groups: Sequence[Hashable] | None = None) -> None:
-        if mode not in MODES:
-            raise KeyError(f"DVSAblation: unknown mode {mode!r}; valid: {', '.join(MODES)}")
+        if mode not in ABLATIONS:
+            raise KeyError(f"DVSAblation: unknown mode {mode!r}; valid: {', '.join(ABLATIONS)}")
         if (mode == "swap_matched") != (groups is not None):
             raise ValueError(f"DVSAblation: groups are needed by mode 'swap_matched' and only by it (mode {mode!r}, "
                              f"groups {'given' if groups is not None else 'not given'})")
@@ -107,30 +136,52 @@ def _class_iou(per_sample: pd.DataFrame, cls: str) -> float:
     return float(per_sample[f"inter_{cls}"].sum() / union) if union > 0 else float("nan")
 
 
-def dvs_changes(intact: pd.DataFrame, ablated: pd.DataFrame, *, mode: str) -> pd.DataFrame:
-    """Mean TM/MAE/IoU and per-class IoU, intact vs ablated, overall and at night.
+def _ratio_change_ci(num_a: np.ndarray, den_a: np.ndarray, num_b: np.ndarray, den_b: np.ndarray,
+                     draws: np.ndarray, confidence: float) -> tuple[float, float]:
+    """Percentile CI of sum(num_b)/sum(den_b) − sum(num_a)/sum(den_a) over resampled rows
+    (``draws``: n_boot × n indices; the same rows for both sides: paired). den = 1 is a mean."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        change = num_b[draws].sum(1) / den_b[draws].sum(1) - num_a[draws].sum(1) / den_a[draws].sum(1)
+    change = change[np.isfinite(change)]
+    if change.size == 0:
+        return np.nan, np.nan
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(change, [tail, 100 - tail])
+    return float(low), float(high)
+
+
+def dvs_changes(intact: pd.DataFrame, ablated: pd.DataFrame, *, mode: str, n_boot: int = 1000, seed: int = 0,
+                confidence: float = 0.95) -> pd.DataFrame:
+    """Mean TM/MAE/IoU and per-class IoU, intact vs ablated, overall and at night, each change
+    with a paired bootstrap CI over the samples (one model's weights: no seed spread in it).
 
     ``intact``/``ablated``: evaluate's per-sample tables of the same samples in the same order.
     """
     if len(intact) != len(ablated) or ("index" in intact and not intact["index"].equals(ablated["index"])):
         raise ValueError(f"dvs_changes: the {len(intact)} intact and {len(ablated)} ablated rows are not "
                          "the same samples in the same order")
-    rows = []
+    rows, rng = [], np.random.default_rng(seed)
     for subset, rule in SUBSETS.items():
         keep = np.ones(len(intact), bool) if rule is None else (intact[rule[0]] == rule[1]).to_numpy()
         if not keep.any():
             continue
-        a, b = intact[keep], ablated[keep]
+        a, b, n = intact[keep], ablated[keep], int(keep.sum())
+        draws = rng.integers(0, n, size=(n_boot, n))
+        common = {"mode": mode, "subset": subset, "n_samples": n}
         for metric in ("tm", "mae", "iou"):
-            diff = b[metric].to_numpy() - a[metric].to_numpy()
-            rows.append({"mode": mode, "subset": subset, "metric": metric, "n_samples": int(keep.sum()),
-                         "intact": float(a[metric].mean()), "ablated": float(b[metric].mean()),
-                         "change": float(diff.mean()), "change_sd": float(diff.std(ddof=1)) if diff.size > 1 else np.nan})
+            before, after = a[metric].to_numpy(np.float64), b[metric].to_numpy(np.float64)
+            diff, ones = after - before, np.ones(n)
+            low, high = _ratio_change_ci(before, ones, after, ones, draws, confidence)
+            rows.append(common | {"metric": metric, "intact": float(before.mean()), "ablated": float(after.mean()),
+                                  "change": float(diff.mean()), "ci_low": low, "ci_high": high,
+                                  "change_sd": float(diff.std(ddof=1)) if n > 1 else np.nan})
         for cls in CLASSES:
             if f"inter_{cls}" in a:
                 before, after = _class_iou(a, cls), _class_iou(b, cls)
-                rows.append({"mode": mode, "subset": subset, "metric": f"iou_{cls}", "n_samples": int(keep.sum()),
-                             "intact": before, "ablated": after, "change": after - before, "change_sd": np.nan})
+                counts = [t[f"{k}_{cls}"].to_numpy(np.float64) for t in (a, b) for k in ("inter", "union")]
+                low, high = _ratio_change_ci(*counts, draws, confidence)
+                rows.append(common | {"metric": f"iou_{cls}", "intact": before, "ablated": after,
+                                      "change": after - before, "ci_low": low, "ci_high": high, "change_sd": np.nan})
     return pd.DataFrame(rows)
 
 
@@ -148,20 +199,21 @@ class AblationResult:
 
 
 def ablate_dvs(model: torch.nn.Module, dataset: Dataset, *, modes: Sequence[str] = ABLATIONS, seed: int = 0,
-               match: Callable[[dict], Hashable] | None = None, device: str | torch.device = "cpu",
+               match: Callable[[dict], Hashable] | None = donor_key, device: str | torch.device = "cpu",
                limit: int | None = None, progress: bool = False) -> AblationResult:
     """Evaluate ``model`` on ``dataset`` intact and under each DVS ablation; the derangements of
-    "swap" and "swap_matched" (donors of equal ``match(meta)``) are drawn from ``seed`` over the
-    evaluated samples (the first ``limit`` when given)."""
+    "swap" and "swap_matched" (donors of equal ``match(meta)``, default ``donor_key``) are drawn
+    from ``seed`` over the evaluated samples (the first ``limit`` when given), and so is the
+    bootstrap of the changes' CIs."""
     if limit is not None:
         dataset = Subset(dataset, range(min(limit, len(dataset))))
-    if ("swap_matched" in modes) != (match is not None):
-        raise ValueError(f"ablate_dvs: match is needed by mode 'swap_matched' and only by it (modes {list(modes)})")
-    groups = [match(meta) for meta in dataset_meta(dataset)] if match is not None else None
+    if "swap_matched" in modes and match is None:
+        raise ValueError(f"ablate_dvs: mode 'swap_matched' needs match, a donor key of a sample's meta (modes {list(modes)})")
+    groups = [match(meta) for meta in dataset_meta(dataset)] if "swap_matched" in modes else None
     intact = evaluate(model, dataset, device=device, progress=progress)
     ablated, frames = {}, []
     for mode in modes:
         ablation = DVSAblation(dataset, mode, seed=seed, groups=groups if mode == "swap_matched" else None)
         ablated[mode] = evaluate(model, ablation, device=device, progress=progress)
-        frames.append(dvs_changes(intact.per_sample, ablated[mode].per_sample, mode=mode))
+        frames.append(dvs_changes(intact.per_sample, ablated[mode].per_sample, mode=mode, seed=seed))
     return AblationResult(intact=intact, ablated=ablated, changes=pd.concat(frames, ignore_index=True))

@@ -428,6 +428,12 @@ def _ablation_runs(ctx: Context) -> list[RunTag]:
     return [t for t in ctx.plan.run_list() if t.model in ("A1", CLASSMEAN_ARM)]
 
 
+def _ablation_modes() -> tuple[str, ...]:
+    from rgbdvs.ablation import ABLATIONS
+
+    return ABLATIONS
+
+
 def run_ablation(ctx: Context, _: None) -> None:
     """A1 with its DVS zeroed and swapped (rgbdvs.ablation), every A1 and class-mean arm run, one table."""
     import pandas as pd
@@ -527,43 +533,42 @@ def _sweep_a1_runs(ctx: Context, set_name: str) -> list[RunTag]:
 
 
 def _sweep_ablation_key(ctx: Context, set_name: str) -> dict[str, Any]:
-    from rgbdvs.sweep_ablation import SWEEP_ABLATIONS
+    from rgbdvs.ablation import ABLATIONS
 
-    return {"sweep": _sweep_key(ctx, set_name)["sweep"], "modes": SWEEP_ABLATIONS,
+    return {"sweep": _sweep_key(ctx, set_name)["sweep"], "modes": ABLATIONS,
             "train": _hashes_of(ctx, "train", _sweep_a1_runs(ctx, set_name))}
 
 
 def _sweep_ablation_outputs(ctx: Context, set_name: str) -> list[Path]:
-    from rgbdvs.sweep_ablation import SWEEP_ABLATIONS
+    from rgbdvs.ablation import ABLATIONS
 
     folder = ctx.plan.out / "sweep"
     return [folder / f"{set_name}_dvs_ablation_snr.csv", folder / f"{set_name}_dvs_ablation_night_light.csv",
-            *(folder / f"{set_name}_dvs_ablation_{mode}.png" for mode in SWEEP_ABLATIONS)]
+            *(folder / f"{set_name}_dvs_ablation_{mode}.png" for mode in ABLATIONS)]
 
 
 def run_sweep_ablation(ctx: Context, set_name: str) -> None:
     """Every A1 run of the set on the sweep set intact, with its DVS zeroed, swapped and swapped
     with a donor of the same kind; the change by RGB SNR (DVS model × ego) and, at night, by night
     light; a figure per ablation."""
-    from rgbdvs.ablation import ablate_dvs
+    from rgbdvs.ablation import ABLATIONS, ablate_dvs
     from rgbdvs.checkpoint import model_from_checkpoint
     from rgbdvs.stats import write_csv
-    from rgbdvs.sweep_ablation import SWEEP_ABLATIONS, ablation_changes, ablation_table, donor_key
+    from rgbdvs.sweep_ablation import ablation_changes, ablation_table
     from rgbdvs.sweep_gaps import sweep_figure
 
     plan, test = ctx.plan, _sweep_test_set(ctx, set_name)
     results = {}
     for tag in _sweep_a1_runs(ctx, set_name):
         model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
-        results[tag.seed] = ablate_dvs(model, test, modes=SWEEP_ABLATIONS, match=donor_key, seed=tag.seed,
-                                       device=plan.device, progress=plan.progress)
+        results[tag.seed] = ablate_dvs(model, test, seed=tag.seed, device=plan.device, progress=plan.progress)
     table = ablation_table(results, set_name=set_name)
     snr_csv, night_csv, *pngs = _sweep_ablation_outputs(ctx, set_name)
     by_snr = ablation_changes(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
     write_csv(by_snr, snr_csv)
     night = table[table["time_of_day"].astype(str) == "night"]
     write_csv(ablation_changes(night, set_name=set_name, x="night_light", groups=("dvs_model",), bins=None), night_csv)
-    for mode, png in zip(SWEEP_ABLATIONS, pngs):
+    for mode, png in zip(ABLATIONS, pngs):
         sweep_figure(by_snr[by_snr["mode"] == mode], groups=("dvs_model", "ego"), path=png,
                      x_label="RGB boundary contrast / noise (median of bin)")
 
@@ -877,7 +882,7 @@ STAGES_LIST = (
     Stage("ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py"),
           lambda ctx: [None] if _ablation_runs(ctx) else [],
           lambda ctx, _: {"train": _hashes_of(ctx, "train", _ablation_runs(ctx)),
-                          "limit": ctx.plan.scale.eval_samples},
+                          "limit": ctx.plan.scale.eval_samples, "modes": _ablation_modes()},
           lambda ctx, _: [ctx.plan.out / "ablation.csv"], run_ablation, shareable=True),
     Stage("sweep", ("train",), _TRAIN_CODE + ("evaluate.py", "degradation.py", "sweep.py", "rgb_signal.py",
                                              "stats.py", "sweep_gaps.py"),

@@ -10,10 +10,10 @@ change, does not enter it. Only the per-sample means (TM, MAE, joint IoU) are li
 mean of changes is the change of the mean; the per-class IoUs (ratios of summed counts) are left
 out.
 
-Modes (``SWEEP_ABLATIONS``): "zero", "swap" (any other sweep scene's DVS) and "swap_matched" (the
-DVS of another scene of the same ``donor_key``: DVS model, ego moving or still, time of day and,
-at night, light level), so that a donor's event density, which differs between those, cannot
-stand in for the scene's own events.
+Modes (``ablation.ABLATIONS``): "zero", "swap" (any other sweep scene's DVS) and "swap_matched"
+(the DVS of another scene of the same ``ablation.donor_key``: DVS model, ego moving or still, time
+of day and, at night, light level), so that a donor's event density, which differs between
+those, cannot stand in for the scene's own events.
 """
 
 from __future__ import annotations
@@ -24,25 +24,15 @@ import numpy as np
 import pandas as pd
 
 from rgbdvs import stats
-from rgbdvs.ablation import AblationResult
+from rgbdvs.ablation import ABLATIONS, AblationResult
 from rgbdvs.sweep_gaps import sweep_gaps
 
-__all__ = ["ABLATED_MODEL", "LINEAR_METRICS", "NO_CHANGE", "SWEEP_ABLATIONS", "ablation_changes", "ablation_table",
-           "donor_key"]
+__all__ = ["ABLATED_MODEL", "LINEAR_METRICS", "NO_CHANGE", "ablation_changes", "ablation_table"]
 
-SWEEP_ABLATIONS = ("zero", "swap", "swap_matched")
-ABLATED_MODEL = {mode: f"A1-{mode}" for mode in SWEEP_ABLATIONS}
+ABLATED_MODEL = {mode: f"A1-{mode}" for mode in ABLATIONS}
 LINEAR_METRICS = ("tm", "mae", "iou")
 NO_CHANGE = "no change"  # the reference pseudo-model: every change 0
 _CLASS_COLUMN = ("inter_", "union_", "iou_")
-
-
-def donor_key(meta: dict) -> tuple:
-    """The kind of scene whose events a "swap_matched" donor shares: DVS model, ego moving or
-    still, time of day, and the light level at night (by day it does not act)."""
-    night = meta["time_of_day"] == "night"
-    return (meta["dvs_model"], float(meta["ego_speed"]) > 0, meta["time_of_day"],
-            float(meta["night_light"]) if night else None)
 
 
 def _change(intact: pd.DataFrame, ablated: pd.DataFrame, *, where: str) -> pd.DataFrame:

@@ -3,11 +3,12 @@
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from torch.utils.data import ConcatDataset, Subset
 
-from rgbdvs.ablation import DVSAblation, ablate_dvs, derangement, derangement_within, dvs_changes
+from rgbdvs.ablation import DVSAblation, ablate_dvs, derangement, derangement_within, donor_key, dvs_changes
 from rgbdvs.data import AuthorsLayoutDataset, dataset_meta
 from rgbdvs.models import build_model
 
@@ -45,8 +46,18 @@ def test_derangement_within_keeps_each_sample_in_its_group():
     assert np.array_equal(derangement_within(groups, seed=4), derangement_within(groups, seed=4))
     # one group is a plain derangement of the same seed
     assert np.array_equal(derangement_within(["x"] * 9, seed=5), derangement(9, seed=5))
-    with pytest.raises(ValueError, match=r"group 'd' \(sample 3\)"):
-        derangement_within(["a", "a", "b", "d", "b"])
+
+def test_a_lone_sample_takes_a_donor_of_the_nearest_kind():
+    groups = [("carla", True, "night"), ("carla", True, "night"), ("carla", False, "noon"), ("carla", False, "noon"),
+              ("carla", True, "noon"), ("linear", False, "noon"), ("linear", False, "noon")]
+    for seed in range(20):
+        perm = derangement_within(groups, seed=seed)
+        assert sorted(perm) == list(range(7)) and not np.any(perm == np.arange(7))
+        # sample 4 (alone) shares ("carla", True) with the night pair: it and they swap among themselves
+        assert {int(perm[i]) for i in (0, 1, 4)} == {0, 1, 4} and {int(perm[5]), int(perm[6])} == {5, 6}
+    # where no group has two samples, all are one group
+    perm = derangement_within([("a",), ("b",), ("c",)], seed=1)
+    assert not np.any(perm == np.arange(3)) and sorted(perm) == [0, 1, 2]
 
 
 def _is_night(meta: dict) -> bool:
@@ -73,8 +84,8 @@ def test_a_matched_swap_of_one_group_is_the_plain_swap(stub_set):
     model = build_model("A1")
     result = ablate_dvs(model, stub_set, modes=("swap", "swap_matched"), match=lambda meta: 0, seed=3)
     assert result.ablated["swap_matched"].per_sample["tm"].equals(result.ablated["swap"].per_sample["tm"])
-    with pytest.raises(ValueError, match="match is needed by mode 'swap_matched'"):
-        ablate_dvs(model, stub_set, modes=("swap_matched",))
+    with pytest.raises(ValueError, match="mode 'swap_matched' needs match"):
+        ablate_dvs(model, stub_set, modes=("swap_matched",), match=None)
 
 
 def test_dataset_meta_reads_no_images_and_follows_a_subset():
@@ -126,5 +137,40 @@ def test_a0_ablation_is_a_no_op(stub_set):
     torch.manual_seed(0)
     result = ablate_dvs(build_model("A0"), stub_set, seed=0)
     assert (result.changes["change"].dropna() == 0).all()
-    for mode in ("zero", "swap"):
+    for mode in ("zero", "swap", "swap_matched"):
         assert result.ablated[mode].per_sample["tm"].equals(result.intact.per_sample["tm"])
+
+
+def test_a_matched_donor_is_of_the_same_dvs_model_ego_time_of_day_and_night_light():
+    day = {"dvs_model": "linear", "ego_speed": 3.0, "time_of_day": "noon", "night_light": 0.1}
+    night = {"dvs_model": "carla", "ego_speed": 0.0, "time_of_day": "night", "night_light": 1 / 3}
+    assert donor_key(day) == ("linear", True, "noon", None)  # the light level acts only at night
+    assert donor_key(day) == donor_key(day | {"night_light": 1.0})
+    assert donor_key(night) == ("carla", False, "night", 1 / 3)
+    assert donor_key(night) != donor_key(night | {"night_light": 0.1})
+    assert donor_key(night) != donor_key(night | {"ego_speed": 0.5})
+    # the ordinary data: the DVS source, no light level; the authors' release: none of the fields
+    assert donor_key({"dvs_source": "carla", "ego_speed": 0.0, "time_of_day": "night"}) == ("carla", False, "night", None)
+    assert donor_key({"time_of_day": "unknown"}) == (None, False, "unknown", None)
+
+
+def _counts_table(tm, inter, union):
+    n = len(tm)
+    return pd.DataFrame({"index": range(n), "time_of_day": ["night", "noon"] * (n // 2), "tm": tm, "mae": 0.1,
+                         "iou": 0.5, "inter_pole": inter, "union_pole": union})
+
+
+def test_each_change_has_a_paired_bootstrap_ci():
+    n = 40
+    intact = _counts_table(np.linspace(0.1, 0.3, n), np.full(n, 4.0), np.full(n, 10.0))
+    # every sample 0.02 worse: the paired CI is exactly the change, whatever the samples' spread
+    ablated = _counts_table(np.linspace(0.1, 0.3, n) + 0.02, np.r_[np.full(n // 2, 1.0), np.full(n // 2, 3.0)],
+                            np.full(n, 10.0))
+    changes = dvs_changes(intact, ablated, mode="swap", n_boot=500).set_index(["subset", "metric"])
+    tm = changes.loc[("all", "tm")]
+    assert tm["change"] == pytest.approx(0.02) and tm["ci_low"] == pytest.approx(0.02) and tm["ci_high"] == pytest.approx(0.02)
+    pole = changes.loc[("all", "iou_pole")]
+    assert pole["intact"] == pytest.approx(0.4) and pole["ablated"] == pytest.approx(0.2)
+    assert pole["ci_low"] < -0.2 < pole["ci_high"] < 0  # the samples differ in their loss: a CI of width > 0
+    assert changes.loc[("all", "mae"), ["ci_low", "ci_high"]].tolist() == [0.0, 0.0]
+    assert changes.loc[("night", "tm"), "n_samples"] == n // 2

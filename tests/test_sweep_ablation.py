@@ -9,8 +9,7 @@ import pandas as pd
 import pytest
 
 from rgbdvs.ablation import AblationResult
-from rgbdvs.sweep_ablation import (ABLATED_MODEL, LINEAR_METRICS, NO_CHANGE, ablation_changes, ablation_table,
-                                   donor_key)
+from rgbdvs.sweep_ablation import ABLATED_MODEL, LINEAR_METRICS, NO_CHANGE, ablation_changes, ablation_table
 
 N = 40  # sweep samples: boundary CNR 0..7.8, the low half (< 4) loses 0.1 TM without its events
 # (and 0.05 with a matched donor's)
@@ -70,16 +69,6 @@ def test_the_change_is_ablated_minus_intact_in_each_bin():
     assert zero_low["ci_low"] == pytest.approx(0.1) and zero_low["ci_high"] == pytest.approx(0.1)
     assert (by.loc["swap", "difference"].abs() < 1e-12).all()  # another sample's DVS changed nothing here
     assert by.loc[("swap_matched", "[0, 4]"), "difference"] == pytest.approx(0.05)
-
-
-def test_a_matched_donor_is_of_the_same_dvs_model_ego_time_of_day_and_night_light():
-    day = {"dvs_model": "linear", "ego_speed": 3.0, "time_of_day": "noon", "night_light": 0.1}
-    night = {"dvs_model": "carla", "ego_speed": 0.0, "time_of_day": "night", "night_light": 1 / 3}
-    assert donor_key(day) == ("linear", True, "noon", None)  # the light level acts only at night
-    assert donor_key(day) == donor_key(day | {"night_light": 1.0})
-    assert donor_key(night) == ("carla", False, "night", 1 / 3)
-    assert donor_key(night) != donor_key(night | {"night_light": 0.1})
-    assert donor_key(night) != donor_key(night | {"ego_speed": 0.5})
 
 
 def test_a_class_iou_is_refused():
