@@ -59,16 +59,24 @@ for s in "AB":
 cls = lambda m, s: ", ".join(f(cm(m, s)[c]) for c in ("pole", "pedestrian", "vehicle"))
 print(f"| IoU pole, pedestrian, vehicle | {cls('A0','A')} / {cls('A0','B')} | {cls('A1','A')} / {cls('A1','B')} | vehicle {gap('A','iou_vehicle')} | vehicle {gap('B','iou_vehicle')} |")
 abl = lambda s, mode, metric='tm', model='A1': a[(a.set == s) & (a.metric == metric) & (a.subset == 'all') & (a["mode"] == mode) & (a.model == model)].change.mean()
-print(f"| DVS zeroed / another sample's DVS: change in A1's TM | | | {abl('A','zero'):+.3f} / {abl('A','swap'):+.3f} | {abl('B','zero'):+.3f} / {abl('B','swap'):+.3f} |")
+abl3 = lambda s: " / ".join(f"{abl(s, m):+.3f}" for m in ("zero", "swap", "swap_matched"))
+print(f"| DVS zeroed / another sample's / a matched sample's DVS: change in A1's TM | | | {abl3('A')} | {abl3('B')} |")
 
 for s in "AB":  # the class-mean Dice arm, where its run is committed
     if not seeds("A1-classmean", s):
         continue
-    if (a.model == "A1-classmean").any():
-        print(f"(A1-classmean, set {s}: change with its DVS zeroed / swapped: TM "
-              + ", ".join(f"{abl(s, m, 'tm', 'A1-classmean'):+.3f}" for m in ("zero", "swap")) + "; IoU "
-              + "; ".join(f"{c} " + " / ".join(f"{abl(s, m, 'iou_' + c, 'A1-classmean'):+.3f}" for m in ("zero", "swap"))
-                          for c in ("pole", "pedestrian", "vehicle")) + ")")
+    arm = a[(a.set == s) & (a.model == "A1-classmean")]
+    if not arm.empty:  # its DVS ablation, one seed: CIs over the test samples
+        print(f"\nA1-classmean, set {s}, DVS ablation (intact → ablated, change [95 % CI over test samples]):")
+        print("| subset, ablation | TM | IoU pole | IoU pedestrian | IoU vehicle |")
+        print("| --- | --- | --- | --- | --- |")
+        for subset in ("all", "night"):
+            for mode in arm["mode"].unique():
+                cells = arm[(arm.subset == subset) & (arm["mode"] == mode)].set_index("metric")
+                print(f"| {subset}, {mode} (n={cells.n_samples.iloc[0]}) | " + " | ".join(
+                    f"{cells.at[m, 'intact']:.3f} → {cells.at[m, 'ablated']:.3f} ({num(cells.at[m, 'change'])} "
+                    f"[{num(cells.at[m, 'ci_low'])}, {num(cells.at[m, 'ci_high'])}])"
+                    for m in ("tm", "iou_pole", "iou_pedestrian", "iou_vehicle")) + " |")
     print(f"(A1-classmean, set {s}: TM {f(mean('A1-classmean', s, 'tm'))}, joint IoU {f(mean('A1-classmean', s, 'iou'))}; "
           f"IoU pole, pedestrian, vehicle {cls('A1-classmean', s)}; class-mean IoU {f(cm('A1-classmean', s).mean())}; "
           f"arm − A1, TM {gap(s, 'tm', a_='A1-classmean', b_='A1')}; IoU pole {gap(s, 'iou_pole', a_='A1-classmean', b_='A1')}, "
