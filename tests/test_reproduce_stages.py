@@ -21,10 +21,11 @@ def test_gaps_and_ablation_stages_write_their_tables(tmp_path, stand_ins):  # no
     a1_a0 = gaps[(gaps["model_b"] == "A0") & (gaps["metric"] == "tm") & (gaps["condition"] == "all")]
     assert set(a1_a0["verdict"]) <= set(VERDICTS) and (a1_a0["ci_low"] <= a1_a0["ci_high"]).all()
     ablation = pd.read_csv(out / "ablation.csv")
-    assert set(ablation["mode"]) == {"zero", "swap"} and set(ablation["set"]) == {"A", "B"}
+    assert set(ablation["mode"]) == {"zero", "swap", "swap_matched"} and set(ablation["set"]) == {"A", "B"}
     assert set(ablation["model"]) == {"A1"}
     tm = ablation[(ablation["metric"] == "tm") & (ablation["subset"] == "all")]
     assert ((tm["ablated"] - tm["intact"] - tm["change"]).abs() < 1e-9).all()
+    assert ((tm["ci_low"] <= tm["change"] + 1e-12) & (tm["change"] <= tm["ci_high"] + 1e-12)).all()
     names = [r.name for r in result.stages]
     assert "gaps" in names and "ablation" in names and "evaluate/A_A1_seed0" in names
     again = _run(tmp_path, stages=["gaps", "ablation"])  # cached the second time
