@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Hashable, Sequence
+from typing import Callable, Hashable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -30,7 +30,7 @@ from rgbdvs.data import dataset_meta
 from rgbdvs.evaluate import Evaluation, evaluate
 
 __all__ = ["ABLATIONS", "AblationResult", "DVSAblation", "ablate_dvs", "derangement", "derangement_within",
-           "donor_key", "dvs_changes"]
+           "default_subsets", "donor_key", "dvs_changes"]
 
 # "swap_matched" needs donor groups (ablate_dvs: ``match``, e.g. donor_key)
 ABLATIONS = ("zero", "swap", "swap_matched")
@@ -150,10 +150,17 @@ def _ratio_change_ci(num_a: np.ndarray, den_a: np.ndarray, num_b: np.ndarray, de
     return float(low), float(high)
 
 
+def default_subsets(per_sample: pd.DataFrame) -> dict[str, np.ndarray]:
+    """SUBSETS as row masks of ``per_sample``: every sample, and the night samples."""
+    return {name: np.ones(len(per_sample), bool) if rule is None else (per_sample[rule[0]] == rule[1]).to_numpy()
+            for name, rule in SUBSETS.items()}
+
+
 def dvs_changes(intact: pd.DataFrame, ablated: pd.DataFrame, *, mode: str, n_boot: int = 1000, seed: int = 0,
-                confidence: float = 0.95) -> pd.DataFrame:
-    """Mean TM/MAE/IoU and per-class IoU, intact vs ablated, overall and at night, each change
-    with a paired bootstrap CI over the samples (one model's weights: no seed spread in it).
+                confidence: float = 0.95, subsets: Mapping[str, np.ndarray] | None = None) -> pd.DataFrame:
+    """Mean TM/MAE/IoU and per-class IoU, intact vs ablated, in each subset (row masks; default
+    overall and at night), each change with a paired bootstrap CI over the subset's samples (one
+    model's weights: no seed spread in it); an empty subset has no rows.
 
     ``intact``/``ablated``: evaluate's per-sample tables of the same samples in the same order.
     """
@@ -161,8 +168,10 @@ def dvs_changes(intact: pd.DataFrame, ablated: pd.DataFrame, *, mode: str, n_boo
         raise ValueError(f"dvs_changes: the {len(intact)} intact and {len(ablated)} ablated rows are not "
                          "the same samples in the same order")
     rows, rng = [], np.random.default_rng(seed)
-    for subset, rule in SUBSETS.items():
-        keep = np.ones(len(intact), bool) if rule is None else (intact[rule[0]] == rule[1]).to_numpy()
+    for subset, keep in (default_subsets(intact) if subsets is None else subsets).items():
+        keep = np.asarray(keep, bool)
+        if keep.shape != (len(intact),):
+            raise ValueError(f"dvs_changes: subset {subset!r} is a mask of shape {keep.shape}, not ({len(intact)},)")
         if not keep.any():
             continue
         a, b, n = intact[keep], ablated[keep], int(keep.sum())

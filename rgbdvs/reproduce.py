@@ -2,8 +2,9 @@
 
 Stages, in order: ``data`` (synthetic sets A and B in the authors' layout), ``train`` (A0 and
 A1 per seed, W-Net), ``evaluate`` (test metrics at batch size 1, FPS), ``table1``, ``figure3``,
-``figure4``, then the analyses beyond Table 1: ``gaps``, ``claims``, ``ablation``, ``sweep`` and
-``sweep_ablation`` (A1's DVS ablation on the sweep set). Checkpoints and data go under
+``figure4``, then the analyses beyond Table 1: ``gaps``, ``claims``, ``ablation``, ``sweep``,
+``sweep_ablation`` (A1's DVS ablation on the sweep set) and ``sweep_class_ablation`` (the
+class-mean A1 arm's, per class). Checkpoints and data go under
 ``runs/<scale>/`` (not committed), everything the report cites under ``results/<scale>/``.
 
 Stage cache: every stage's unit is keyed by a hash of its configuration and of the *content* of
@@ -573,6 +574,43 @@ def run_sweep_ablation(ctx: Context, set_name: str) -> None:
                      x_label="RGB boundary contrast / noise (median of bin)")
 
 
+# --- do the events carry the thin classes as the night darkens? (rgbdvs.sweep_class_ablation) ----
+def _sweep_arm_runs(ctx: Context, set_name: str) -> list[RunTag]:
+    return [t for t in ctx.plan.run_list() if t.set == set_name and t.model == CLASSMEAN_ARM]
+
+
+def _sweep_class_key(ctx: Context, set_name: str) -> dict[str, Any]:
+    from rgbdvs.sweep_class_ablation import ARM_ABLATIONS
+
+    return {"sweep": _sweep_key(ctx, set_name)["sweep"], "modes": ARM_ABLATIONS,
+            "train": _hashes_of(ctx, "train", _sweep_arm_runs(ctx, set_name))}
+
+
+def _sweep_class_outputs(ctx: Context, set_name: str) -> list[Path]:
+    folder = ctx.plan.out / "sweep"
+    return [folder / f"{set_name}_classmean_dvs_ablation.csv", folder / f"{set_name}_classmean_dvs_ablation.png"]
+
+
+def run_sweep_class_ablation(ctx: Context, set_name: str) -> None:
+    """The class-mean A1 arm on the sweep set intact, with its DVS zeroed and with a matched donor's:
+    each class's IoU change by day and at each night light level, per DVS model, and its figure."""
+    from rgbdvs.ablation import ablate_dvs
+    from rgbdvs.checkpoint import model_from_checkpoint
+    from rgbdvs.stats import write_csv
+    from rgbdvs.sweep_class_ablation import ARM_ABLATIONS, class_ablation_figure, class_ablation_table
+
+    plan, test = ctx.plan, _sweep_test_set(ctx, set_name)
+    results = {}
+    for tag in _sweep_arm_runs(ctx, set_name):
+        model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
+        results[tag.seed] = ablate_dvs(model, test, modes=ARM_ABLATIONS, seed=tag.seed, device=plan.device,
+                                       progress=plan.progress)
+    table = class_ablation_table(results, set_name=set_name, model=CLASSMEAN_ARM)
+    csv, png = _sweep_class_outputs(ctx, set_name)
+    write_csv(table, csv)
+    class_ablation_figure(table, path=png)
+
+
 # --- committed runs: a finished run stored small under results/<scale>/runs/<tag>/ ---------------
 # log.csv, eval/<EVAL_TABLES>.csv + eval/fps.json, best.compact.pt (float16 weights: checkpoint.save_compact)
 # and manifest.json (written last: the run's key and each file's size and sha256). A fresh clone
@@ -893,6 +931,10 @@ STAGES_LIST = (
                                                       "sweep_ablation.py"),
           lambda ctx: [s for s in _sweep_units(ctx) if _sweep_a1_runs(ctx, s)], _sweep_ablation_key,
           _sweep_ablation_outputs, run_sweep_ablation, label=str, shareable=True),
+    Stage("sweep_class_ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py", "degradation.py",
+                                                            "sweep.py", "rgb_signal.py", "sweep_class_ablation.py"),
+          lambda ctx: [s for s in _sweep_units(ctx) if _sweep_arm_runs(ctx, s)], _sweep_class_key,
+          _sweep_class_outputs, run_sweep_class_ablation, label=str, shareable=True),
 )
 STAGE = {stage.name: stage for stage in STAGES_LIST}
 STAGES = tuple(STAGE)

@@ -103,3 +103,24 @@ def test_sweep_ablation_changes_every_a1_run_by_snr_and_night_light(tmp_path, st
     assert not (out / "eval").exists()  # it scores no A0 and leaves the sweep's own files alone
     again = _run(tmp_path, scale=SWEPT, sets=("A",), stages=["sweep_ablation"])
     assert {r.name: r.cached for r in again.stages}["sweep_ablation/A"] and written == [("A", 48)]
+
+
+def test_sweep_class_ablation_runs_only_the_class_mean_arm(tmp_path, stand_ins, monkeypatch):  # noqa: F811
+    written = []
+    _fake_sweep(monkeypatch, written)
+    armed = dataclasses.replace(SWEPT, name="tiny-swept-armed", classmean_seeds=(0,))
+    result = _run(tmp_path, scale=armed, sets=("A",), stages=["sweep_class_ablation"])
+    out = tmp_path / "results" / armed.name / "sweep"
+    table = pd.read_csv(out / "A_classmean_dvs_ablation.csv")
+    assert set(table["model"]) == {"A1-classmean"} and set(table["mode"]) == {"zero", "swap_matched"}
+    # the stand-in sweep: every scene a moving CARLA-DVS night, 16 at each light level
+    assert set(table["dvs_model"]) == {"all", "carla"} and set(table["n_samples"]) == {16}
+    assert set(table["condition"]) == {"night, light 1", "night, light 1/3", "night, light 1/10"}
+    assert {"iou_pole", "iou_vehicle", "tm"} <= set(table["metric"]) and (table["ci_low"] <= table["ci_high"]).all()
+    assert (out / "A_classmean_dvs_ablation.png").stat().st_size > 0
+    assert "sweep_class_ablation/A" in {r.name for r in result.stages}
+    assert not (out / "A_dvs_ablation_snr.csv").exists()  # the A1 runs' ablation is its own stage
+    again = _run(tmp_path, scale=armed, sets=("A",), stages=["sweep_class_ablation"])
+    assert {r.name: r.cached for r in again.stages}["sweep_class_ablation/A"]
+    assert "sweep_class_ablation/A" not in {r.name for r in _run(tmp_path, scale=SWEPT, sets=("A",),
+                                                                stages=["sweep_class_ablation"]).stages}
