@@ -74,7 +74,7 @@ def class_ablation_table(results: Mapping[int, AblationResult], *, set_name: str
 def class_ablation_figure(table: pd.DataFrame, *, dvs_models: tuple[str, ...] = (ALL_DVS, "carla"),
                           path: str | Path | None = None) -> Figure:
     """A panel per (DVS model, thin class): the IoU change against the condition, a line per
-    ablation, CIs as bars (the first run seed). Points have gid ``class-ablation:<dvs>/<class>/<mode>/<condition>``."""
+    ablation, CIs as bars (the first run seed), and minus the intact IoU dashed (the floor). Points have gid ``class-ablation:<dvs>/<class>/<mode>/<condition>``."""
     rows = table[table["run_seed"] == table["run_seed"].min()]
     dvs_models = tuple(m for m in dvs_models if m in set(rows["dvs_model"]))
     conditions = list(dict.fromkeys(rows["condition"]))
@@ -93,6 +93,9 @@ def class_ablation_figure(table: pd.DataFrame, *, dvs_models: tuple[str, ...] = 
                     ax.plot([xi] * 2, [cell["ci_low"], cell["ci_high"]], color=f"C{k}", lw=1, alpha=0.6,
                             gid=f"class-ablation:{dvs}/{cls}/{mode}/{condition}")
             intact = cells.drop_duplicates("condition").set_index("condition").reindex(conditions)["intact"]
+            # the floor: a change this low means all of the class's IoU went with the events
+            ax.plot(range(len(conditions)), -intact.to_numpy(), "--", color="grey", lw=0.8, label="− intact IoU",
+                    gid=f"class-ablation-floor:{dvs}/{cls}")
             ax.set_xticks(range(len(conditions)),
                           [f"{name}\n(IoU {iou:.2f})" for name, iou in zip(conditions, intact)], fontsize=6)
             ax.axhline(0.0, color="black", lw=0.8)
