@@ -429,26 +429,32 @@ def _ablation_runs(ctx: Context) -> list[RunTag]:
     return [t for t in ctx.plan.run_list() if t.model in ("A1", CLASSMEAN_ARM)]
 
 
-def _ablation_modes() -> tuple[str, ...]:
+def _ablation_key(ctx: Context, _: None) -> dict[str, Any]:
     from rgbdvs.ablation import ABLATIONS
 
-    return ABLATIONS
+    return {"train": _hashes_of(ctx, "train", _ablation_runs(ctx)), "limit": ctx.plan.scale.eval_samples,
+            "modes": ABLATIONS}
 
 
-def run_ablation(ctx: Context, _: None) -> None:
-    """A1 with its DVS zeroed and swapped (rgbdvs.ablation), every A1 and class-mean arm run, one table."""
-    import pandas as pd
-
+def _ablated(ctx: Context, tag: RunTag, dataset, **options):
+    """``tag``'s best weights (a committed run's too) under ``ablation.ablate_dvs`` on ``dataset``."""
     from rgbdvs.ablation import ablate_dvs
     from rgbdvs.checkpoint import model_from_checkpoint
 
-    plan, frames = ctx.plan, []
+    model = model_from_checkpoint(best_checkpoint(ctx, tag), device=ctx.plan.device)
+    return ablate_dvs(model, dataset, seed=tag.seed, device=ctx.plan.device, progress=ctx.plan.progress, **options)
+
+
+def run_ablation(ctx: Context, _: None) -> None:
+    """A1 with its DVS zeroed, swapped and swapped with a donor of the same kind (rgbdvs.ablation),
+    every A1 and class-mean arm run, one table."""
+    import pandas as pd
+
+    frames = []
     for tag in _ablation_runs(ctx):
-        model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)  # committed runs too
-        result = ablate_dvs(model, ctx.dataset(tag.set, "test"), seed=tag.seed, device=plan.device,
-                            limit=plan.scale.eval_samples)
+        result = _ablated(ctx, tag, ctx.dataset(tag.set, "test"), limit=ctx.plan.scale.eval_samples)
         frames.append(result.changes.assign(set=tag.set, model=tag.model, run_seed=tag.seed))
-    write_text(plan.out / "ablation.csv", pd.concat(frames, ignore_index=True).to_csv(index=False))
+    write_text(ctx.plan.out / "ablation.csv", pd.concat(frames, ignore_index=True).to_csv(index=False))
 
 
 # --- the degradation sweep beyond the paper (rgbdvs.sweep, rgbdvs.sweep_gaps) ----------------
@@ -552,17 +558,13 @@ def run_sweep_ablation(ctx: Context, set_name: str) -> None:
     """Every A1 run of the set on the sweep set intact, with its DVS zeroed, swapped and swapped
     with a donor of the same kind; the change by RGB SNR (DVS model × ego) and, at night, by night
     light; a figure per ablation."""
-    from rgbdvs.ablation import ABLATIONS, ablate_dvs
-    from rgbdvs.checkpoint import model_from_checkpoint
+    from rgbdvs.ablation import ABLATIONS
     from rgbdvs.stats import write_csv
     from rgbdvs.sweep_ablation import ablation_changes, ablation_table
     from rgbdvs.sweep_gaps import sweep_figure
 
-    plan, test = ctx.plan, _sweep_test_set(ctx, set_name)
-    results = {}
-    for tag in _sweep_a1_runs(ctx, set_name):
-        model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
-        results[tag.seed] = ablate_dvs(model, test, seed=tag.seed, device=plan.device, progress=plan.progress)
+    test = _sweep_test_set(ctx, set_name)
+    results = {tag.seed: _ablated(ctx, tag, test) for tag in _sweep_a1_runs(ctx, set_name)}
     table = ablation_table(results, set_name=set_name)
     snr_csv, night_csv, *pngs = _sweep_ablation_outputs(ctx, set_name)
     by_snr = ablation_changes(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
@@ -594,17 +596,11 @@ def _sweep_class_outputs(ctx: Context, set_name: str) -> list[Path]:
 def run_sweep_class_ablation(ctx: Context, set_name: str) -> None:
     """The class-mean A1 arm on the sweep set intact, with its DVS zeroed and with a matched donor's:
     each class's IoU change by day and at each night light level, per DVS model, and its figure."""
-    from rgbdvs.ablation import ablate_dvs
-    from rgbdvs.checkpoint import model_from_checkpoint
     from rgbdvs.stats import write_csv
     from rgbdvs.sweep_class_ablation import ARM_ABLATIONS, class_ablation_figure, class_ablation_table
 
-    plan, test = ctx.plan, _sweep_test_set(ctx, set_name)
-    results = {}
-    for tag in _sweep_arm_runs(ctx, set_name):
-        model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
-        results[tag.seed] = ablate_dvs(model, test, modes=ARM_ABLATIONS, seed=tag.seed, device=plan.device,
-                                       progress=plan.progress)
+    test = _sweep_test_set(ctx, set_name)
+    results = {tag.seed: _ablated(ctx, tag, test, modes=ARM_ABLATIONS) for tag in _sweep_arm_runs(ctx, set_name)}
     table = class_ablation_table(results, set_name=set_name, model=CLASSMEAN_ARM)
     csv, png = _sweep_class_outputs(ctx, set_name)
     write_csv(table, csv)
@@ -919,9 +915,7 @@ STAGES_LIST = (
           _claims_outputs, run_claims, shareable=True),
     Stage("ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py"),
           lambda ctx: [None] if _ablation_runs(ctx) else [],
-          lambda ctx, _: {"train": _hashes_of(ctx, "train", _ablation_runs(ctx)),
-                          "limit": ctx.plan.scale.eval_samples, "modes": _ablation_modes()},
-          lambda ctx, _: [ctx.plan.out / "ablation.csv"], run_ablation, shareable=True),
+          _ablation_key, lambda ctx, _: [ctx.plan.out / "ablation.csv"], run_ablation, shareable=True),
     Stage("sweep", ("train",), _TRAIN_CODE + ("evaluate.py", "degradation.py", "sweep.py", "rgb_signal.py",
                                              "stats.py", "sweep_gaps.py"),
           _sweep_units, _sweep_key, _sweep_outputs, run_sweep, label=str, shareable=True,
