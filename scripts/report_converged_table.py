@@ -134,3 +134,23 @@ for s in "AB":
     night = night[night.metric == "tm"].sort_values("x_mid", ascending=False)
     for (mode, model), rows in night[night.dvs_model.isin(["carla", "linear"])].groupby(["mode", "dvs_model"], sort=False):
         print(f"set {s} at night, {mode}, {model} DVS, light 1 / ⅓ / ⅒: " + ", ".join(ci(r) for r in rows.itertuples()))
+
+# REPORT.md §8: the class-mean A1 arm's per-class IoU change on the sweep set (sweep_class_ablation stage)
+for s in "AB":
+    path = Path(f"{base}/sweep/{s}_classmean_dvs_ablation.csv")
+    if not path.is_file():
+        continue
+    arm = pd.read_csv(path)
+    arm = arm[arm.run_seed == arm.run_seed.min()]
+    for dvs in ("all", "carla", "linear"):
+        print(f"\nset {s}, A1-classmean seed {arm.run_seed.min()}, {dvs} DVS: IoU intact, change zeroed / matched swap [CI]:")
+        print("| condition (scenes) | " + " | ".join(("pole", "pedestrian", "vehicle")) + " |")
+        print("| --- | --- | --- | --- |")
+        rows = arm[arm.dvs_model == dvs]
+        for condition, cell in rows.groupby("condition", sort=False):
+            cell = cell.set_index(["metric", "mode"])
+            parts = []
+            for c in ("pole", "pedestrian", "vehicle"):
+                z, m = cell.loc[(f"iou_{c}", "zero")], cell.loc[(f"iou_{c}", "swap_matched")]
+                parts.append(f"{z.intact:.3f}; {num(z.change)} / {num(m.change)} [{num(m.ci_low)}, {num(m.ci_high)}]")
+            print(f"| {condition} ({int(cell.n_samples.iloc[0])}) | " + " | ".join(parts) + " |")
