@@ -433,7 +433,7 @@ def _ablation_key(ctx: Context, _: None) -> dict[str, Any]:
     from rgbdvs.ablation import ABLATIONS
 
     return {"train": _hashes_of(ctx, "train", _ablation_runs(ctx)), "limit": ctx.plan.scale.eval_samples,
-            "modes": ABLATIONS}
+            "modes": ABLATIONS, "n_boot": CLAIMS_BOOT, "seed": CLAIMS_SEED}
 
 
 def _ablated(ctx: Context, tag: RunTag, dataset, **options):
@@ -445,16 +445,39 @@ def _ablated(ctx: Context, tag: RunTag, dataset, **options):
     return ablate_dvs(model, dataset, seed=tag.seed, device=ctx.plan.device, progress=ctx.plan.progress, **options)
 
 
+def _ablation_outputs(ctx: Context, _: None) -> list[Path]:
+    return [ctx.plan.out / "ablation.csv", ctx.plan.out / "ablation_ci.csv"]
+
+
 def run_ablation(ctx: Context, _: None) -> None:
     """A1 with its DVS zeroed, swapped and swapped with a donor of the same kind (rgbdvs.ablation),
-    every A1 and class-mean arm run, one table."""
+    every A1 and class-mean arm run: each run's changes with CIs over the test samples
+    (ablation.csv), and A1's change in TM / MAE / joint IoU with a CI over its seeds, then the
+    samples (ablation_ci.csv: rgbdvs.sweep_ablation's pseudo-models of the change against no
+    change, through stats.paired_bootstrap, overall and by time of day, ego and weather)."""
     import pandas as pd
 
-    frames = []
+    from rgbdvs.stats import paired_bootstrap, write_csv
+    from rgbdvs.sweep_ablation import ABLATED_MODEL, NO_CHANGE, ablation_table
+
+    frames, of_a1 = [], {}
     for tag in _ablation_runs(ctx):
         result = _ablated(ctx, tag, ctx.dataset(tag.set, "test"), limit=ctx.plan.scale.eval_samples)
         frames.append(result.changes.assign(set=tag.set, model=tag.model, run_seed=tag.seed))
-    write_text(ctx.plan.out / "ablation.csv", pd.concat(frames, ignore_index=True).to_csv(index=False))
+        if tag.model == "A1":
+            of_a1.setdefault(tag.set, {})[tag.seed] = result
+    changes_csv, ci_csv = _ablation_outputs(ctx, None)
+    write_text(changes_csv, pd.concat(frames, ignore_index=True).to_csv(index=False))
+    cis = []
+    for set_name, results in of_a1.items():
+        table = ablation_table(results, set_name=set_name)
+        for mode, model in ABLATED_MODEL.items():
+            ci = paired_bootstrap(table, set_name=set_name, model_a=model, model_b=NO_CHANGE, n_boot=CLAIMS_BOOT,
+                                  seed=CLAIMS_SEED, claim_a_better=False)
+            # seeds_a: A1's runs; the reference has one run of zeros, and no claim gives no verdict
+            cis.append(ci.drop(columns=["direction", "verdict", "seeds_b"]).rename(columns={"seeds_a": "seeds"})
+                       .assign(mode=mode, model_b="A1"))
+    write_csv(pd.concat(cis, ignore_index=True) if cis else pd.DataFrame(), ci_csv)
 
 
 # --- the degradation sweep beyond the paper (rgbdvs.sweep, rgbdvs.sweep_gaps) ----------------
@@ -913,9 +936,9 @@ STAGES_LIST = (
           lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", ctx.plan.run_list()),
                           "n_boot": CLAIMS_BOOT, "seed": CLAIMS_SEED},
           _claims_outputs, run_claims, shareable=True),
-    Stage("ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py"),
+    Stage("ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py", "stats.py", "sweep_ablation.py"),
           lambda ctx: [None] if _ablation_runs(ctx) else [],
-          _ablation_key, lambda ctx, _: [ctx.plan.out / "ablation.csv"], run_ablation, shareable=True),
+          _ablation_key, _ablation_outputs, run_ablation, shareable=True),
     Stage("sweep", ("train",), _TRAIN_CODE + ("evaluate.py", "degradation.py", "sweep.py", "rgb_signal.py",
                                              "stats.py", "sweep_gaps.py"),
           _sweep_units, _sweep_key, _sweep_outputs, run_sweep, label=str, shareable=True,

@@ -26,11 +26,29 @@ def test_gaps_and_ablation_stages_write_their_tables(tmp_path, stand_ins):  # no
     tm = ablation[(ablation["metric"] == "tm") & (ablation["subset"] == "all")]
     assert ((tm["ablated"] - tm["intact"] - tm["change"]).abs() < 1e-9).all()
     assert ((tm["ci_low"] <= tm["change"] + 1e-12) & (tm["change"] <= tm["ci_high"] + 1e-12)).all()
+    assert set(pd.read_csv(out / "ablation_ci.csv")["seeds"]) == {1}  # A1's one seed here; next test: two
     names = [r.name for r in result.stages]
     assert "gaps" in names and "ablation" in names and "evaluate/A_A1_seed0" in names
     again = _run(tmp_path, stages=["gaps", "ablation"])  # cached the second time
     assert all(r.cached for r in again.stages if r.name in ("gaps", "ablation"))
 
+
+
+def test_the_ablation_ci_averages_a1s_seeds_and_covers_their_mean(tmp_path, stand_ins):  # noqa: F811
+    two = dataclasses.replace(TINY, name="tiny-two", seeds=(0, 1))
+    _run(tmp_path, scale=two, models=("A1",), sets=("A",), stages=["ablation"])
+    out = tmp_path / "results" / two.name
+    ci = pd.read_csv(out / "ablation_ci.csv")
+    assert set(ci["mode"]) == {"zero", "swap", "swap_matched"} and set(ci["model_a"]) == {f"A1-{m}" for m in ci["mode"]}
+    assert set(ci["metric"]) == {"tm", "mae", "iou"} and set(ci["seeds"]) == {2} and "verdict" not in ci
+    assert {"time_of_day", "weather"} <= set(ci["condition"])
+    changes = pd.read_csv(out / "ablation.csv")
+    tm = changes[(changes["metric"] == "tm") & (changes["subset"] == "all")]
+    seed_mean = tm.groupby("mode")["change"].mean()  # the mean over seeds of each seed's change
+    overall = ci[(ci["condition"] == "all") & (ci["metric"] == "tm")].set_index("mode")
+    for mode, change in seed_mean.items():
+        assert overall.loc[mode, "difference"] == pytest.approx(change)
+        assert overall.loc[mode, "ci_low"] <= change <= overall.loc[mode, "ci_high"]
 
 
 def test_claims_stage_decides_the_claims_of_exactly_the_plans_runs(tmp_path, stand_ins):  # noqa: F811
