@@ -61,6 +61,13 @@ print(f"| IoU pole, pedestrian, vehicle | {cls('A0','A')} / {cls('A0','B')} | {c
 abl = lambda s, mode, metric='tm', model='A1': a[(a.set == s) & (a.metric == metric) & (a.subset == 'all') & (a["mode"] == mode) & (a.model == model)].change.mean()
 abl3 = lambda s: " / ".join(f"{abl(s, m):+.3f}" for m in ("zero", "swap", "swap_matched"))
 print(f"| DVS zeroed / another sample's / a matched sample's DVS: change in A1's TM | | | {abl3('A')} | {abl3('B')} |")
+if Path(f"{base}/ablation_ci.csv").is_file():  # the same with a CI over A1's seeds, then the test samples
+    aci = pd.read_csv(f"{base}/ablation_ci.csv")
+    pick = lambda s, m, cond="all", value="all": aci[(aci.set == s) & (aci["mode"] == m) & (aci.metric == "tm")
+                                                    & (aci.condition == cond) & (aci.value == value)].iloc[0]
+    for cond, value in (("all", "all"), ("time_of_day", "night")):
+        print(f"| A1's TM change, {value}: zeroed / matched swap [CI over seeds, then samples] | | | "
+              + " | ".join(" / ".join(ci(pick(s, m, cond, value)) for m in ("zero", "swap_matched")) for s in "AB") + " |")
 
 for s in "AB":  # the class-mean Dice arm, where its run is committed
     if not seeds("A1-classmean", s):
