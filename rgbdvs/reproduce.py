@@ -3,8 +3,8 @@
 Stages, in order: ``data`` (synthetic sets A and B in the authors' layout), ``train`` (A0 and
 A1 per seed, W-Net), ``evaluate`` (test metrics at batch size 1, FPS), ``table1``, ``figure3``,
 ``figure4``, then the analyses beyond Table 1: ``gaps``, ``claims``, ``ablation``, ``sweep``,
-``sweep_ablation`` (A1's DVS ablation on the sweep set) and ``sweep_class_ablation`` (the
-class-mean A1 arm's, per class). Checkpoints and data go under
+``sweep_ablation`` (A1's DVS ablation on the sweep set), ``sweep_arms`` (the class-mean arms'
+A1 − A0 gap on it) and ``sweep_class_ablation`` (the class-mean A1 arm's DVS ablation, per class). Checkpoints and data go under
 ``runs/<scale>/`` (not committed), everything the report cites under ``results/<scale>/``.
 
 Stage cache: every stage's unit is keyed by a hash of its configuration and of the *content* of
@@ -505,11 +505,12 @@ def _sweep_key(ctx: Context, set_name: str) -> dict[str, Any]:
             "precision": ctx.plan.precision}
 
 
-def _sweep_tables(ctx: Context, set_name: str) -> tuple[Path, Path, Path, Path]:
-    """The set's gaps by RGB SNR and by night light, and their figures."""
+def _sweep_tables(ctx: Context, set_name: str, prefix: str = "") -> tuple[Path, Path, Path, Path]:
+    """The set's gaps by RGB SNR and by night light, and their figures (``prefix``: "arms_" for the
+    class-mean arms' pair)."""
     folder = ctx.plan.out / "sweep"
-    return (folder / f"{set_name}_gaps_snr.csv", folder / f"{set_name}_gaps_night_light.csv",
-            folder / f"{set_name}_sweep.png", folder / f"{set_name}_sweep_night_light.png")
+    return (folder / f"{set_name}_{prefix}gaps_snr.csv", folder / f"{set_name}_{prefix}gaps_night_light.csv",
+            folder / f"{set_name}_{prefix}sweep.png", folder / f"{set_name}_{prefix}sweep_night_light.png")
 
 
 def _sweep_outputs(ctx: Context, set_name: str) -> list[Path]:
@@ -534,6 +535,13 @@ def _sweep_test_set(ctx: Context, set_name: str):
 def run_sweep(ctx: Context, set_name: str) -> None:
     """Write the set's sweep test set, score every A0/A1 run on it, and the gaps by RGB SNR
     (boundary contrast-to-noise; DVS model × ego) and, at night, by night light level."""
+    _score_sweep(ctx, set_name, _sweep_runs(ctx, set_name), model_a="A1", model_b="A0", tables=_sweep_tables(ctx, set_name))
+
+
+def _score_sweep(ctx: Context, set_name: str, tags: Sequence[RunTag], *, model_a: str, model_b: str,
+                 tables: tuple[Path, Path, Path, Path]) -> None:
+    """Score ``tags`` on the set's sweep test set and write ``model_a`` − ``model_b`` by RGB SNR and,
+    at night, by night light level (``tables``: the two CSVs and their figures)."""
     from rgbdvs.checkpoint import model_from_checkpoint
     from rgbdvs.evaluate import evaluate
     from rgbdvs.stats import load_per_sample, write_csv
@@ -541,20 +549,51 @@ def run_sweep(ctx: Context, set_name: str) -> None:
 
     plan = ctx.plan
     test, eval_dir = _sweep_test_set(ctx, set_name), plan.out / "sweep" / "eval"
-    for tag in _sweep_runs(ctx, set_name):
+    for tag in tags:
         model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
         frame = evaluate(model, test, device=plan.device, progress=plan.progress, precision=plan.precision).per_sample
         write_text(eval_dir / f"{tag}_per_sample.csv", frame.to_csv(index=False))
-    table = _rows_of(load_per_sample(eval_dir), _sweep_runs(ctx, set_name))
-    snr_csv, night_csv, png, night_png = _sweep_tables(ctx, set_name)
-    by_snr = sweep_gaps(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
+    table = _rows_of(load_per_sample(eval_dir), tags)
+    snr_csv, night_csv, png, night_png = tables
+    pair = dict(model_a=model_a, model_b=model_b)
+    by_snr = sweep_gaps(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4, **pair)
     write_csv(by_snr, snr_csv)
     night = table[table["time_of_day"].astype(str) == "night"]
-    by_light = sweep_gaps(night, set_name=set_name, x="night_light", groups=("dvs_model",), bins=None)
+    by_light = sweep_gaps(night, set_name=set_name, x="night_light", groups=("dvs_model",), bins=None, **pair)
     write_csv(by_light, night_csv)
     sweep_figure(by_snr, groups=("dvs_model", "ego"), x_label="RGB boundary contrast / noise (median of bin)",
                  path=png)
     sweep_figure(by_light, groups=("dvs_model",), x_label="night light (1 = the generator's night)", path=night_png)
+
+
+# --- the class-mean arms on the sweep: the thin-object gap of two models that learn thin objects -
+SWEEP_ARMS = (CLASSMEAN_ARM, "A0-classmean")  # A − B, the paper's claim direction
+
+
+def _sweep_arm_pair_runs(ctx: Context, set_name: str) -> list[RunTag]:
+    return [t for t in ctx.plan.run_list() if t.set == set_name and t.model in SWEEP_ARMS]
+
+
+def _sweep_arms_units(ctx: Context) -> list[str]:
+    return [s for s in _sweep_units(ctx) if set(SWEEP_ARMS) <= {t.model for t in _sweep_arm_pair_runs(ctx, s)}]
+
+
+def _sweep_arms_key(ctx: Context, set_name: str) -> dict[str, Any]:
+    return {"sweep": _sweep_key(ctx, set_name)["sweep"], "pair": SWEEP_ARMS,
+            "train": _hashes_of(ctx, "train", _sweep_arm_pair_runs(ctx, set_name)), "precision": ctx.plan.precision}
+
+
+def _sweep_arms_outputs(ctx: Context, set_name: str) -> list[Path]:
+    eval_dir = ctx.plan.out / "sweep" / "eval"
+    return [*_sweep_tables(ctx, set_name, "arms_"),
+            *(eval_dir / f"{tag}_per_sample.csv" for tag in _sweep_arm_pair_runs(ctx, set_name))]
+
+
+def run_sweep_arms(ctx: Context, set_name: str) -> None:
+    """The class-mean arms (A1 and A0 with the class-mean Dice) scored on the sweep set: their gap,
+    thin classes included, by RGB SNR and at night by night light level."""
+    _score_sweep(ctx, set_name, _sweep_arm_pair_runs(ctx, set_name), model_a=SWEEP_ARMS[0], model_b=SWEEP_ARMS[1],
+                 tables=_sweep_tables(ctx, set_name, "arms_"))
 
 
 # --- does A1 lean on its DVS more where the RGB is poorer? (rgbdvs.sweep_ablation) -------------
@@ -948,6 +987,9 @@ STAGES_LIST = (
                                                       "sweep_ablation.py"),
           lambda ctx: [s for s in _sweep_units(ctx) if _sweep_a1_runs(ctx, s)], _sweep_ablation_key,
           _sweep_ablation_outputs, run_sweep_ablation, label=str, shareable=True),
+    Stage("sweep_arms", ("train",), _TRAIN_CODE + ("evaluate.py", "degradation.py", "sweep.py", "rgb_signal.py",
+                                                  "stats.py", "sweep_gaps.py"),
+          _sweep_arms_units, _sweep_arms_key, _sweep_arms_outputs, run_sweep_arms, label=str, shareable=True),
     Stage("sweep_class_ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py", "degradation.py",
                                                             "sweep.py", "rgb_signal.py", "sweep_class_ablation.py"),
           lambda ctx: [s for s in _sweep_units(ctx) if _sweep_arm_runs(ctx, s)], _sweep_class_key,

@@ -161,3 +161,14 @@ for s in "AB":
                 z, m = cell.loc[(f"iou_{c}", "zero")], cell.loc[(f"iou_{c}", "swap_matched")]
                 parts.append(f"{z.intact:.3f}; {num(z.change)} / {num(m.change)} [{num(m.ci_low)}, {num(m.ci_high)}]")
             print(f"| {condition} ({int(cell.n_samples.iloc[0])}) | " + " | ".join(parts) + " |")
+
+# REPORT.md §8: the class-mean arms' A1 − A0 gap on the sweep set (sweep_arms stage), once both are committed
+for s in "AB":
+    path = Path(f"{base}/sweep/{s}_arms_gaps_night_light.csv")
+    if not path.is_file():
+        continue
+    night = pd.read_csv(path)
+    for metric in ("tm", "iou_pole", "iou_pedestrian", "iou_vehicle"):
+        rows = night[(night.metric == metric) & (night.dvs_model == "carla")].sort_values("x_mid", ascending=False)
+        print(f"set {s} arms (A1-classmean − A0-classmean), {metric} at night, CARLA DVS, light 1 / ⅓ / ⅒: "
+              + ", ".join(ci(r) for r in rows.itertuples()))

@@ -124,3 +124,25 @@ def test_sweep_class_ablation_runs_only_the_class_mean_arm(tmp_path, stand_ins, 
     assert {r.name: r.cached for r in again.stages}["sweep_class_ablation/A"]
     assert "sweep_class_ablation/A" not in {r.name for r in _run(tmp_path, scale=SWEPT, sets=("A",),
                                                                 stages=["sweep_class_ablation"]).stages}
+
+
+def test_sweep_arms_scores_both_class_mean_arms_and_writes_their_gap(tmp_path, stand_ins, monkeypatch):  # noqa: F811
+    written = []
+    _fake_sweep(monkeypatch, written)
+    armed = dataclasses.replace(SWEPT, name="tiny-swept-armed", classmean_seeds=(0,))
+    result = _run(tmp_path, scale=armed, sets=("A",), stages=["sweep_arms"])
+    out = tmp_path / "results" / armed.name / "sweep"
+    assert sorted(p.name for p in (out / "eval").glob("*_per_sample.csv")) == [
+        "A_A0-classmean_seed0_per_sample.csv", "A_A1-classmean_seed0_per_sample.csv"]  # not A0 / A1
+    snr = pd.read_csv(out / "A_arms_gaps_snr.csv")
+    assert set(zip(snr["model_a"], snr["model_b"])) == {("A1-classmean", "A0-classmean")}
+    assert {"tm", "iou_pole", "iou_pedestrian", "iou_vehicle"} <= set(snr["metric"]) and set(snr["seeds_a"]) == {1}
+    night = pd.read_csv(out / "A_arms_gaps_night_light.csv")
+    assert sorted(night["x_mid"].unique()) == sorted(NIGHT_LIGHT)
+    assert (out / "A_arms_sweep.png").stat().st_size > 0 and not (out / "A_gaps_snr.csv").exists()
+    assert {r.name: r.cached for r in _run(tmp_path, scale=armed, sets=("A",), stages=["sweep_arms"]).stages}[
+        "sweep_arms/A"]
+    # without both arms (the scale trains none) the stage has nothing to do
+    assert "sweep_arms/A" not in {r.name for r in _run(tmp_path, scale=SWEPT, sets=("A",),
+                                                      stages=["sweep_arms"]).stages}
+    assert "sweep_arms/A" in {r.name for r in result.stages}
