@@ -12,6 +12,7 @@ from standins import RandomSamples
 from test_reproduce import TINY, _run, stand_ins  # noqa: F401 (stand_ins: a fixture)
 
 SWEPT = dataclasses.replace(TINY, name="tiny-swept", seeds=(0, 1), sweep_samples=48)
+ARMED = dataclasses.replace(SWEPT, name="tiny-swept-armed", classmean_seeds=(0,))  # + the class-mean arms
 NIGHT_LIGHT = (1.0, 1 / 3, 0.1)
 
 
@@ -47,12 +48,12 @@ def _fake_sweep(monkeypatch, written):
     monkeypatch.setattr(data, "AuthorsLayoutDataset", dataset)
 
 
-def _run_swept(tmp_path, monkeypatch, stage: str):
-    """``stage`` of set A on the swept tiny scale, the sweep set faked: (sets written, results/…/sweep, result)."""
+def _run_swept(tmp_path, monkeypatch, stage: str, scale=SWEPT):
+    """``stage`` of set A on a swept tiny scale, the sweep set faked: (sets written, results/…/sweep, result)."""
     written = []
     _fake_sweep(monkeypatch, written)
-    result = _run(tmp_path, scale=SWEPT, sets=("A",), stages=[stage])
-    return written, tmp_path / "results" / SWEPT.name / "sweep", result
+    result = _run(tmp_path, scale=scale, sets=("A",), stages=[stage])
+    return written, tmp_path / "results" / scale.name / "sweep", result
 
 
 def test_sweep_scores_every_a0_a1_run_and_writes_gaps_by_snr_and_night_light(tmp_path, stand_ins, monkeypatch):  # noqa: F811
@@ -106,11 +107,7 @@ def test_sweep_ablation_changes_every_a1_run_by_snr_and_night_light(tmp_path, st
 
 
 def test_sweep_class_ablation_runs_only_the_class_mean_arm(tmp_path, stand_ins, monkeypatch):  # noqa: F811
-    written = []
-    _fake_sweep(monkeypatch, written)
-    armed = dataclasses.replace(SWEPT, name="tiny-swept-armed", classmean_seeds=(0,))
-    result = _run(tmp_path, scale=armed, sets=("A",), stages=["sweep_class_ablation"])
-    out = tmp_path / "results" / armed.name / "sweep"
+    _, out, result = _run_swept(tmp_path, monkeypatch, "sweep_class_ablation", scale=ARMED)
     table = pd.read_csv(out / "A_classmean_dvs_ablation.csv")
     assert set(table["model"]) == {"A1-classmean"} and set(table["mode"]) == {"zero", "swap_matched"}
     # the stand-in sweep: every scene a moving CARLA-DVS night, 16 at each light level
@@ -120,18 +117,14 @@ def test_sweep_class_ablation_runs_only_the_class_mean_arm(tmp_path, stand_ins, 
     assert (out / "A_classmean_dvs_ablation.png").stat().st_size > 0
     assert "sweep_class_ablation/A" in {r.name for r in result.stages}
     assert not (out / "A_dvs_ablation_snr.csv").exists()  # the A1 runs' ablation is its own stage
-    again = _run(tmp_path, scale=armed, sets=("A",), stages=["sweep_class_ablation"])
+    again = _run(tmp_path, scale=ARMED, sets=("A",), stages=["sweep_class_ablation"])
     assert {r.name: r.cached for r in again.stages}["sweep_class_ablation/A"]
     assert "sweep_class_ablation/A" not in {r.name for r in _run(tmp_path, scale=SWEPT, sets=("A",),
                                                                 stages=["sweep_class_ablation"]).stages}
 
 
 def test_sweep_arms_scores_both_class_mean_arms_and_writes_their_gap(tmp_path, stand_ins, monkeypatch):  # noqa: F811
-    written = []
-    _fake_sweep(monkeypatch, written)
-    armed = dataclasses.replace(SWEPT, name="tiny-swept-armed", classmean_seeds=(0,))
-    result = _run(tmp_path, scale=armed, sets=("A",), stages=["sweep_arms"])
-    out = tmp_path / "results" / armed.name / "sweep"
+    _, out, result = _run_swept(tmp_path, monkeypatch, "sweep_arms", scale=ARMED)
     assert sorted(p.name for p in (out / "eval").glob("*_per_sample.csv")) == [
         "A_A0-classmean_seed0_per_sample.csv", "A_A1-classmean_seed0_per_sample.csv"]  # not A0 / A1
     snr = pd.read_csv(out / "A_arms_gaps_snr.csv")
@@ -140,7 +133,7 @@ def test_sweep_arms_scores_both_class_mean_arms_and_writes_their_gap(tmp_path, s
     night = pd.read_csv(out / "A_arms_gaps_night_light.csv")
     assert sorted(night["x_mid"].unique()) == sorted(NIGHT_LIGHT)
     assert (out / "A_arms_sweep.png").stat().st_size > 0 and not (out / "A_gaps_snr.csv").exists()
-    assert {r.name: r.cached for r in _run(tmp_path, scale=armed, sets=("A",), stages=["sweep_arms"]).stages}[
+    assert {r.name: r.cached for r in _run(tmp_path, scale=ARMED, sets=("A",), stages=["sweep_arms"]).stages}[
         "sweep_arms/A"]
     # without both arms (the scale trains none) the stage has nothing to do
     assert "sweep_arms/A" not in {r.name for r in _run(tmp_path, scale=SWEPT, sets=("A",),
