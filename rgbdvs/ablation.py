@@ -74,8 +74,9 @@ def derangement_within(groups: Sequence[Hashable], *, seed: int | np.random.Gene
         shared = {None: list(range(len(groups)))}
         lone = []
     joined = {g: list(idx) for g, idx in shared.items()}
+    order = {g: k for k, g in enumerate(shared)}
     for i in lone:
-        best = max(shared, key=lambda g: (_common_prefix(groups[i], g), len(shared[g]), -list(shared).index(g)))
+        best = max(shared, key=lambda g: (_common_prefix(groups[i], g), len(shared[g]), -order[g]))
         joined[best].append(i)
     rng = np.random.default_rng(seed)
     perm = np.empty(len(groups), dtype=np.int64)

@@ -4,8 +4,9 @@ Stages, in order: ``data`` (synthetic sets A and B in the authors' layout), ``tr
 A1 per seed, W-Net), ``evaluate`` (test metrics at batch size 1, FPS), ``table1``, ``figure3``,
 ``figure4``, then the analyses beyond Table 1: ``gaps``, ``claims``, ``ablation``, ``sweep``,
 ``sweep_ablation`` (A1's DVS ablation on the sweep set), ``sweep_arms`` (the class-mean arms'
-A1 − A0 gap on it) and ``sweep_class_ablation`` (the class-mean A1 arm's DVS ablation, per class). Checkpoints and data go under
-``runs/<scale>/`` (not committed), everything the report cites under ``results/<scale>/``.
+A1 − A0 gap on it) and ``sweep_class_ablation`` (the class-mean A1 arm's DVS ablation, per
+class). Checkpoints and data go under ``runs/<scale>/`` (not committed), everything the report
+cites under ``results/<scale>/``.
 
 Stage cache: every stage's unit is keyed by a hash of its configuration and of the *content* of
 what the stages it reads wrote. Its stamp (``runs/<scale>/stages/``) records the size and blake2b
@@ -453,12 +454,12 @@ def run_ablation(ctx: Context, _: None) -> None:
     """A1 with its DVS zeroed, swapped and swapped with a donor of the same kind (rgbdvs.ablation),
     every A1 and class-mean arm run: each run's changes with CIs over the test samples
     (ablation.csv), and A1's change in TM / MAE / joint IoU with a CI over its seeds, then the
-    samples (ablation_ci.csv: rgbdvs.sweep_ablation's pseudo-models of the change against no
-    change, through stats.paired_bootstrap, overall and by time of day, ego and weather)."""
+    samples (ablation_ci.csv: rgbdvs.sweep_ablation.change_cis, overall and by time of day, ego
+    and weather)."""
     import pandas as pd
 
-    from rgbdvs.stats import paired_bootstrap, write_csv
-    from rgbdvs.sweep_ablation import ABLATED_MODEL, NO_CHANGE, ablation_table
+    from rgbdvs.stats import write_csv
+    from rgbdvs.sweep_ablation import ablation_table, change_cis
 
     frames, of_a1 = [], {}
     for tag in _ablation_runs(ctx):
@@ -468,15 +469,8 @@ def run_ablation(ctx: Context, _: None) -> None:
             of_a1.setdefault(tag.set, {})[tag.seed] = result
     changes_csv, ci_csv = _ablation_outputs(ctx, None)
     write_text(changes_csv, pd.concat(frames, ignore_index=True).to_csv(index=False))
-    cis = []
-    for set_name, results in of_a1.items():
-        table = ablation_table(results, set_name=set_name)
-        for mode, model in ABLATED_MODEL.items():
-            ci = paired_bootstrap(table, set_name=set_name, model_a=model, model_b=NO_CHANGE, n_boot=CLAIMS_BOOT,
-                                  seed=CLAIMS_SEED, claim_a_better=False)
-            # seeds_a: A1's runs; the reference has one run of zeros, and no claim gives no verdict
-            cis.append(ci.drop(columns=["direction", "verdict", "seeds_b"]).rename(columns={"seeds_a": "seeds"})
-                       .assign(mode=mode, model_b="A1"))
+    cis = [change_cis(ablation_table(results, set_name=set_name), set_name=set_name, n_boot=CLAIMS_BOOT,
+                      seed=CLAIMS_SEED) for set_name, results in of_a1.items()]
     write_csv(pd.concat(cis, ignore_index=True) if cis else pd.DataFrame(), ci_csv)
 
 
@@ -491,8 +485,13 @@ def _sweep_units(ctx: Context) -> list[str]:
     return [s for s in plan.sets if set(SWEEP_MODELS) <= {t.model for t in _sweep_runs(ctx, s)}]
 
 
+def _set_runs(ctx: Context, set_name: str, models: Sequence[str]) -> list[RunTag]:
+    """The plan's runs of ``set_name`` whose model is one of ``models``."""
+    return [t for t in ctx.plan.run_list() if t.set == set_name and t.model in models]
+
+
 def _sweep_runs(ctx: Context, set_name: str) -> list[RunTag]:
-    return [t for t in ctx.plan.run_list() if t.set == set_name and t.model in SWEEP_MODELS]
+    return _set_runs(ctx, set_name, SWEEP_MODELS)
 
 
 def _sweep_key(ctx: Context, set_name: str) -> dict[str, Any]:
@@ -570,42 +569,35 @@ def _score_sweep(ctx: Context, set_name: str, tags: Sequence[RunTag], *, model_a
 SWEEP_ARMS = (CLASSMEAN_ARM, "A0-classmean")  # A − B, the paper's claim direction
 
 
-def _sweep_arm_pair_runs(ctx: Context, set_name: str) -> list[RunTag]:
-    return [t for t in ctx.plan.run_list() if t.set == set_name and t.model in SWEEP_ARMS]
-
-
 def _sweep_arms_units(ctx: Context) -> list[str]:
-    return [s for s in _sweep_units(ctx) if set(SWEEP_ARMS) <= {t.model for t in _sweep_arm_pair_runs(ctx, s)}]
+    return [s for s in _sweep_units(ctx) if set(SWEEP_ARMS) <= {t.model for t in _set_runs(ctx, s, SWEEP_ARMS)}]
 
 
 def _sweep_arms_key(ctx: Context, set_name: str) -> dict[str, Any]:
     return {"sweep": _sweep_key(ctx, set_name)["sweep"], "pair": SWEEP_ARMS,
-            "train": _hashes_of(ctx, "train", _sweep_arm_pair_runs(ctx, set_name)), "precision": ctx.plan.precision}
+            "train": _hashes_of(ctx, "train", _set_runs(ctx, set_name, SWEEP_ARMS)),
+            "precision": ctx.plan.precision}
 
 
 def _sweep_arms_outputs(ctx: Context, set_name: str) -> list[Path]:
     eval_dir = ctx.plan.out / "sweep" / "eval"
     return [*_sweep_tables(ctx, set_name, "arms_"),
-            *(eval_dir / f"{tag}_per_sample.csv" for tag in _sweep_arm_pair_runs(ctx, set_name))]
+            *(eval_dir / f"{tag}_per_sample.csv" for tag in _set_runs(ctx, set_name, SWEEP_ARMS))]
 
 
 def run_sweep_arms(ctx: Context, set_name: str) -> None:
     """The class-mean arms (A1 and A0 with the class-mean Dice) scored on the sweep set: their gap,
     thin classes included, by RGB SNR and at night by night light level."""
-    _score_sweep(ctx, set_name, _sweep_arm_pair_runs(ctx, set_name), model_a=SWEEP_ARMS[0], model_b=SWEEP_ARMS[1],
+    _score_sweep(ctx, set_name, _set_runs(ctx, set_name, SWEEP_ARMS), model_a=SWEEP_ARMS[0], model_b=SWEEP_ARMS[1],
                  tables=_sweep_tables(ctx, set_name, "arms_"))
 
 
 # --- does A1 lean on its DVS more where the RGB is poorer? (rgbdvs.sweep_ablation) -------------
-def _sweep_a1_runs(ctx: Context, set_name: str) -> list[RunTag]:
-    return [t for t in _sweep_runs(ctx, set_name) if t.model == "A1"]
-
-
 def _sweep_ablation_key(ctx: Context, set_name: str) -> dict[str, Any]:
     from rgbdvs.ablation import ABLATIONS
 
     return {"sweep": _sweep_key(ctx, set_name)["sweep"], "modes": ABLATIONS,
-            "train": _hashes_of(ctx, "train", _sweep_a1_runs(ctx, set_name))}
+            "train": _hashes_of(ctx, "train", _set_runs(ctx, set_name, ("A1",)))}
 
 
 def _sweep_ablation_outputs(ctx: Context, set_name: str) -> list[Path]:
@@ -626,7 +618,7 @@ def run_sweep_ablation(ctx: Context, set_name: str) -> None:
     from rgbdvs.sweep_gaps import sweep_figure
 
     test = _sweep_test_set(ctx, set_name)
-    results = {tag.seed: _ablated(ctx, tag, test) for tag in _sweep_a1_runs(ctx, set_name)}
+    results = {tag.seed: _ablated(ctx, tag, test) for tag in _set_runs(ctx, set_name, ("A1",))}
     table = ablation_table(results, set_name=set_name)
     snr_csv, night_csv, *pngs = _sweep_ablation_outputs(ctx, set_name)
     by_snr = ablation_changes(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
@@ -639,15 +631,11 @@ def run_sweep_ablation(ctx: Context, set_name: str) -> None:
 
 
 # --- do the events carry the thin classes as the night darkens? (rgbdvs.sweep_class_ablation) ----
-def _sweep_arm_runs(ctx: Context, set_name: str) -> list[RunTag]:
-    return [t for t in ctx.plan.run_list() if t.set == set_name and t.model == CLASSMEAN_ARM]
-
-
 def _sweep_class_key(ctx: Context, set_name: str) -> dict[str, Any]:
     from rgbdvs.sweep_class_ablation import ARM_ABLATIONS
 
     return {"sweep": _sweep_key(ctx, set_name)["sweep"], "modes": ARM_ABLATIONS,
-            "train": _hashes_of(ctx, "train", _sweep_arm_runs(ctx, set_name))}
+            "train": _hashes_of(ctx, "train", _set_runs(ctx, set_name, (CLASSMEAN_ARM,)))}
 
 
 def _sweep_class_outputs(ctx: Context, set_name: str) -> list[Path]:
@@ -662,7 +650,8 @@ def run_sweep_class_ablation(ctx: Context, set_name: str) -> None:
     from rgbdvs.sweep_class_ablation import ARM_ABLATIONS, class_ablation_figure, class_ablation_table
 
     test = _sweep_test_set(ctx, set_name)
-    results = {tag.seed: _ablated(ctx, tag, test, modes=ARM_ABLATIONS) for tag in _sweep_arm_runs(ctx, set_name)}
+    results = {tag.seed: _ablated(ctx, tag, test, modes=ARM_ABLATIONS)
+               for tag in _set_runs(ctx, set_name, (CLASSMEAN_ARM,))}
     table = class_ablation_table(results, set_name=set_name, model=CLASSMEAN_ARM)
     csv, png = _sweep_class_outputs(ctx, set_name)
     write_csv(table, csv)
@@ -985,14 +974,14 @@ STAGES_LIST = (
     Stage("sweep_ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py", "degradation.py", "sweep.py",
                                                       "rgb_signal.py", "stats.py", "sweep_gaps.py",
                                                       "sweep_ablation.py"),
-          lambda ctx: [s for s in _sweep_units(ctx) if _sweep_a1_runs(ctx, s)], _sweep_ablation_key,
+          lambda ctx: [s for s in _sweep_units(ctx) if _set_runs(ctx, s, ("A1",))], _sweep_ablation_key,
           _sweep_ablation_outputs, run_sweep_ablation, label=str, shareable=True),
     Stage("sweep_arms", ("train",), _TRAIN_CODE + ("evaluate.py", "degradation.py", "sweep.py", "rgb_signal.py",
                                                   "stats.py", "sweep_gaps.py"),
           _sweep_arms_units, _sweep_arms_key, _sweep_arms_outputs, run_sweep_arms, label=str, shareable=True),
     Stage("sweep_class_ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py", "degradation.py",
                                                             "sweep.py", "rgb_signal.py", "sweep_class_ablation.py"),
-          lambda ctx: [s for s in _sweep_units(ctx) if _sweep_arm_runs(ctx, s)], _sweep_class_key,
+          lambda ctx: [s for s in _sweep_units(ctx) if _set_runs(ctx, s, (CLASSMEAN_ARM,))], _sweep_class_key,
           _sweep_class_outputs, run_sweep_class_ablation, label=str, shareable=True),
 )
 STAGE = {stage.name: stage for stage in STAGES_LIST}

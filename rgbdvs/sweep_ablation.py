@@ -27,7 +27,7 @@ from rgbdvs import stats
 from rgbdvs.ablation import ABLATIONS, AblationResult
 from rgbdvs.sweep_gaps import sweep_gaps
 
-__all__ = ["ABLATED_MODEL", "LINEAR_METRICS", "NO_CHANGE", "ablation_changes", "ablation_table"]
+__all__ = ["ABLATED_MODEL", "LINEAR_METRICS", "NO_CHANGE", "ablation_changes", "ablation_table", "change_cis"]
 
 ABLATED_MODEL = {mode: f"A1-{mode}" for mode in ABLATIONS}
 LINEAR_METRICS = ("tm", "mae", "iou")
@@ -63,6 +63,22 @@ def ablation_table(results: Mapping[int, AblationResult], *, set_name: str) -> p
     return stats.with_ego(pd.concat(frames, ignore_index=True))
 
 
+def _as_change(gaps: pd.DataFrame, mode: str) -> pd.DataFrame:
+    """Gaps of ABLATED_MODEL[mode] against NO_CHANGE as A1's change under ``mode``: without a
+    verdict (it reads A − B in the paper's A1-vs-A0 direction, which an ablation has not), with
+    ``seeds`` (A1's runs) and ``model_b`` "A1"."""
+    return (gaps.drop(columns=["direction", "verdict", "seeds_b"]).rename(columns={"seeds_a": "seeds"})
+            .assign(mode=mode, model_b="A1"))
+
+
+def change_cis(table: pd.DataFrame, *, set_name: str, n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """For each ablation in ``table``: A1's mean change overall and in each ``stats.CONDITIONS``
+    subset, with ``stats.paired_bootstrap``'s CI over A1's seeds, then the samples."""
+    return pd.concat([_as_change(stats.paired_bootstrap(table, set_name=set_name, model_a=model, model_b=NO_CHANGE,
+                                                        n_boot=n_boot, seed=seed, claim_a_better=False), mode)
+                      for mode, model in ABLATED_MODEL.items() if model in set(table["model"])], ignore_index=True)
+
+
 def ablation_changes(table: pd.DataFrame, *, set_name: str, x: str, groups: Sequence[str] = (),
                      bins: int | Sequence[float] | None = 4, metrics: Sequence[str] = LINEAR_METRICS,
                      n_boot: int = 1000, seed: int = 0) -> pd.DataFrame:
@@ -74,11 +90,8 @@ def ablation_changes(table: pd.DataFrame, *, set_name: str, x: str, groups: Sequ
     frames = []
     for mode, model in ABLATED_MODEL.items():
         if model in set(table["model"]):
-            gaps = sweep_gaps(table, set_name=set_name, x=x, groups=groups, bins=bins, model_a=model,
-                              model_b=NO_CHANGE, metrics=metrics, n_boot=n_boot, seed=seed)
-            # sweep_gaps' verdict reads A − B in the paper's A1-vs-A0 direction, which an ablation has not
-            frames.append(gaps.drop(columns=["direction", "verdict", "seeds_b"])
-                          .rename(columns={"seeds_a": "seeds"}).assign(mode=mode, model_b="A1"))
+            frames.append(_as_change(sweep_gaps(table, set_name=set_name, x=x, groups=groups, bins=bins, model_a=model,
+                                                model_b=NO_CHANGE, metrics=metrics, n_boot=n_boot, seed=seed), mode))
     if not frames:
         raise KeyError(f"ablation_changes: the table has no ablated model ({', '.join(ABLATED_MODEL.values())}); "
                        f"models {sorted(set(table['model']))}")

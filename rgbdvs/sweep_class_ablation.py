@@ -22,10 +22,10 @@ from matplotlib.figure import Figure
 
 from rgbdvs.ablation import AblationResult, dvs_changes
 
-__all__ = ["ARM_ABLATIONS", "THIN_CLASSES", "class_ablation_figure", "class_ablation_table", "sweep_conditions"]
+__all__ = ["ARM_ABLATIONS", "SHOWN_CLASSES", "class_ablation_figure", "class_ablation_table", "sweep_conditions"]
 
 ARM_ABLATIONS = ("zero", "swap_matched")
-THIN_CLASSES = ("pole", "pedestrian", "vehicle")
+SHOWN_CLASSES = ("pole", "pedestrian", "vehicle")  # the figure's columns (claims.THIN_CLASSES: the claim's)
 ALL_DVS = "all"
 _SEP = " | "  # dvs_model | condition, in dvs_changes' subset name
 
@@ -73,15 +73,16 @@ def class_ablation_table(results: Mapping[int, AblationResult], *, set_name: str
 
 def class_ablation_figure(table: pd.DataFrame, *, dvs_models: tuple[str, ...] = (ALL_DVS, "carla"),
                           path: str | Path | None = None) -> Figure:
-    """A panel per (DVS model, thin class): the IoU change against the condition, a line per
-    ablation, CIs as bars (the first run seed), and minus the intact IoU dashed (the floor). Points have gid ``class-ablation:<dvs>/<class>/<mode>/<condition>``."""
+    """A panel per (DVS model, shown class): the IoU change against the condition, a line per
+    ablation, CIs as bars (the first run seed), and minus the intact IoU dashed (the floor).
+    Points have gid ``class-ablation:<dvs>/<class>/<mode>/<condition>``."""
     rows = table[table["run_seed"] == table["run_seed"].min()]
     dvs_models = tuple(m for m in dvs_models if m in set(rows["dvs_model"]))
     conditions = list(dict.fromkeys(rows["condition"]))
-    figure = Figure(figsize=(3.4 * len(THIN_CLASSES), 2.8 * len(dvs_models)), layout="constrained")
-    axes = figure.subplots(len(dvs_models), len(THIN_CLASSES), squeeze=False)
+    figure = Figure(figsize=(3.4 * len(SHOWN_CLASSES), 2.8 * len(dvs_models)), layout="constrained")
+    axes = figure.subplots(len(dvs_models), len(SHOWN_CLASSES), squeeze=False)
     for r, dvs in enumerate(dvs_models):
-        for c, cls in enumerate(THIN_CLASSES):
+        for c, cls in enumerate(SHOWN_CLASSES):
             ax = axes[r][c]
             cells = rows[(rows["dvs_model"] == dvs) & (rows["metric"] == f"iou_{cls}")]
             for k, (mode, line) in enumerate(cells.groupby("mode", sort=False)):

@@ -59,7 +59,7 @@ for s in "AB":
 cls = lambda m, s: ", ".join(f(cm(m, s)[c]) for c in ("pole", "pedestrian", "vehicle"))
 print(f"| IoU pole, pedestrian, vehicle | {cls('A0','A')} / {cls('A0','B')} | {cls('A1','A')} / {cls('A1','B')} | vehicle {gap('A','iou_vehicle')} | vehicle {gap('B','iou_vehicle')} |")
 abl = lambda s, mode, metric='tm', model='A1': a[(a.set == s) & (a.metric == metric) & (a.subset == 'all') & (a["mode"] == mode) & (a.model == model)].change.mean()
-abl3 = lambda s: " / ".join(f"{abl(s, m):+.3f}" for m in ("zero", "swap", "swap_matched"))
+abl3 = lambda s: " / ".join(num(abl(s, m)) for m in ("zero", "swap", "swap_matched"))
 print(f"| DVS zeroed / another sample's / a matched sample's DVS: change in A1's TM | | | {abl3('A')} | {abl3('B')} |")
 if Path(f"{base}/ablation_ci.csv").is_file():  # the same with a CI over A1's seeds, then the test samples
     aci = pd.read_csv(f"{base}/ablation_ci.csv")
