@@ -101,9 +101,13 @@ class Plan:
     classmean_seeds: tuple[int, ...] = ()  # the class-mean arms' seeds (scale.classmean_seeds)
     only: frozenset[str] | None = None  # --committed-only: the run tags kept (those committed)
 
+    def precision_of(self, model: str) -> str:
+        """The precision ``model`` trains and is tested in: the plan's, or the scale's for W-Net."""
+        return self.scale.precision_of(model, self.precision)
+
     def train_config(self, model: str, seed: int) -> TrainConfig:
         s = self.scale
-        common = dict(seed=seed, device=self.device, num_workers=s.workers, precision=self.precision)
+        common = dict(seed=seed, device=self.device, num_workers=s.workers, precision=self.precision_of(model))
         if model == "W-Net":
             return TrainConfig.for_wnet(model_options={"width": s.wnet_width}, batch_size=s.wnet_batch_size,
                                         max_epochs=s.wnet_max_epochs, **common)
@@ -271,7 +275,7 @@ def _eval_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
     s = ctx.plan.scale
     return {"train": ctx.hashes[_label("train", tag)], "data": ctx.hashes[f"data/{tag.set}"],
             "limit": s.eval_samples, "fps": [s.fps_warmup, s.fps_repeats], "device": ctx.plan.device,
-            **({"precision": ctx.plan.precision} if ctx.plan.precision != "fp32" else {})}  # fp32 keys as before
+            **({"precision": precision} if (precision := ctx.plan.precision_of(tag.model)) != "fp32" else {})}  # fp32 keys as before
 
 
 def _eval_outputs(ctx: Context, tag: RunTag) -> list[Path]:
@@ -287,10 +291,11 @@ def run_evaluate(ctx: Context, tag: RunTag) -> None:
     plan, test_set = ctx.plan, ctx.dataset(tag.set, "test")
     best = best_checkpoint(ctx, tag)
     model = model_from_checkpoint(best, device=plan.device)
+    precision = plan.precision_of(tag.model)
     evaluation = evaluate(model, test_set, device=plan.device, limit=plan.scale.eval_samples, progress=plan.progress,
-                          precision=plan.precision)
+                          precision=precision)
     fps = measure_fps(model, test_set[0], device=plan.device, warmup=plan.scale.fps_warmup,
-                      repeats=plan.scale.fps_repeats, precision=plan.precision)
+                      repeats=plan.scale.fps_repeats, precision=precision)
     folder = _eval_outputs(ctx, tag)[0].parent
     evaluation.save(folder)
     write_text(folder / "fps.json", json.dumps({**fps.to_dict(), "best_epoch": best["epoch"],

@@ -27,6 +27,7 @@ class Scale:
     wnet_max_epochs: int | None
     wnet_batch_size: int = 2  # the W-Net paper's batch size
     wnet_seeds: tuple[int, ...] = (0,)  # W-Net is the expensive one: one seed unless asked
+    wnet_precision: str | None = None  # W-Net's training and test precision; None = the plan's
     batch_size: int = 16  # A0/A1, the paper's
     eval_samples: int | None = None  # test samples evaluated (None = the whole test split)
     fps_warmup: int = 5
@@ -52,9 +53,15 @@ class Scale:
             raise ValueError(f"Scale {self.name!r}: sizes lacks splits {sorted(missing)}")
         if self.dvs_source not in ("carla", "linear"):  # carla_dvs.DVS_SOURCES, without importing the renderer
             raise ValueError(f"Scale {self.name!r}: dvs_source must be 'carla' or 'linear', got {self.dvs_source!r}")
+        if self.wnet_precision not in (None, "fp32", "bf16"):  # rgbdvs.precision.PRECISIONS, or the plan's
+            raise ValueError(f"Scale {self.name!r}: wnet_precision must be None, 'fp32' or 'bf16', got {self.wnet_precision!r}")
         if "dvs_source" in self.degradation:
             raise ValueError(f"Scale {self.name!r}: give the DVS source as Scale.dvs_source, not in degradation")
         self.generator_settings()  # validates the fields and values, naming the bad one
+
+    def precision_of(self, model: str, precision: str) -> str:
+        """The precision ``model`` trains and is tested in when the plan's is ``precision``."""
+        return (self.wnet_precision or precision) if model == "W-Net" else precision
 
     def generator_settings(self):
         """The scale's ``Degradation`` (today's generator where ``degradation`` is empty)."""
@@ -115,6 +122,9 @@ SCALES: dict[str, Scale] = {
         # W-Net at batch 2 costs ~2 min per epoch here (about 6x A1): to the paper's rule it would
         # take 3-7 h per run, so it is capped and labelled so (REPORT.md §7).
         wnet_max_epochs=30,
+        # fp32 whatever the plan's: bf16 slows W-Net (batch 2) down on both CPUs measured, AMX
+        # (medium scale: 110 s per epoch against 94 s) and AVX2 (96 px: 2.6 against 4.8 samples/s).
+        wnet_precision="fp32",
         fps_repeats=50,
         dvs_source="carla",
         classmean_seeds=(0,),

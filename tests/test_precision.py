@@ -140,6 +140,28 @@ def test_reproduce_precision_reaches_every_train_config_and_the_cache_key():
         assert fp32_key == bf16_key  # precision is the only difference
 
 
+def test_a_scale_may_fix_w_nets_precision_whatever_the_plans():
+    from rgbdvs.reproduce import Context, Plan, _eval_key
+    from rgbdvs.runs import RunTag
+    from rgbdvs.scales import get_scale
+
+    def plan(p):
+        return Plan(scale=get_scale("converged"), seeds=(0,), wnet_seeds=(0,), models=("A1", "W-Net"), sets=("A",),
+                    device="cpu", runs=None, out=None, precision=p)
+
+    assert get_scale("converged").wnet_precision == "fp32" and get_scale("ci").wnet_precision is None
+    for p in ("fp32", "bf16"):
+        assert plan(p).train_config("W-Net", 0).precision == "fp32"
+        assert plan(p).train_config("A1", 0).precision == p
+    ctx = Context(plan("bf16"))
+    ctx.hashes.update({"data/A": "d", "train/A/W-Net/seed0": "w", "train/A/A1/seed0": "a"})
+    assert "precision" not in _eval_key(ctx, RunTag("A", "W-Net", 0))  # tested in fp32, keyed as fp32 always was
+    assert _eval_key(ctx, RunTag("A", "A1", 0))["precision"] == "bf16"
+    with pytest.raises(ValueError, match="wnet_precision"):
+        from dataclasses import replace
+        replace(get_scale("ci"), wnet_precision="fp16")
+
+
 def test_cli_passes_precision():
     from rgbdvs.__main__ import parser
 
