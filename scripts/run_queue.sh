@@ -8,18 +8,19 @@
 # STOP_AT (anything `date -d` reads, e.g. STOP_AT=04:40): start no run that might not finish by then,
 # judged by the longest committed run of its model (+20 %; 60 min where none is committed yet); a
 # shorter run further down the queue that does fit goes first, and the queue stops when none fits.
+# A run's precision is the plan's, PRECISION, except where the scale sets its own (W-Net: the
+# converged scale trains it in fp32, rgbdvs.scales.Scale.precision_of).
 # bf16 without fast bfloat16 hardware (no AMX/AVX512-BF16, no bf16 GPU) is emulated and far slower
 # (A1 training at 96 px on an AVX2-only AMD EPYC: 0.7 samples/s, against about 23 for the committed
-# runs on AMX), which the committed runs' durations would not foresee: refused unless ALLOW_SLOW_BF16=1.
+# runs on AMX), which the committed runs' durations would not foresee: such runs are skipped unless
+# ALLOW_SLOW_BF16=1, and the queue exits 3 when only they are left.
 set -euo pipefail
 queue=$1; scale=${2:-converged}; precision=${3:-bf16}
 cd "$(dirname "$0")/.."
-if [ "$precision" = bf16 ] && [ -z "${ALLOW_SLOW_BF16:-}" ]; then
-  python3 -c "import sys, torch; from rgbdvs.precision import has_fast_bf16
-sys.exit(0 if has_fast_bf16('cuda' if torch.cuda.is_available() else 'cpu') else 1)" || {
-    echo "[queue] $(date -u +%FT%TZ) bf16 has no fast hardware here ($(grep -m1 'model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2- | xargs)," \
-         "no AMX/AVX512-BF16, no CUDA): not starting; ALLOW_SLOW_BF16=1 runs it anyway" >&2; exit 3; }
-fi
+slow_bf16=0
+python3 -c "import sys, torch; from rgbdvs.precision import has_fast_bf16
+sys.exit(0 if has_fast_bf16('cuda' if torch.cuda.is_available() else 'cpu') else 1)" || slow_bf16=1
+[ -n "${ALLOW_SLOW_BF16:-}" ] && slow_bf16=0
 pause="$(dirname "$queue")/PAUSE"
 while true; do
   pending=$(grep -v '^\s*#' "$queue" | while read -r set model seed; do
@@ -28,9 +29,14 @@ while true; do
             done)
   [ -z "$pending" ] && { echo "[queue] $(date -u +%FT%TZ) nothing left in $queue"; exit 0; }
   while [ -e "$pause" ]; do sleep 20; done
-  next=""; declare -A need_of=()  # seconds a run of the model may take, asked once per model
+  next=""; refused=0; declare -A need_of=() precision_of=()  # asked once per model
   while read -r set model seed; do
     tag="${set}_${model}_seed${seed}"
+    [ -n "${precision_of[$model]:-}" ] || precision_of[$model]=$(python3 -c \
+      "from rgbdvs.scales import get_scale; print(get_scale('$scale').precision_of('$model', '$precision'))")
+    if [ "${precision_of[$model]}" = bf16 ] && [ "$slow_bf16" = 1 ]; then
+      refused=1; continue
+    fi
     if [ -n "${STOP_AT:-}" ]; then
       [ -n "${need_of[$model]:-}" ] || need_of[$model]=$(python3 -c \
         "from rgbdvs.runs import longest_run_minutes as m; print(int(1.2 * 60 * (m('results/$scale/runs', '$model') or 60)))")
@@ -41,17 +47,22 @@ while true; do
     fi
     next="$set $model $seed"; break
   done <<<"$pending"
+  if [ -z "$next" ] && [ "$refused" = 1 ]; then
+    echo "[queue] $(date -u +%FT%TZ) bf16 has no fast hardware here ($(grep -m1 'model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2- | xargs)," \
+         "no AMX/AVX512-BF16, no CUDA): the pending bf16 runs are not started; ALLOW_SLOW_BF16=1 runs them anyway" >&2; exit 3
+  fi
   [ -z "$next" ] && { echo "[queue] $(date -u +%FT%TZ) no pending run fits before STOP_AT=$STOP_AT; stopping"; exit 0; }
   read -r set model seed <<<"$next"
   tag="${set}_${model}_seed${seed}"
-  echo "[queue] $(date -u +%FT%TZ) start $tag"
+  run_precision=${precision_of[$model]}
+  echo "[queue] $(date -u +%FT%TZ) start $tag ($run_precision)"
   start=$(date +%s)
   python3 -m rgbdvs reproduce --scale "$scale" --precision "$precision" --sets "$set" --only "$model" \
       --seeds "$seed" --stages evaluate --quiet --wait
   echo "[queue] $(date -u +%FT%TZ) finished $tag in $(( $(date +%s) - start )) s"
   for try in 1 2 3 4 5; do
     git add "results/$scale/runs/$tag" && \
-      git commit -q -m "results/$scale/runs/$tag: $model on set $set, seed $seed ($precision, $scale scale), trained to the paper's stopping rule" -- "results/$scale/runs/$tag" && break
+      git commit -q -m "results/$scale/runs/$tag: $model on set $set, seed $seed ($run_precision, $scale scale), trained to the paper's stopping rule" -- "results/$scale/runs/$tag" && break
     sleep 10
   done
 done

@@ -1,8 +1,8 @@
 """scripts/run_queue.sh, the unattended queue of long runs, against a stand-in ``rgbdvs``.
 
 The stand-in package (first on PYTHONPATH) records each ``reproduce`` call and writes the run's
-manifest as a finished run would; its ``longest_run_minutes`` and ``has_fast_bf16`` answer what the
-test sets. The script itself, git and bash are the real ones.
+manifest as a finished run would; its ``longest_run_minutes``, ``has_fast_bf16`` and W-Net's
+``precision_of`` answer what the test sets. The script itself, git and bash are the real ones.
 """
 from __future__ import annotations
 
@@ -41,6 +41,14 @@ def longest_run_minutes(runs_dir, model):
 import os
 def has_fast_bf16(device="cpu"):
     return os.environ.get("FAKE_FAST_BF16") == "1"
+''',
+    "scales.py": '''
+import os
+class _Scale:
+    def precision_of(self, model, precision):
+        return os.environ.get("FAKE_WNET_PRECISION", precision) if model == "W-Net" else precision
+def get_scale(name=None):
+    return _Scale()
 ''',
 }
 
@@ -125,6 +133,15 @@ def test_bf16_without_fast_hardware_is_refused_unless_allowed(repo: Path) -> Non
     allowed = queue(repo, FAKE_FAST_BF16="0", ALLOW_SLOW_BF16="1")
     assert allowed.returncode == 0, allowed.stderr
     assert calls(repo) == ["A A1 0 bf16", "B A0 1 bf16"]
+
+
+def test_without_fast_bf16_a_run_the_scale_trains_in_fp32_still_goes(repo: Path) -> None:
+    (repo / "scripts" / "queue.txt").write_text("A A1 0\nA W-Net 0\nB A0 1\n")
+    result = queue(repo, FAKE_FAST_BF16="0", FAKE_WNET_PRECISION="fp32")
+    assert calls(repo) == ["A W-Net 0 bf16"]  # the plan's precision is passed; the scale gives W-Net fp32
+    assert git(repo, "log", "-1", "--format=%s").startswith("results/converged/runs/A_W-Net_seed0: W-Net on set A, "
+                                                           "seed 0 (fp32, converged scale)")
+    assert result.returncode == 3 and "bf16 has no fast hardware here" in result.stderr  # only bf16 runs left
 
 
 def test_fp32_needs_no_fast_bf16(repo: Path) -> None:
