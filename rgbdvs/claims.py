@@ -329,12 +329,18 @@ def _speed_rows(table1: pd.DataFrame) -> list[dict]:
     for set_name in SETS:
         dataset = dataset_label(set_name)
         fps = table1[table1["dataset"] == dataset].set_index("model")["fps"]
+        devices = (table1[table1["dataset"] == dataset].set_index("model")["fps_device"]
+                   if "fps_device" in table1 else None)
         for fast, slow, claim in SPEED_CLAIMS:
             if fast in fps and slow in fps:
+                note = f"{fast} {fps[fast]:.1f}, {slow} {fps[slow]:.1f} FPS"
+                if devices is not None and (devices[fast] != devices[slow] or ";" in str(devices[fast])):
+                    verdict = "not comparable: measured on different machines"
+                    note += f" ({fast} on {devices[fast]}; {slow} on {devices[slow]})"
+                else:
+                    verdict = "held" if fps[fast] > fps[slow] else "did not hold"
                 rows.append({"claim": f"{claim} ({dataset})", "set": set_name, "quantity": "FPS", "estimate": np.nan,
-                             "ci_low": np.nan, "ci_high": np.nan,
-                             "verdict": "held" if fps[fast] > fps[slow] else "did not hold",
-                             "note": f"{fast} {fps[fast]:.1f}, {slow} {fps[slow]:.1f} FPS"})
+                             "ci_low": np.nan, "ci_high": np.nan, "verdict": verdict, "note": note})
     return rows
 
 

@@ -51,6 +51,8 @@ def table1(results: pd.DataFrame) -> pd.DataFrame:
             row[f"{theirs}_seed_std"] = float(group[ours].std(ddof=1)) if len(group) > 1 else float("nan")
             row[f"{theirs}_var"] = float(group[f"{ours}_var"].mean())
         row["fps"] = float(group["fps"].mean())
+        if "fps_device" in group:  # FPS of runs measured on different machines do not compare
+            row["fps_device"] = "; ".join(sorted(set(group["fps_device"].astype(str))))
         rows.append(row)
     table = pd.DataFrame(rows)
     order = {(dataset_label(s), m): i for i, (s, m) in enumerate((s, m) for s in SETS for m in ARMS)}

@@ -153,6 +153,31 @@ def test_speed_claims_only_for_the_models_table1_has():
                    "one A1 is faster than four W-Nets (test_B)": ("held", "A1 60.0, W-Net 20.0 FPS")}
 
 
+def test_speed_claims_compare_fps_only_from_one_machine():
+    from rgbdvs.claims import _speed_rows
+
+    intel, amd = "Intel(R) Xeon(R) Processor (2 logical CPUs)", "AMD EPYC (2 logical CPUs)"
+    table1 = pd.DataFrame([("test_A", "A0", 98.0, intel), ("test_A", "A1", 78.0, intel), ("test_A", "W-Net", 20.0, amd),
+                           ("test_B", "A0", 50.0, intel), ("test_B", "A1", 60.0, f"{amd}; {intel}")],
+                          columns=["dataset", "model", "fps", "fps_device"])
+    got = {r["claim"]: (r["verdict"], r["note"]) for r in _speed_rows(table1)}
+    assert got["A0 is faster than A1 (test_A)"] == ("held", "A0 98.0, A1 78.0 FPS")  # one machine: decided
+    # W-Net timed on another machine, and set B's A1 seeds on two: no verdict from those numbers
+    assert got["one A1 is faster than four W-Nets (test_A)"] == (
+        "not comparable: measured on different machines", f"A1 78.0, W-Net 20.0 FPS (A1 on {intel}; W-Net on {amd})")
+    assert got["A0 is faster than A1 (test_B)"][0] == "not comparable: measured on different machines"
+
+
+def test_table1_names_the_machines_that_timed_each_row():
+    from rgbdvs.tables import table1
+
+    runs = pd.DataFrame([{"dataset": "test_A", "model": "A1", "seed": seed, "tm": 0.2, "mae": 0.1, "iou": 0.9,
+                          "tm_var": 0.0, "mae_var": 0.0, "iou_var": 0.0, "fps": 80.0, "fps_device": device}
+                         for seed, device in ((0, "b"), (1, "a"), (2, "b"))])
+    assert table1(runs)["fps_device"].tolist() == ["a; b"]
+    assert "fps_device" not in table1(runs.drop(columns="fps_device"))  # older results: no column
+
+
 def test_one_seed_per_model_is_never_decided():
     frame = claim_rows(_table(day=-0.05, night=-0.05, seeds=(0,)), n_boot=200, seed=0)
     tm = frame.iloc[0]
