@@ -1016,6 +1016,12 @@ class StageRecord:
     code_changed: list[str] = field(default_factory=list)  # sources edited since (cached stages)
     source: str = "stamp"  # "stamp" (ran here, or cached by its stamp) or "committed" (results/<scale>/runs/)
     content: str = ""  # the hash later stages key on: this hash and the content of the outputs
+    code: dict[str, str] | None = None  # the sources' fingerprint when the outputs were made (None: not recorded)
+
+    def note(self) -> str:
+        kind = self.name.split("/")[0]
+        return (f"; sources changed since it ran: {', '.join(self.code_changed)} (force={kind!r} reruns it)"
+                if self.code_changed else "")
 
 
 def _is_temp(path: Path) -> bool:
@@ -1124,7 +1130,7 @@ class StageCache:
                    changed_sources(code, old))
         # seconds: what the stage cost when it ran, so provenance keeps the compute time.
         return StageRecord(name, digest, True, float(saved.get("seconds", 0.0)), saved.get("produced_by", {}),
-                           changed, content=_content_hash(digest, states))
+                           changed, content=_content_hash(digest, states), code=old)
 
     def run(self, name: str, key: dict[str, Any], outputs: Sequence[Path], fn: Callable[[], Any], *,
             fresh: Callable[[], Any] | None = None, committed: Callable[[], str | dict | None] | None = None) -> str:
@@ -1136,9 +1142,7 @@ class StageCache:
         record = self.cached_record(name, digest, outputs)
         if record is not None:
             self.records.append(record)
-            note = (f"; sources changed since it ran: {', '.join(record.code_changed)} (force={kind!r} reruns it)"
-                    if record.code_changed else "")
-            self.say(f"{name}: cached ({digest}){note}")
+            self.say(f"{name}: cached ({digest}){record.note()}")
             return record.content
         found = committed() if committed is not None and kind not in self.rerun else None
         if found is not None:
@@ -1146,9 +1150,7 @@ class StageCache:
             record = StageRecord(name, digest, True, found.get("seconds", 0.0), found.get("produced_by", {}),
                                  found.get("code_changed", []), source="committed", content=found["content"])
             self.records.append(record)
-            note = (f"; sources changed since it ran: {', '.join(record.code_changed)} (force={kind!r} reruns it)"
-                    if record.code_changed else "")
-            self.say(f"{name}: committed ({digest}), {found.get('message', 'taken from the committed files')}{note}")
+            self.say(f"{name}: committed ({digest}), {found.get('message', 'taken from the committed files')}{record.note()}")
             return record.content
         self.stamp_path(name).unlink(missing_ok=True)  # no stamp may outlive a failed or killed rerun
         if kind in self.force and fresh is not None:
@@ -1162,12 +1164,12 @@ class StageCache:
         missing = [str(p) for p, st in zip(outputs, states) if st is None]
         if missing:
             raise RuntimeError(f"reproduce: stage {name} finished without writing {missing}")
-        produced_by, content = provenance.git_state(), _content_hash(digest, states)
+        produced_by, content, code = provenance.git_state(), _content_hash(digest, states), code_fingerprint(kind)
         write_text(self.stamp_path(name), json.dumps(
             {"name": name, "hash": digest, "key": key, "seconds": seconds, "produced_by": produced_by,
-             "code": code_fingerprint(kind), "outputs": {str(p): st for p, st in zip(outputs, states)},
+             "code": code, "outputs": {str(p): st for p, st in zip(outputs, states)},
              "content": content}, indent=1, default=str))
-        self.records.append(StageRecord(name, digest, False, seconds, produced_by, content=content))
+        self.records.append(StageRecord(name, digest, False, seconds, produced_by, content=content, code=code))
         self.say(f"{name}: done in {seconds:.1f} s")
         return content
 
@@ -1383,7 +1385,8 @@ def run(
         if any(not r.cached for r in cache.records) or not result.paths["provenance"].is_file():
             provenance.write_provenance(
                 result.paths["provenance"], command=command if command is not None else sys.argv,
-                stages=[vars(r) for r in cache.records], total_seconds=result.seconds,
+                stages=[{k: v for k, v in vars(r).items() if k != "code"} for r in cache.records],  # fingerprints: in the stamps
+                total_seconds=result.seconds,
                 committed_runs=_committed_hashes(ctx), **_provenance_settings(plan))
     cache.say(f"finished in {result.seconds:.1f} s; results in {plan.out}")
     return result
@@ -1402,6 +1405,6 @@ def _run_unit(ctx: Context, cache: StageCache, stage: Stage, unit: Any) -> None:
                                   fresh=lambda: stage.clear(ctx, unit), committed=committed)
     if stage.publish is not None:
         stage.publish(ctx, unit)
-    if stage.shareable and cache.records[-1].source != "committed":
-        stamp = cache._read_stamp(label) or {}
-        record_stage(ctx, stage, unit, cache.records[-1], stamp.get("code", code_fingerprint(stage.name)))
+    record = cache.records[-1]
+    if stage.shareable and record.source != "committed":
+        record_stage(ctx, stage, unit, record, record.code or code_fingerprint(stage.name))
