@@ -9,6 +9,10 @@ Output layout (our choice: the SPEC does not name the folders of the authors' pr
 
 ``<s>`` is the view suffix (f, l, ri, r). Checkpoints: rgbdvs ``best.pt``/``last.pt`` or the
 authors' ``model_weights.pth`` (recognised by its keys; converted by ``rgbdvs.models.authors``).
+
+``--images DIR`` predicts frames that have no split YAML and no labels: ``DIR/rgb_<s>/`` and
+``DIR/dvs_<s>/`` (the authors' image folders) hold the same PNG names for every view; outputs go
+to ``<out>/<DIR's name>/`` and metrics.csv lists the file ids only.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from rgbdvs.constants import SEG_THRESHOLD
 from rgbdvs.encoding import mask_to_palette, unit_to_uint8
 from rgbdvs.metrics import per_sample_metrics
 
-__all__ = ["add_parser", "load_any_checkpoint", "predict", "run"]
+__all__ = ["FrameFolder", "add_parser", "load_any_checkpoint", "predict", "run"]
 
 
 def load_any_checkpoint(path: str | Path, *, device: str = "cpu") -> torch.nn.Module:
@@ -52,6 +56,56 @@ def load_any_checkpoint(path: str | Path, *, device: str = "cpu") -> torch.nn.Mo
                      f"state dict (conv0_0_bgr_f…, conv_neck…); first keys: {keys}")
 
 
+class FrameFolder:
+    """Unlabelled frames of the four views, ``rgb_<s>/`` and ``dvs_<s>/`` PNGs under ``root``, as
+    predict's samples: ``ids`` are the PNG names every view has (sorted); sizes are checked against
+    the first RGB frame. ``channel_order`` as ``AuthorsLayoutDataset``'s."""
+
+    def __init__(self, root: str | Path, *, channel_order: str = "rgb") -> None:
+        from rgbdvs.data import PNG_IEND, DataFileError, MissingDataFile, parse_png_header
+
+        self.root = Path(root)
+        if channel_order not in ("rgb", "bgr"):
+            raise ValueError(f"FrameFolder: channel_order must be 'rgb' or 'bgr', got {channel_order!r}")
+        self.channel_order, self.folder = channel_order, self.root.resolve().name
+        dirs = [self.root / f"{kind}_{VIEW_SUFFIX[view]}" for view in VIEWS for kind in ("rgb", "dvs")]
+        absent = [d.name for d in dirs if not d.is_dir()]
+        if absent:
+            raise MissingDataFile(self.root, f"frame folder lacks {', '.join(absent)} (it needs rgb_<s>/ and dvs_<s>/ "
+                                             f"for the views {', '.join(VIEW_SUFFIX[v] for v in VIEWS)})")
+        names = [{p.name for p in d.glob("*.png")} for d in dirs]
+        self.ids = sorted(set.intersection(*names))
+        if not self.ids:
+            raise DataFileError(self.root, "no PNG name is in every rgb_<s>/ and dvs_<s>/ folder")
+        partial = sorted(set.union(*names) - set(self.ids))
+        if partial:
+            raise DataFileError(self.root, f"{len(partial)} frames lack a view or a modality, e.g. {partial[0]} is not "
+                                           f"in {', '.join(d.name for d, n in zip(dirs, names) if partial[0] not in n)}")
+        first = dirs[0] / self.ids[0]  # every frame is read (and checked) at its size
+        data = first.read_bytes()
+        header = parse_png_header(data[:33], data[-len(PNG_IEND):], first)
+        self.size = (header.height, header.width)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __getitem__(self, i: int) -> dict:
+        from rgbdvs.data import read_png
+        from rgbdvs.encoding import image_to_tensor
+
+        if not 0 <= i < len(self.ids):
+            raise IndexError(f"FrameFolder({self.root}): index {i} out of range {len(self.ids)}")
+        rgb, dvs = [], []
+        for view in VIEWS:
+            s, fid = VIEW_SUFFIX[view], self.ids[i]
+            image = read_png(self.root / f"rgb_{s}" / fid, "rgb", self.size)[..., :3]
+            rgb.append(image if self.channel_order == "bgr" else cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
+            dvs.append(read_png(self.root / f"dvs_{s}" / fid, "dvs", self.size)[..., [0, 2]])  # blue +, red −
+        return {"rgb": torch.stack([torch.from_numpy(image_to_tensor(x)) for x in rgb]),
+                "dvs": torch.stack([torch.from_numpy(image_to_tensor(x)) for x in dvs]),
+                "meta": {"index": i, "file_id": self.ids[i]}}
+
+
 def _write_png(path: Path, image: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), image):
@@ -61,7 +115,8 @@ def _write_png(path: Path, image: np.ndarray) -> None:
 @torch.no_grad()
 def predict(model: torch.nn.Module, dataset, out: str | Path, *, device: str = "cpu",
             progress: bool = True) -> pd.DataFrame:
-    """Predict every sample of ``dataset`` (an AuthorsLayoutDataset) at batch 1; write PNGs and metrics.csv."""
+    """Predict every sample of ``dataset`` (an AuthorsLayoutDataset or a FrameFolder) at batch 1;
+    write PNGs and metrics.csv (without metrics where the samples carry no labels)."""
     from rgbdvs.batching import collate, model_inputs, to_device
 
     folder = Path(out) / dataset.folder
@@ -89,7 +144,9 @@ def predict(model: torch.nn.Module, dataset, out: str | Path, *, device: str = "
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("predict", help="depth and segmentation PNGs (and metrics) for a split of a dataset")
     p.add_argument("--checkpoint", required=True, help="rgbdvs best.pt/last.pt or the authors' model_weights.pth")
-    p.add_argument("--data", required=True, metavar="ROOT", help="dataset root in the authors' layout")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--data", metavar="ROOT", help="dataset root in the authors' layout (split YAMLs, labels)")
+    source.add_argument("--images", metavar="DIR", help="unlabelled frames: DIR/rgb_<s>/ and DIR/dvs_<s>/ PNGs, no YAML")
     p.add_argument("--split", default="test", choices=("train", "val", "test"))
     p.add_argument("--set", default="A", choices=("A", "B"))
     p.add_argument("--out", required=True, help="output folder")
@@ -102,9 +159,11 @@ def run(args: argparse.Namespace) -> int:
     from rgbdvs.data import AuthorsLayoutDataset
 
     model = load_any_checkpoint(args.checkpoint, device=args.device)
-    dataset = AuthorsLayoutDataset(args.data, (args.set, args.split))
+    dataset = FrameFolder(args.images) if args.images else AuthorsLayoutDataset(args.data, (args.set, args.split))
     table = predict(model, dataset, args.out, device=args.device, progress=not args.quiet)
     if "tm" in table:
         print(f"{len(table)} samples: TM {table['tm'].mean():.4f}, MAE {table['mae'].mean():.4f}, "
               f"IoU {table['iou'].mean():.4f} -> {Path(args.out) / dataset.folder}")
+    else:
+        print(f"{len(table)} samples (no labels) -> {Path(args.out) / dataset.folder}")
     return 0

@@ -94,3 +94,52 @@ def test_the_same_weights_give_the_same_compact_file(tmp_path):
     checkpoint = load_checkpoint(tmp_path / "best.pt")
     # the manifest's sha256 must not change when a committed run is written again
     assert save_compact(checkpoint, tmp_path / "a.compact.pt") == save_compact(checkpoint, tmp_path / "b.compact.pt")
+
+
+def _frame_folder(tmp_path: Path, data: AuthorsLayoutDataset) -> Path:
+    """The test split's RGB and DVS frames of ``data`` copied into a bare folder: no YAML, no labels."""
+    import shutil
+
+    from rgbdvs.constants import VIEW_SUFFIX
+
+    frames = tmp_path / "frames"
+    for s in VIEW_SUFFIX.values():
+        for kind in ("rgb", "dvs"):
+            (frames / f"{kind}_{s}").mkdir(parents=True)
+            for fid in data.ids:
+                shutil.copy(data.base / f"{kind}_{s}" / fid, frames / f"{kind}_{s}" / fid)
+    return frames
+
+
+def test_predict_on_unlabelled_frames_equals_predict_on_the_dataset(tmp_path):
+    rgbdvs_checkpoint(tmp_path / "best.pt")
+    data = AuthorsLayoutDataset(STUB, ("A", "test"))
+    frames = _frame_folder(tmp_path, data)
+    common = ["predict", "--checkpoint", str(tmp_path / "best.pt"), "--quiet"]
+    assert main([*common, "--data", str(STUB), "--set", "A", "--out", str(tmp_path / "labelled")]) == 0
+    assert main([*common, "--images", str(frames), "--out", str(tmp_path / "bare")]) == 0
+    bare = pd.read_csv(tmp_path / "bare" / "frames" / "metrics.csv")
+    assert list(bare.columns) == ["file_id"] and list(bare["file_id"].astype(str)) == sorted(data.ids)
+    written = sorted(p.relative_to(tmp_path / "labelled" / data.folder)
+                     for p in (tmp_path / "labelled" / data.folder).rglob("*.png"))
+    assert len(written) == 2 * 4 * len(data.ids)
+    for rel in written:  # the same inputs give the same PNGs, byte for byte
+        assert (tmp_path / "bare" / "frames" / rel).read_bytes() == (tmp_path / "labelled" / data.folder / rel).read_bytes()
+
+
+def test_unlabelled_frames_that_lack_a_view_are_named(tmp_path):
+    from rgbdvs.data import DataFileError, MissingDataFile
+    from rgbdvs.predict import FrameFolder
+
+    data = AuthorsLayoutDataset(STUB, ("A", "test"))
+    frames = _frame_folder(tmp_path, data)
+    (frames / "dvs_l" / data.ids[0]).unlink()
+    with pytest.raises(DataFileError, match=rf"1 frames lack a view or a modality, e.g. {data.ids[0]} is not in dvs_l"):
+        FrameFolder(frames)
+    import shutil
+
+    shutil.rmtree(frames / "rgb_r")
+    with pytest.raises(MissingDataFile, match="frame folder lacks rgb_r"):
+        FrameFolder(frames)
+    with pytest.raises(SystemExit):  # --data or --images, not both
+        main(["predict", "--checkpoint", "x", "--data", str(STUB), "--images", str(frames), "--out", str(tmp_path)])
