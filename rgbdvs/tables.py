@@ -100,6 +100,14 @@ def to_markdown(table: pd.DataFrame, *, title: str = "Table 1: model performance
     lines += ["", "± is the variance over per-sample test results (mean over seeds); "
               f"sd is the standard deviation of the test mean across seeds (seeds per row: {', '.join(map(str, seeds))}). "
               "Our FPS is measured on this run's device (see provenance.json), the paper's on an RTX 3090."]
+    devices = table["fps_device"].astype(str) if "fps_device" in table else None
+    if devices is not None and devices.nunique() > 1:  # committed runs timed on different machines
+        timed = {d: [f"{r.model} ({r.dataset.replace('test_', 'test ')})" for r in table[devices == d].itertuples()]
+                 for d in dict.fromkeys(devices)}
+        lines[-1] = lines[-1].replace("Our FPS is measured on this run's device (see provenance.json), the paper's",
+                                      "Our FPS compare only within one machine ("
+                                      + "; ".join(f"{', '.join(rows)} on {d}" for d, rows in timed.items())
+                                      + "); the paper's are")
     return "\n".join(lines) + "\n"
 
 

@@ -95,6 +95,17 @@ for s in "AB":  # the class-mean Dice arm, where its run is committed
               f"TM {gap(s, 'tm', **pair)}, at night {gap(s, 'tm', 'time_of_day', 'night', **pair)}; IoU "
               + ", ".join(f"{c} {gap(s, 'iou_' + c, **pair)}" for c in ("pole", "pedestrian", "vehicle", "class_mean")) + ")")
 
+for s in "AB":  # W-Net (capped, one seed), where its run is committed; FPS with the machine that timed it
+    if not seeds("W-Net", s):
+        continue
+    w = t[(t.model == "W-Net") & (t.dataset == f"test_{s}")].iloc[0]
+    a1_fps = t[(t.model == "A1") & (t.dataset == f"test_{s}")]
+    print(f"(W-Net, set {s}, seed 0: best epoch {int(w.best_epoch)}; TM {f(w.tm)}, depth MAE {f(w.mae)}, joint IoU {f(w.iou)}; "
+          f"IoU pole, pedestrian, vehicle {cls('W-Net', s)}; class-mean IoU {f(cm('W-Net', s).mean())}; "
+          f"A1 − W-Net, TM {gap(s, 'tm', b_='W-Net')}, at night {gap(s, 'tm', 'time_of_day', 'night', b_='W-Net')}, "
+          f"class-mean IoU {gap(s, 'iou_class_mean', b_='W-Net')}; FPS {w.fps:.1f} on {w.fps_device} "
+          f"(A1 {a1_fps.fps.mean():.1f} on {'; '.join(sorted(set(a1_fps.fps_device)))}))")
+
 # REPORT.md §8: A1 − A0 TM on the sweep set by RGB CNR quartile (moving ego), and at night by light level
 label = {"carla": "carla", "carla_sigma": "carla σ = 0.03", "linear": "linear"}
 for s in "AB":

@@ -169,13 +169,17 @@ def test_speed_claims_compare_fps_only_from_one_machine():
 
 
 def test_table1_names_the_machines_that_timed_each_row():
-    from rgbdvs.tables import table1
+    from rgbdvs.tables import table1, to_markdown
 
     runs = pd.DataFrame([{"dataset": "test_A", "model": "A1", "seed": seed, "tm": 0.2, "mae": 0.1, "iou": 0.9,
                           "tm_var": 0.0, "mae_var": 0.0, "iou_var": 0.0, "fps": 80.0, "fps_device": device}
                          for seed, device in ((0, "b"), (1, "a"), (2, "b"))])
     assert table1(runs)["fps_device"].tolist() == ["a; b"]
     assert "fps_device" not in table1(runs.drop(columns="fps_device"))  # older results: no column
+    two = pd.concat([runs, runs.assign(model="W-Net", seed=0, fps_device="c")], ignore_index=True)
+    assert to_markdown(table1(two)).splitlines()[-1].endswith(
+        "Our FPS compare only within one machine (A1 (test A) on a; b; W-Net (test A) on c); "
+        "the paper's are on an RTX 3090.")
 
 
 def test_one_seed_per_model_is_never_decided():
