@@ -60,9 +60,11 @@ while true; do
   python3 -m rgbdvs reproduce --scale "$scale" --precision "$precision" --sets "$set" --only "$model" \
       --seeds "$seed" --stages evaluate --quiet --wait
   echo "[queue] $(date -u +%FT%TZ) finished $tag in $(( $(date +%s) - start )) s"
+  rule="trained to the paper's stopping rule"
+  [ "$model" = W-Net ] && rule="trained to W-Net's epoch cap (Scale.wnet_max_epochs) or the paper's rule, whichever came first"
   for try in 1 2 3 4 5; do
     git add "results/$scale/runs/$tag" && \
-      git commit -q -m "results/$scale/runs/$tag: $model on set $set, seed $seed ($run_precision, $scale scale), trained to the paper's stopping rule" -- "results/$scale/runs/$tag" && break
+      git commit -q -m "results/$scale/runs/$tag: $model on set $set, seed $seed ($run_precision, $scale scale), $rule" -- "results/$scale/runs/$tag" && break
     sleep 10
   done
 done
