@@ -150,6 +150,18 @@ def training_basis(logs: dict) -> str:
             f"the last one in {at_last})")
 
 
+def wnet_basis(logs: dict, set_name: str) -> str:
+    """The same test for the set's W-Net runs, which ``training_basis`` leaves out (W-Net is capped
+    at some scales): "" without a W-Net log, else e.g. "W-Net under-trained: best epoch 29 of 30"."""
+    runs = [log for tag, log in logs.items() if tag.model == "W-Net" and tag.set == set_name and len(log)]
+    if not runs:
+        return ""
+    best = [(int(np.argmin(log["val_tm"].to_numpy())) + 1, len(log)) for log in runs]
+    late = any(epoch > (1 - LATE_BEST_SHARE) * n for epoch, n in best)
+    return (f"W-Net {'under-trained' if late else 'converged'}: best epoch "
+            + ", ".join(f"{epoch} of {n}" for epoch, n in best))
+
+
 CI_VERDICTS = stats.VERDICTS
 
 
@@ -349,6 +361,10 @@ def claims_table(table: pd.DataFrame, *, table1: pd.DataFrame | None, logs: dict
     """Every claim on a per-sample table (``claim_rows``), the speed claims from ``table1`` (if
     given) and, first, the ``basis`` column: from the runs' ``logs``, whether they had converged."""
     frame = claim_rows(table, n_boot=n_boot, seed=seed)
+    for set_name in SETS:  # an A1-vs-W-Net verdict says how far W-Net trained
+        wnet = frame["quantity"].str.contains("W-Net") & (frame["set"] == set_name)
+        if wnet.any() and (basis := wnet_basis(logs, set_name)):
+            frame.loc[wnet, "note"] = frame.loc[wnet, "note"] + f"; {basis}"
     if table1 is not None:
         frame = pd.concat([frame, pd.DataFrame(_speed_rows(table1))], ignore_index=True)
     frame.insert(0, "basis", training_basis(logs))

@@ -122,6 +122,18 @@ def test_training_basis_counts_runs_whose_best_epoch_is_late():
     assert training_basis({RunTag("A", "A0", 0): _log([0.5, 0.4, 0.3, 0.2, 0.25])}).startswith("converged")
 
 
+def test_wnet_basis_is_per_set_and_uses_the_same_late_best_rule():
+    from rgbdvs.claims import wnet_basis
+    from rgbdvs.runs import RunTag
+
+    early = _log([0.5, 0.3, 0.2, 0.25, 0.26, 0.27, 0.28, 0.29, 0.3, 0.31])  # best at epoch 3 of 10
+    ninth = _log([0.5, 0.4, 0.3, 0.2, 0.19, 0.18, 0.17, 0.16, 0.10, 0.14])  # best at epoch 9: in the last 20 %
+    logs = {RunTag("A", "W-Net", 0): ninth, RunTag("B", "W-Net", 0): early, RunTag("A", "A1", 0): early}
+    assert wnet_basis(logs, "A") == "W-Net under-trained: best epoch 9 of 10"
+    assert wnet_basis(logs, "B") == "W-Net converged: best epoch 3 of 10"
+    assert wnet_basis({RunTag("A", "A1", 0): early}, "A") == ""  # no W-Net run: nothing to say
+
+
 def test_decide_claims_labels_the_medium_baseline(tmp_path):
     from rgbdvs.runs import load_results
 
