@@ -20,7 +20,7 @@ import torch
 
 from rgbdvs.checkpoint import load_compact, model_from_checkpoint
 from rgbdvs.constants import VIEWS
-from rgbdvs.evaluate import measure_fps
+from rgbdvs.evaluate import device_description, measure_fps
 from rgbdvs.precision import has_fast_bf16
 from rgbdvs.runs import RunTag
 from rgbdvs.scales import get_scale
@@ -65,8 +65,7 @@ def main() -> None:
     for _ in range(args.rounds):
         for (model, precision), fps in rounds.items():
             fps.append(measure_fps(loaded[model], sample, warmup=3, repeats=args.repeats, precision=precision).fps)
-    device = measure_fps(next(iter(loaded.values())), sample, warmup=0, repeats=1).device
-    print(f"scale {args.scale}, set {args.set}, {device}, {args.threads} threads, batch 1, "
+    print(f"scale {args.scale}, set {args.set}, {device_description(torch.device('cpu'))}, {args.threads} threads, batch 1, "
           f"median of {args.rounds} rounds of {args.repeats} timed passes; precisions {', '.join(precisions)}"
           + ("" if "bf16" in precisions else " (bf16 skipped: no fast bfloat16 here)"))
     print("| model | run | " + " | ".join(f"FPS {p}" for p in precisions) + " |")
