@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Hashable, Mapping, Sequence
+from typing import Callable, Hashable, Iterator, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -29,8 +29,8 @@ from rgbdvs.constants import CLASSES
 from rgbdvs.data import dataset_meta
 from rgbdvs.evaluate import Evaluation, evaluate
 
-__all__ = ["ABLATIONS", "AblationResult", "DVSAblation", "ablate_dvs", "derangement", "derangement_within",
-           "default_subsets", "donor_key", "dvs_changes"]
+__all__ = ["ABLATIONS", "AblationResult", "DVSAblation", "ablate_dvs", "ablated_runs", "derangement",
+           "derangement_within", "default_subsets", "donor_key", "dvs_changes"]
 
 # "swap_matched" needs donor groups (ablate_dvs: ``match``, e.g. donor_key)
 ABLATIONS = ("zero", "swap", "swap_matched")
@@ -206,6 +206,14 @@ class AblationResult:
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         self.changes.to_csv(directory / f"{prefix}dvs_ablation.csv", index=False)
+
+
+def ablated_runs(results: Mapping[int, AblationResult]) -> Iterator[tuple[int, str, pd.DataFrame, pd.DataFrame]]:
+    """(run seed, mode, intact per-sample table, ablated per-sample table) of every ablation of
+    every run, runs by seed, modes in the order they were evaluated."""
+    for run_seed, result in sorted(results.items()):
+        for mode, evaluation in result.ablated.items():
+            yield run_seed, mode, result.intact.per_sample, evaluation.per_sample
 
 
 def ablate_dvs(model: torch.nn.Module, dataset: Dataset, *, modes: Sequence[str] = ABLATIONS, seed: int = 0,

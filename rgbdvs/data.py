@@ -413,18 +413,36 @@ def meta_record(row: dict, path: Path, fid: str) -> dict:
         raise DataFileError(path, f"row of {fid}: {exc}") from exc
 
 
-def dataset_meta(dataset) -> list[dict]:
-    """Every sample's meta, without reading images where the dataset allows it: ``meta_of``
-    (AuthorsLayoutDataset), a Subset of such a dataset, or a list ``dataset.meta``."""
+def dataset_meta(dataset, indices=None) -> list[dict]:
+    """The metas of samples ``indices`` (default: all), without reading images where the dataset
+    allows it: ``meta_of`` (AuthorsLayoutDataset), a Subset of such a dataset (only its own
+    samples are looked up), or a list ``dataset.meta``."""
+    indices = range(len(dataset)) if indices is None else indices
     if isinstance(dataset, Subset):
-        base = dataset_meta(dataset.dataset)
-        return [base[i] for i in dataset.indices]
+        return dataset_meta(dataset.dataset, [dataset.indices[i] for i in indices])
     if hasattr(dataset, "meta_of"):
-        return [dataset.meta_of(i) for i in range(len(dataset))]
+        return [dataset.meta_of(i) for i in indices]
     meta = getattr(dataset, "meta", None)
     if isinstance(meta, (list, tuple)):
-        return list(meta)
-    return [dataset[i]["meta"] for i in range(len(dataset))]
+        return [meta[i] for i in indices]
+    return [dataset[i]["meta"] for i in indices]
+
+
+def check_channel_order(channel_order: str, owner: str) -> str:
+    if channel_order not in ("rgb", "bgr"):
+        raise ValueError(f"{owner}: channel_order must be 'rgb' or 'bgr', got {channel_order!r}")
+    return channel_order
+
+
+def read_rgb(path: Path, size: tuple[int, int], channel_order: str = "rgb") -> np.ndarray:
+    """One checked RGB frame, (H, W, 3) uint8 in ``channel_order``; an alpha channel is dropped."""
+    image = read_png(path, "rgb", size)[..., :3]  # cv2 gives BGR
+    return image if channel_order == "bgr" else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def read_dvs(path: Path, size: tuple[int, int]) -> np.ndarray:
+    """One checked DVS frame, (H, W, 2) uint8: positive events (blue), negative (red)."""
+    return read_png(path, "dvs", size)[..., [0, 2]]
 
 
 def _tensor(image: np.ndarray) -> torch.Tensor:
@@ -446,8 +464,7 @@ class AuthorsLayoutDataset(Dataset):
         self.root = Path(root)
         if isinstance(folder, (tuple, list)):
             folder = yaml_folder(*folder)
-        if channel_order not in ("rgb", "bgr"):
-            raise ValueError(f"AuthorsLayoutDataset: channel_order must be 'rgb' or 'bgr', got {channel_order!r}")
+        check_channel_order(channel_order, "AuthorsLayoutDataset")
         self.index = read_index(self.root, folder)
         self.folder, self.split = folder, self.index.split
         self.rasterize_events, self.channel_order = rasterize_events, channel_order
@@ -478,10 +495,9 @@ class AuthorsLayoutDataset(Dataset):
         out = {"rgb": [], "dvs": [], "depth": [], "seg": []}
         for kind, path in sample_files(self.index, fid, events=self.rasterize_events):
             if kind == "rgb":
-                im = read_png(path, "rgb", size)[..., :3]
-                out["rgb"].append(_tensor(im if self.channel_order == "bgr" else cv2.cvtColor(im, cv2.COLOR_BGR2RGB)))
+                out["rgb"].append(_tensor(read_rgb(path, size, self.channel_order)))
             elif kind == "dvs" and not self.rasterize_events:
-                out["dvs"].append(_tensor(read_png(path, "dvs", size)[..., [0, 2]]))  # blue +, red −
+                out["dvs"].append(_tensor(read_dvs(path, size)))
             elif kind == "events":
                 out["dvs"].append(torch.from_numpy(uint8_to_unit(read_events(path, size))))
             elif kind == "depth":

@@ -62,12 +62,11 @@ class FrameFolder:
     the first RGB frame. ``channel_order`` as ``AuthorsLayoutDataset``'s."""
 
     def __init__(self, root: str | Path, *, channel_order: str = "rgb") -> None:
-        from rgbdvs.data import PNG_IEND, DataFileError, MissingDataFile, parse_png_header
+        from rgbdvs.data import PNG_IEND, DataFileError, MissingDataFile, check_channel_order, parse_png_header
 
         self.root = Path(root)
-        if channel_order not in ("rgb", "bgr"):
-            raise ValueError(f"FrameFolder: channel_order must be 'rgb' or 'bgr', got {channel_order!r}")
-        self.channel_order, self.folder = channel_order, self.root.resolve().name
+        self.channel_order = check_channel_order(channel_order, "FrameFolder")
+        self.folder = self.root.resolve().name
         dirs = [self.root / f"{kind}_{VIEW_SUFFIX[view]}" for view in VIEWS for kind in ("rgb", "dvs")]
         absent = [d.name for d in dirs if not d.is_dir()]
         if absent:
@@ -90,20 +89,17 @@ class FrameFolder:
         return len(self.ids)
 
     def __getitem__(self, i: int) -> dict:
-        from rgbdvs.data import read_png
+        from rgbdvs.data import read_dvs, read_rgb
         from rgbdvs.encoding import image_to_tensor
 
         if not 0 <= i < len(self.ids):
             raise IndexError(f"FrameFolder({self.root}): index {i} out of range {len(self.ids)}")
-        rgb, dvs = [], []
-        for view in VIEWS:
-            s, fid = VIEW_SUFFIX[view], self.ids[i]
-            image = read_png(self.root / f"rgb_{s}" / fid, "rgb", self.size)[..., :3]
-            rgb.append(image if self.channel_order == "bgr" else cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
-            dvs.append(read_png(self.root / f"dvs_{s}" / fid, "dvs", self.size)[..., [0, 2]])  # blue +, red −
+        fid = self.ids[i]
+        rgb = [read_rgb(self.root / f"rgb_{VIEW_SUFFIX[v]}" / fid, self.size, self.channel_order) for v in VIEWS]
+        dvs = [read_dvs(self.root / f"dvs_{VIEW_SUFFIX[v]}" / fid, self.size) for v in VIEWS]
         return {"rgb": torch.stack([torch.from_numpy(image_to_tensor(x)) for x in rgb]),
                 "dvs": torch.stack([torch.from_numpy(image_to_tensor(x)) for x in dvs]),
-                "meta": {"index": i, "file_id": self.ids[i]}}
+                "meta": {"index": i, "file_id": fid}}
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:

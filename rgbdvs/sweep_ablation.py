@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from rgbdvs import stats
-from rgbdvs.ablation import ABLATIONS, AblationResult
+from rgbdvs.ablation import ABLATIONS, AblationResult, ablated_runs
 from rgbdvs.sweep_gaps import sweep_gaps
 
 __all__ = ["ABLATED_MODEL", "LINEAR_METRICS", "NO_CHANGE", "ablation_changes", "ablation_table", "change_cis"]
@@ -52,11 +52,9 @@ def ablation_table(results: Mapping[int, AblationResult], *, set_name: str) -> p
     if not results:
         raise ValueError(f"ablation_table: no A1 run's ablation for set {set_name!r}")
     frames = []
-    for run_seed, result in sorted(results.items()):
-        intact = result.intact.per_sample
-        for mode, evaluation in result.ablated.items():
-            change = _change(intact, evaluation.per_sample, where=f"A1 seed {run_seed}, {mode}")
-            frames.append(stats.run_rows(change, set_name=set_name, model=ABLATED_MODEL[mode], run_seed=run_seed))
+    for run_seed, mode, intact, ablated in ablated_runs(results):
+        change = _change(intact, ablated, where=f"A1 seed {run_seed}, {mode}")
+        frames.append(stats.run_rows(change, set_name=set_name, model=ABLATED_MODEL[mode], run_seed=run_seed))
     reference = frames[0].copy()
     reference[list(LINEAR_METRICS)] = 0.0
     frames.append(reference.assign(model=NO_CHANGE, run_seed=0))

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from rgbdvs.ablation import AblationResult, dvs_changes
+from rgbdvs.ablation import AblationResult, ablated_runs, dvs_changes
 
 __all__ = ["ARM_ABLATIONS", "SHOWN_CLASSES", "class_ablation_figure", "class_ablation_table", "sweep_conditions"]
 
@@ -57,11 +57,9 @@ def class_ablation_table(results: Mapping[int, AblationResult], *, set_name: str
     if not results:
         raise ValueError(f"class_ablation_table: no {model} run's ablation for set {set_name!r}")
     frames = []
-    for run_seed, result in sorted(results.items()):
-        intact = result.intact.per_sample
-        for mode, evaluation in result.ablated.items():
-            frames.append(dvs_changes(intact, evaluation.per_sample, mode=mode, seed=run_seed,
-                                      subsets=sweep_conditions(intact)).assign(run_seed=run_seed))
+    for run_seed, mode, intact, ablated in ablated_runs(results):
+        frames.append(dvs_changes(intact, ablated, mode=mode, seed=run_seed,
+                                  subsets=sweep_conditions(intact)).assign(run_seed=run_seed))
     table = pd.concat(frames, ignore_index=True)
     parts = table.pop("subset").str.split(_SEP, n=1, expand=True, regex=False)
     table.insert(1, "dvs_model", parts[0])

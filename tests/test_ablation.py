@@ -8,7 +8,7 @@ import pytest
 import torch
 from torch.utils.data import ConcatDataset, Subset
 
-from rgbdvs.ablation import DVSAblation, ablate_dvs, derangement, derangement_within, donor_key, dvs_changes
+from rgbdvs.ablation import AblationResult, DVSAblation, ablate_dvs, ablated_runs, derangement, derangement_within, donor_key, dvs_changes
 from rgbdvs.data import AuthorsLayoutDataset, dataset_meta
 from rgbdvs.models import build_model
 
@@ -174,3 +174,13 @@ def test_each_change_has_a_paired_bootstrap_ci():
     assert pole["ci_low"] < -0.2 < pole["ci_high"] < 0  # the samples differ in their loss: a CI of width > 0
     assert changes.loc[("all", "mae"), ["ci_low", "ci_high"]].tolist() == [0.0, 0.0]
     assert changes.loc[("night", "tm"), "n_samples"] == n // 2
+
+
+def test_ablated_runs_walks_seeds_in_order_then_modes_as_evaluated(a1_result):
+    swapped = AblationResult(a1_result.intact, {"swap": a1_result.ablated["swap"],
+                                                 "zero": a1_result.ablated["zero"]}, a1_result.changes)
+    walked = list(ablated_runs({4: swapped, 1: a1_result}))
+    assert [(seed, mode) for seed, mode, _, _ in walked] == [
+        (1, "zero"), (1, "swap"), (1, "swap_matched"), (4, "swap"), (4, "zero")]
+    seed, mode, intact, ablated = walked[3]
+    assert intact is a1_result.intact.per_sample and ablated is a1_result.ablated["swap"].per_sample

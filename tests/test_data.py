@@ -106,3 +106,46 @@ def test_data_stub_reads():
         assert 0.0 <= float(item["depth"].min()) and float(item["depth"].max()) <= 1.0
         assert np.isin(item["seg"].numpy(), [0.0, 1.0]).all()
         assert item["meta"]["town"] == f"town0{folder[2]}"
+
+
+@pytest.mark.parametrize("channels", [3, 4])
+def test_frame_readers_give_named_channels(tmp_path, channels):
+    import cv2
+
+    from rgbdvs.data import read_dvs, read_rgb
+    bgr = np.zeros((2, 3, channels), np.uint8)
+    bgr[..., 0], bgr[..., 1], bgr[..., 2] = 10, 20, 30  # as cv2 stores it: blue, green, red
+    path = tmp_path / "frame.png"
+    cv2.imwrite(str(path), bgr)
+    assert read_rgb(path, (2, 3)).reshape(-1, 3).tolist() == [[30, 20, 10]] * 6
+    assert read_rgb(path, (2, 3), "bgr").reshape(-1, 3).tolist() == [[10, 20, 30]] * 6
+    assert read_dvs(path, (2, 3)).reshape(-1, 2).tolist() == [[10, 30]] * 6  # blue is +, red is −
+
+
+def test_bad_channel_order_names_its_owner():
+    from rgbdvs.data import check_channel_order
+    with pytest.raises(ValueError, match="FrameFolder: channel_order must be 'rgb' or 'bgr', got 'rbg'"):
+        check_channel_order("rbg", "FrameFolder")
+    with pytest.raises(ValueError, match="AuthorsLayoutDataset: channel_order"):
+        AuthorsLayoutDataset(STUB, "Te2", channel_order="RGB")
+
+
+def test_dataset_meta_of_a_nested_subset_looks_up_only_its_samples():
+    from torch.utils.data import Subset
+
+    from rgbdvs.data import dataset_meta
+
+    class Counting(AuthorsLayoutDataset):
+        asked: list = []
+
+        def meta_of(self, i):
+            self.asked.append(i)
+            return super().meta_of(i)
+
+    data = Counting(STUB, "Te2")
+    nested = Subset(Subset(data, [1, 0]), [1])  # → base sample 0
+    assert dataset_meta(nested) == [data.meta_of(0)]
+    assert data.asked == [0, 0]
+    assert dataset_meta(data, [1]) == [data.meta_of(1)]
+    listed = type("Listed", (), {"meta": [{"a": 1}, {"a": 2}], "__len__": lambda self: 2})()
+    assert dataset_meta(Subset(listed, [1])) == [{"a": 2}]

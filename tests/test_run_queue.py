@@ -140,7 +140,8 @@ def test_without_fast_bf16_a_run_the_scale_trains_in_fp32_still_goes(repo: Path)
     result = queue(repo, FAKE_FAST_BF16="0", FAKE_WNET_PRECISION="fp32")
     assert calls(repo) == ["A W-Net 0 bf16"]  # the plan's precision is passed; the scale gives W-Net fp32
     assert git(repo, "log", "-1", "--format=%s").startswith("results/converged/runs/A_W-Net_seed0: W-Net on set A, "
-                                                           "seed 0 (fp32, converged scale), trained to W-Net's epoch cap")
+                                                           "seed 0 (fp32, converged scale), trained at the W-Net paper's "
+                                                           "constant learning rate up to its epoch cap")
     assert result.returncode == 3 and "bf16 has no fast hardware here" in result.stderr  # only bf16 runs left
 
 
