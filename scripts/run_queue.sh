@@ -61,7 +61,7 @@ while true; do
       --seeds "$seed" --stages evaluate --quiet --wait
   echo "[queue] $(date -u +%FT%TZ) finished $tag in $(( $(date +%s) - start )) s"
   rule="trained to the paper's stopping rule"
-  [ "$model" = W-Net ] && rule="trained to W-Net's epoch cap (Scale.wnet_max_epochs) or the paper's rule, whichever came first"
+  [ "$model" = W-Net ] && rule="trained at the W-Net paper's constant learning rate up to its epoch cap (Scale.wnet_max_epochs), or to the early stop after 35 epochs without improvement if that came first"
   for try in 1 2 3 4 5; do
     git add "results/$scale/runs/$tag" && \
       git commit -q -m "results/$scale/runs/$tag: $model on set $set, seed $seed ($run_precision, $scale scale), $rule" -- "results/$scale/runs/$tag" && break
