@@ -123,12 +123,13 @@ def collect_test_results(eval_dir: Path, runs: Sequence[RunTag]) -> pd.DataFrame
     return pd.DataFrame(rows)
 
 
-def longest_run_minutes(runs_dir: str | Path, model: str) -> float | None:
+def longest_run_minutes(runs_dir: str | Path, model: str | None = None) -> float | None:
     """The longest training, in minutes (sum of its log's epoch ``seconds``), among the committed runs
-    of ``model`` under ``runs_dir`` (``results/<scale>/runs``); None when there is none. The queue
-    (``scripts/run_queue.sh``) uses it to start no run that might not finish before its stop time."""
+    of ``model`` (None: of any model) under ``runs_dir`` (``results/<scale>/runs``); None when there is
+    none. The queue (``scripts/run_queue.sh``) uses it to start no run that might not finish before
+    its stop time."""
     minutes = []
     for log in sorted(Path(runs_dir).glob("*/log.csv")):
-        if RunTag.parse(log.parent.name).model == model and (log.parent / "manifest.json").is_file():
+        if model in (None, RunTag.parse(log.parent.name).model) and (log.parent / "manifest.json").is_file():
             minutes.append(float(pd.read_csv(log)["seconds"].sum()) / 60)
     return max(minutes) if minutes else None

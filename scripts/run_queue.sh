@@ -6,7 +6,8 @@
 # A run whose committed form (results/<scale>/runs/<tag>/manifest.json) exists is skipped; a file
 # named PAUSE next to QUEUE holds the queue before the next run (the current one finishes).
 # STOP_AT (anything `date -d` reads, e.g. STOP_AT=04:40): start no run that might not finish by then,
-# judged by the longest committed run of its model (+20 %; 60 min where none is committed yet); a
+# judged by the longest committed run of its model (+20 %; where none is committed yet, the longest
+# committed run of any model, else 60 min); a
 # shorter run further down the queue that does fit goes first, and the queue stops when none fits.
 # A run's precision is the plan's, PRECISION, except where the scale sets its own (W-Net: the
 # converged scale trains it in fp32, rgbdvs.scales.Scale.precision_of).
@@ -39,7 +40,7 @@ while true; do
     fi
     if [ -n "${STOP_AT:-}" ]; then
       [ -n "${need_of[$model]:-}" ] || need_of[$model]=$(python3 -c \
-        "from rgbdvs.runs import longest_run_minutes as m; print(int(1.2 * 60 * (m('results/$scale/runs', '$model') or 60)))")
+        "from rgbdvs.runs import longest_run_minutes as m; runs = 'results/$scale/runs'; print(int(1.2 * 60 * (m(runs, '$model') or m(runs) or 60)))")
       need=${need_of[$model]}
       if (( $(date +%s) + need > $(date -d "$STOP_AT" +%s) )); then
         echo "[queue] $(date -u +%FT%TZ) $tag may take $(( need / 60 )) min, past STOP_AT=$STOP_AT; skipped"; continue

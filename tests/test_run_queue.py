@@ -34,8 +34,8 @@ run.mkdir(parents=True, exist_ok=True)
 ''',
     "runs.py": '''
 import json, os
-def longest_run_minutes(runs_dir, model):
-    return json.loads(os.environ.get("FAKE_MINUTES", "{}")).get(model)
+def longest_run_minutes(runs_dir, model=None):  # "*": the longest of any model
+    return json.loads(os.environ.get("FAKE_MINUTES", "{}")).get(model or "*")
 ''',
     "precision.py": '''
 import os
@@ -124,6 +124,13 @@ def test_stop_at_without_a_committed_run_of_the_model_assumes_an_hour(repo: Path
     assert result.returncode == 0, result.stderr
     assert calls(repo) == []  # 60 min + 20 % > 50 min, for both models
     assert "A_A1_seed0 may take 72 min" in result.stdout and "B_A0_seed1 may take 72 min" in result.stdout
+
+
+def test_stop_at_judges_a_model_without_a_committed_run_by_the_longest_of_any(repo: Path) -> None:
+    result = queue(repo, STOP_AT=f"@{int(time.time()) + 50 * 60}", FAKE_MINUTES=json.dumps({"A0": 30, "*": 45}))
+    assert result.returncode == 0, result.stderr
+    assert calls(repo) == ["B A0 1 bf16"]  # A0: its own 30 min + 20 % fits in 50
+    assert "A_A1_seed0 may take 54 min" in result.stdout  # no A1 committed: the longest run, 45 min + 20 %
 
 
 def test_bf16_without_fast_hardware_is_refused_unless_allowed(repo: Path) -> None:

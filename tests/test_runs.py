@@ -61,3 +61,5 @@ def test_longest_run_minutes_takes_the_longest_committed_run_of_the_model(tmp_pa
     assert longest_run_minutes(tmp_path, "A1") == 30.0  # 1800 s; the unfinished 6000 s run does not count
     assert longest_run_minutes(tmp_path, "A0") == 0.5
     assert longest_run_minutes(tmp_path, "W-Net") is None
+    assert longest_run_minutes(tmp_path) == 30.0  # any model's
+    assert longest_run_minutes(tmp_path / "none") is None
