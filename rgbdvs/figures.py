@@ -56,6 +56,20 @@ def _as_frame(log) -> pd.DataFrame:
     return log if isinstance(log, pd.DataFrame) else pd.read_csv(log)
 
 
+def differing_pixels(figure: Figure, png: str | Path) -> float:
+    """The share of pixels that differ between ``figure`` rendered as ``save_png`` renders it and
+    the saved ``png``; 1.0 when their sizes differ."""
+    import cv2
+
+    rendered = cv2.imdecode(np.frombuffer(png_bytes(figure, dpi=DPI), np.uint8), cv2.IMREAD_COLOR)
+    saved = cv2.imread(str(png), cv2.IMREAD_COLOR)
+    if saved is None:
+        raise FileNotFoundError(f"differing_pixels: cannot read {png}")
+    if rendered.shape != saved.shape:
+        return 1.0
+    return float((rendered != saved).any(axis=2).mean())
+
+
 def save_png(fig: Figure, path: str | Path | None) -> Path | None:
     """``fig`` as PNG at DPI, atomically (a kill mid-write leaves the old PNG or none); None: no file."""
     if path is None:
@@ -182,6 +196,23 @@ def figure4(
     return fig
 
 
+def _figure4_of_picks(picked: Mapping[str, Mapping[str, Any]], tags: Sequence[Any], models: Sequence[str],
+                      sample_of, model_of, *, device: str | torch.device, where: str) -> Figure:
+    """Figure 4 of the ``picked`` samples (title → {"set", "index"}), each predicted by the lowest
+    seed among ``tags`` of each of ``models`` trained on that sample's set, as the figure4 stage does."""
+    tags = sorted(tags)
+    samples, per_model = [], {m: [] for m in models}
+    for title, entry in picked.items():
+        set_name = entry["set"]
+        samples.append((title, sample_of(set_name, int(entry["index"]), entry)))
+        for model in models:
+            runs = [t for t in tags if (t.set, t.model) == (set_name, model)]
+            if not runs:
+                raise KeyError(f"{where}: no {model} run of set {set_name} in {sorted(map(str, tags))}")
+            per_model[model].append(model_of(runs[0]))
+    return figure4(per_model, samples, device=device)
+
+
 def figure4_from_run(paths: Mapping[str, Any], picked: Mapping[str, Mapping[str, Any]], *,
                      models: Sequence[str] | None = None, device: str | torch.device = "cpu") -> Figure:
     """Figure 4 rebuilt from a reproduction's outputs: ``paths`` as ``reproduce.run(...).paths``
@@ -192,19 +223,63 @@ def figure4_from_run(paths: Mapping[str, Any], picked: Mapping[str, Mapping[str,
     from rgbdvs.data import AuthorsLayoutDataset
     from rgbdvs.runs import RunTag
 
-    tags = sorted(RunTag.parse(t) for t in paths["train"])
-    names = list(models) if models is not None else list(dict.fromkeys(t.model for t in tags))
-    samples, per_model = [], {m: [] for m in names}
-    for title, entry in picked.items():
-        set_name = entry["set"]
-        samples.append((title, AuthorsLayoutDataset(paths["data"][set_name], (set_name, "test"))[int(entry["index"])]))
-        for model in names:
-            runs = [t for t in tags if (t.set, t.model) == (set_name, model)]
-            if not runs:
-                raise KeyError(f"figure4_from_run: no {model} run of set {set_name} in {sorted(map(str, tags))}")
-            folder = Path(paths["train"][str(runs[0])])
-            per_model[model].append(model_from_checkpoint(folder / "best.pt", device=device))
-    return figure4(per_model, samples, device=device)
+    tags = [RunTag.parse(t) for t in paths["train"]]
+    names = list(models) if models is not None else list(dict.fromkeys(t.model for t in sorted(tags)))
+    return _figure4_of_picks(
+        picked, tags, names, device=device, where="figure4_from_run",
+        sample_of=lambda set_name, i, _: AuthorsLayoutDataset(paths["data"][set_name], (set_name, "test"))[i],
+        model_of=lambda tag: model_from_checkpoint(Path(paths["train"][str(tag)]) / "best.pt", device=device))
+
+
+# What names a generated sample and its conditions (floats such as ego_speed are rounded when stored).
+_SAMPLE_IDENTITY = ("set", "split", "index", "seed", "image_size", "town", "region", "weather", "time_of_day",
+                    "dvs_source")
+
+
+def figure4_from_committed(results: str | Path, *, device: str | torch.device = "cpu") -> Figure:
+    """Figure 4 rebuilt on a fresh clone from what a committed scale keeps in ``results``
+    (``results/<scale>/``): the picked samples (``figure4_samples.json``) regenerated at the
+    scale's generator settings, which equals reading them back from the written set, and the
+    compact best weights (``runs/<tag>/best.compact.pt``) of the lowest committed seed of each
+    paper model trained on every picked set. No data set is written and nothing is trained."""
+    import json
+
+    from rgbdvs.checkpoint import load_compact, model_from_checkpoint
+    from rgbdvs.constants import PAPER_MODELS
+    from rgbdvs.runs import RunTag
+    from rgbdvs.scales import get_scale
+    from rgbdvs.synthetic import generate_sample
+
+    results = Path(results)
+    scale = get_scale(results.name)
+    picks_path = results / "figure4_samples.json"
+    if not picks_path.is_file():
+        raise FileNotFoundError(f"figure4_from_committed: {picks_path} is missing (the figure4 stage writes it)")
+    picked = json.loads(picks_path.read_text())
+    tags = [RunTag.parse(d.name) for d in sorted((results / "runs").glob("*_seed*"))
+            if (d / "manifest.json").is_file() and (d / "best.compact.pt").is_file()]
+    sets = {entry["set"] for entry in picked.values()}
+    models = [m for m in PAPER_MODELS if all(any((t.set, t.model) == (s, m) for t in tags) for s in sets)]
+    if not models:
+        raise FileNotFoundError(f"figure4_from_committed: no paper model ({', '.join(PAPER_MODELS)}) has committed "
+                                f"weights for set(s) {', '.join(sorted(sets))} under {results / 'runs'}")
+
+    def sample_of(set_name: str, index: int, entry: Mapping[str, Any]) -> dict[str, Any]:
+        sample = generate_sample(set_name, "test", index, seed=scale.data_seed, image_size=scale.image_size,
+                                 degradation=scale.generator_settings()).to_tensors()
+        picked_meta, meta = entry.get("meta", {}), sample["meta"]
+        differ = {k: (picked_meta[k], meta[k]) for k in _SAMPLE_IDENTITY
+                  if k in picked_meta and k in meta and str(picked_meta[k]) != str(meta[k])}
+        if differ:
+            raise ValueError(f"figure4_from_committed: test sample {index} of set {set_name} does not regenerate as "
+                             f"{picks_path} recorded it: (recorded, regenerated) {differ}")
+        return sample
+
+    def model_of(tag: RunTag) -> torch.nn.Module:
+        compact = load_compact(results / "runs" / str(tag) / "best.compact.pt", map_location=device)
+        return model_from_checkpoint(compact, device=device)
+
+    return _figure4_of_picks(picked, tags, models, sample_of, model_of, device=device, where="figure4_from_committed")
 
 
 # --- the synthetic data across conditions -----------------------------------------------------

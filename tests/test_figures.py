@@ -1,5 +1,7 @@
 """rgbdvs.figures (display and image grids) and rgbdvs.diagram (Fig. 2 read from the model)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from matplotlib.patches import FancyBboxPatch
@@ -112,3 +114,51 @@ def test_show_returns_png_bytes_of_the_figure(tmp_path):
     assert figures.show(path).data == shown.data
     with pytest.raises(TypeError, match="got int"):
         figures.show(3)
+
+
+# --- figure 4 from the committed converged scale -----------------------------------------------
+
+CONVERGED = Path(__file__).resolve().parents[1] / "results" / "converged"
+
+
+def test_figure4_from_committed_weights_redraws_the_committed_figure():
+    # The picked samples regenerated and the float16 weights back in float32 give the PNG the
+    # figure4 stage saved, but for pixels that rounding can flip: the committed W-Net rows were drawn
+    # from its full float32 weights, on the machine that trained it (0.5 % of the pixels differ there).
+    figure = figures.figure4_from_committed(CONVERGED)
+    assert figures.differing_pixels(figure, CONVERGED / "figure4.png") < 0.01
+
+
+def test_figure4_from_committed_names_what_is_missing_or_does_not_match(tmp_path):
+    import json
+
+    results = tmp_path / "converged"
+    results.mkdir()
+    with pytest.raises(FileNotFoundError, match="figure4_samples.json is missing"):
+        figures.figure4_from_committed(results)
+    picked = json.loads((CONVERGED / "figure4_samples.json").read_text())
+    (results / "figure4_samples.json").write_text(json.dumps(picked))
+    with pytest.raises(FileNotFoundError, match="no paper model .* has committed weights for set"):
+        figures.figure4_from_committed(results)
+    (results / "runs").symlink_to(CONVERGED / "runs", target_is_directory=True)
+    first = next(iter(picked.values()))
+    first["index"] += 1  # another scene than the one whose meta was recorded
+    (results / "figure4_samples.json").write_text(json.dumps(picked))
+    with pytest.raises(ValueError, match=r"does not regenerate as .*'index': \(0, 1\)"):
+        figures.figure4_from_committed(results)
+
+
+def test_differing_pixels_counts_changed_pixels_and_a_size_change_as_all(tmp_path):
+    from matplotlib.figure import Figure
+
+    def line(ys, width=2.0):
+        figure = Figure(figsize=(width, 1.0))
+        figure.subplots().plot([0, 1], ys)
+        return figure
+
+    figures.save_png(line([1, 0]), tmp_path / "saved.png")
+    assert figures.differing_pixels(line([1, 0]), tmp_path / "saved.png") == 0.0
+    assert 0.0 < figures.differing_pixels(line([0, 1]), tmp_path / "saved.png") < 0.5  # the other diagonal
+    assert figures.differing_pixels(line([1, 0], width=3.0), tmp_path / "saved.png") == 1.0
+    with pytest.raises(FileNotFoundError, match="cannot read .*absent.png"):
+        figures.differing_pixels(line([1, 0]), tmp_path / "absent.png")
