@@ -555,7 +555,8 @@ def _score_sweep(ctx: Context, set_name: str, tags: Sequence[RunTag], *, model_a
     test, eval_dir = _sweep_test_set(ctx, set_name), plan.out / "sweep" / "eval"
     for tag in tags:
         model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
-        frame = evaluate(model, test, device=plan.device, progress=plan.progress, precision=plan.precision).per_sample
+        precision = plan.precision_of(tag.model)  # as the model's own test (run_evaluate)
+        frame = evaluate(model, test, device=plan.device, progress=plan.progress, precision=precision).per_sample
         write_text(eval_dir / f"{tag}_per_sample.csv", frame.to_csv(index=False))
     table = _rows_of(load_per_sample(eval_dir), tags)
     snr_csv, night_csv, png, night_png = tables
