@@ -102,7 +102,8 @@ class Plan:
     only: frozenset[str] | None = None  # --committed-only: the run tags kept (those committed)
 
     def precision_of(self, model: str) -> str:
-        """The precision ``model`` trains and is tested in: the plan's, or the scale's for W-Net."""
+        """The precision ``model`` trains and is tested in: the plan's, or the scale's (``Scale.precision``,
+        ``Scale.wnet_precision``)."""
         return self.scale.precision_of(model, self.precision)
 
     def train_config(self, model: str, seed: int) -> TrainConfig:
@@ -499,6 +500,15 @@ def _sweep_runs(ctx: Context, set_name: str) -> list[RunTag]:
     return _set_runs(ctx, set_name, SWEEP_MODELS)
 
 
+def _scored_precision(ctx: Context, models: Sequence[str]) -> str:
+    """The one precision ``models`` are tested in (``Plan.precision_of``), for a stage that scores them all."""
+    found = sorted({ctx.plan.precision_of(m) for m in models})
+    if len(found) != 1:
+        raise ValueError(f"reproduce: {', '.join(models)} are tested in different precisions ({found}); "
+                         f"a stage that compares them needs one")
+    return found[0]
+
+
 def _sweep_key(ctx: Context, set_name: str) -> dict[str, Any]:
     from rgbdvs.sweep import DVS_MODELS, SWEEP_LEVELS, SWEEP_STREAM
 
@@ -506,7 +516,7 @@ def _sweep_key(ctx: Context, set_name: str) -> dict[str, Any]:
     return {"sweep": {"set": set_name, "n": s.sweep_samples, "seed": s.data_seed, "image_size": s.image_size,
                       "stream": SWEEP_STREAM, "levels": SWEEP_LEVELS, "dvs_models": DVS_MODELS},
             "train": _hashes_of(ctx, "train", _sweep_runs(ctx, set_name)),
-            "precision": ctx.plan.precision}
+            "precision": _scored_precision(ctx, SWEEP_MODELS)}
 
 
 def _sweep_tables(ctx: Context, set_name: str, prefix: str = "") -> tuple[Path, Path, Path, Path]:
@@ -582,7 +592,7 @@ def _sweep_arms_units(ctx: Context) -> list[str]:
 def _sweep_arms_key(ctx: Context, set_name: str) -> dict[str, Any]:
     return {"sweep": _sweep_key(ctx, set_name)["sweep"], "pair": SWEEP_ARMS,
             "train": _hashes_of(ctx, "train", _set_runs(ctx, set_name, SWEEP_ARMS)),
-            "precision": ctx.plan.precision}
+            "precision": _scored_precision(ctx, SWEEP_ARMS)}
 
 
 def _sweep_arms_outputs(ctx: Context, set_name: str) -> list[Path]:

@@ -28,6 +28,7 @@ class Scale:
     wnet_batch_size: int = 2  # the W-Net paper's batch size
     wnet_seeds: tuple[int, ...] = (0,)  # W-Net is the expensive one: one seed unless asked
     wnet_precision: str | None = None  # W-Net's training and test precision; None = the plan's
+    precision: str | None = None  # every other run's training and test precision; None = the plan's
     batch_size: int = 16  # A0/A1, the paper's
     eval_samples: int | None = None  # test samples evaluated (None = the whole test split)
     fps_warmup: int = 5
@@ -53,15 +54,18 @@ class Scale:
             raise ValueError(f"Scale {self.name!r}: sizes lacks splits {sorted(missing)}")
         if self.dvs_source not in ("carla", "linear"):  # carla_dvs.DVS_SOURCES, without importing the renderer
             raise ValueError(f"Scale {self.name!r}: dvs_source must be 'carla' or 'linear', got {self.dvs_source!r}")
-        if self.wnet_precision not in (None, "fp32", "bf16"):  # rgbdvs.precision.PRECISIONS, or the plan's
-            raise ValueError(f"Scale {self.name!r}: wnet_precision must be None, 'fp32' or 'bf16', got {self.wnet_precision!r}")
+        for name in ("wnet_precision", "precision"):
+            if getattr(self, name) not in (None, "fp32", "bf16"):  # rgbdvs.precision.PRECISIONS, or the plan's
+                raise ValueError(f"Scale {self.name!r}: {name} must be None, 'fp32' or 'bf16', got {getattr(self, name)!r}")
         if "dvs_source" in self.degradation:
             raise ValueError(f"Scale {self.name!r}: give the DVS source as Scale.dvs_source, not in degradation")
         self.generator_settings()  # validates the fields and values, naming the bad one
 
     def precision_of(self, model: str, precision: str) -> str:
         """The precision ``model`` trains and is tested in when the plan's is ``precision``."""
-        return (self.wnet_precision or precision) if model == "W-Net" else precision
+        if model == "W-Net" and self.wnet_precision:
+            return self.wnet_precision
+        return self.precision or precision
 
     def generator_settings(self):
         """The scale's ``Degradation`` (today's generator where ``degradation`` is empty)."""
@@ -150,11 +154,13 @@ SCALES: dict[str, Scale] = {
 def _trained_darker(night_light: float, label: str) -> Scale:
     """The converged scale's set A with darker nights (``Degradation.night_light``), A0 and A1 of
     seed 0 only: the sweep's models trained on a darkness level (REPORT.md §8). Its sweep test set is
-    the converged scale's (same seed stream), so the gaps of both pair on the same scenes."""
+    the converged scale's (same seed stream), so the gaps of both pair on the same scenes.
+    fp32 whatever the plan's: bf16 is fast only with AMX / AVX512-BF16 (or a GPU), which no sitting
+    had for six in a row, and one precision for both runs keeps the pair comparable on any machine."""
     from dataclasses import replace
 
     return replace(SCALES["converged"], name=f"converged_night{label}", seeds=(0,), wnet_seeds=(),
-                   classmean_seeds=(), degradation={"night_light": night_light})
+                   classmean_seeds=(), degradation={"night_light": night_light}, precision="fp32")
 
 
 SCALES.update({s.name: s for s in (_trained_darker(1 / 3, "3"), _trained_darker(1 / 10, "10"))})

@@ -9,8 +9,9 @@
 # judged by the longest committed run of its model (+20 %; where none is committed yet, the longest
 # committed run of any model, else 60 min); a
 # shorter run further down the queue that does fit goes first, and the queue stops when none fits.
-# A run's precision is the plan's, PRECISION, except where the scale sets its own (W-Net: the
-# converged scale trains it in fp32, rgbdvs.scales.Scale.precision_of).
+# A run's precision is the plan's, PRECISION, except where the scale sets its own
+# (rgbdvs.scales.Scale.precision_of: the converged scale trains W-Net in fp32, the converged_night
+# scales every run).
 # bf16 without fast bfloat16 hardware (no AMX/AVX512-BF16, no bf16 GPU) is emulated and far slower
 # (A1 training at 96 px on an AVX2-only AMD EPYC: 0.7 samples/s, against about 23 for the committed
 # runs on AMX), which the committed runs' durations would not foresee: such runs are skipped unless

@@ -162,6 +162,32 @@ def test_a_scale_may_fix_w_nets_precision_whatever_the_plans():
         replace(get_scale("ci"), wnet_precision="fp16")
 
 
+def test_the_darker_night_scales_train_and_test_every_run_in_fp32_whatever_the_plans():
+    from dataclasses import replace
+
+    from rgbdvs.reproduce import Context, Plan, _eval_key, _scored_precision
+    from rgbdvs.runs import RunTag
+    from rgbdvs.scales import get_scale
+
+    def plan(scale, p):
+        return Plan(scale=get_scale(scale), seeds=(0,), wnet_seeds=(), models=("A0", "A1"), sets=("A",),
+                    device="cpu", runs=None, out=None, precision=p)
+
+    for p in ("fp32", "bf16"):
+        for model in ("A0", "A1"):
+            assert plan("converged_night10", p).train_config(model, 0).precision == "fp32"
+            assert plan("converged", p).train_config(model, 0).precision == p  # the converged scale: the plan's
+    ctx = Context(plan("converged_night3", "bf16"))
+    ctx.hashes.update({"data/A": "d", "train/A/A1/seed0": "a"})
+    assert "precision" not in _eval_key(ctx, RunTag("A", "A1", 0))  # fp32, keyed as fp32 always was
+    assert _scored_precision(ctx, ("A0", "A1")) == "fp32"
+    assert _scored_precision(Context(plan("converged", "bf16")), ("A0", "A1")) == "bf16"  # its committed keys
+    with pytest.raises(ValueError, match="A1, W-Net are tested in different precisions"):
+        _scored_precision(Context(plan("converged", "bf16")), ("A1", "W-Net"))
+    with pytest.raises(ValueError, match="precision must be None, 'fp32' or 'bf16', got 'fp16'"):
+        replace(get_scale("ci"), precision="fp16")
+
+
 def test_cli_passes_precision():
     from rgbdvs.__main__ import parser
 
