@@ -22,7 +22,7 @@ from rgbdvs.checkpoint import load_compact, model_from_checkpoint
 from rgbdvs.constants import VIEWS
 from rgbdvs.evaluate import device_description, measure_fps
 from rgbdvs.precision import has_fast_bf16
-from rgbdvs.runs import RunTag
+from rgbdvs.runs import committed_runs
 from rgbdvs.scales import get_scale
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,12 +30,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def committed_models(scale: str, set_name: str) -> dict[str, Path]:
     """Each model's lowest committed seed on ``set_name``: model → its best.compact.pt."""
-    found: dict[str, tuple[int, Path]] = {}
-    for manifest in sorted((ROOT / "results" / scale / "runs").glob(f"{set_name}_*/manifest.json")):
-        tag = RunTag.parse(manifest.parent.name)
-        if tag.model not in found or tag.seed < found[tag.model][0]:
-            found[tag.model] = (tag.seed, manifest.parent / "best.compact.pt")
-    return {model: path for model, (_, path) in sorted(found.items())}
+    runs = ROOT / "results" / scale / "runs"
+    found: dict[str, Path] = {}
+    for tag in committed_runs(runs):  # tag order: the lowest seed of each model first
+        if tag.set == set_name:
+            found.setdefault(tag.model, runs / str(tag) / "best.compact.pt")
+    return dict(sorted(found.items()))
 
 
 def random_sample(size: int, *, seed: int = 0) -> dict[str, torch.Tensor]:

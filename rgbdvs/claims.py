@@ -134,15 +134,24 @@ def check_claims(results: Results) -> pd.DataFrame:
 LATE_BEST_SHARE = 0.2  # issue 9's rule: a run whose best epoch lies in its last 20 % had not converged
 
 
+def _best_epochs(runs: list) -> list[tuple[int, int, bool]]:
+    """(1-based epoch of the lowest validation TM, epochs, best in the last LATE_BEST_SHARE) of each log."""
+    out = []
+    for log in runs:
+        epoch = int(np.argmin(log["val_tm"].to_numpy())) + 1
+        out.append((epoch, len(log), epoch > (1 - LATE_BEST_SHARE) * len(log)))
+    return out
+
+
 def training_basis(logs: dict) -> str:
     """How far a scale's A0/A1 runs trained, from their logs: "converged" only when no run's best
     epoch (lowest validation TM) falls in the last LATE_BEST_SHARE of its epochs."""
     runs = [(tag, log) for tag, log in logs.items() if tag.model in ("A0", "A1") and len(log)]
     if not runs:
         return "no training logs"
-    best = [int(np.argmin(log["val_tm"].to_numpy())) + 1 for _, log in runs]  # 1-based epoch of lowest val TM
-    late = sum(epoch > (1 - LATE_BEST_SHARE) * len(log) for epoch, (_, log) in zip(best, runs))
-    at_last = sum(epoch == len(log) for epoch, (_, log) in zip(best, runs))
+    best = _best_epochs([log for _, log in runs])
+    late = sum(is_late for _, _, is_late in best)
+    at_last = sum(epoch == n for epoch, n, _ in best)
     epochs = sorted({len(log) for _, log in runs})
     span = f"{epochs[0]}" if len(epochs) == 1 else f"{epochs[0]}–{epochs[-1]}"
     label = "converged" if late == 0 else "under-trained baseline"
@@ -156,10 +165,10 @@ def wnet_basis(logs: dict, set_name: str) -> str:
     runs = [log for tag, log in logs.items() if tag.model == "W-Net" and tag.set == set_name and len(log)]
     if not runs:
         return ""
-    best = [(int(np.argmin(log["val_tm"].to_numpy())) + 1, len(log)) for log in runs]
-    late = any(epoch > (1 - LATE_BEST_SHARE) * n for epoch, n in best)
+    best = _best_epochs(runs)
+    late = any(is_late for _, _, is_late in best)
     return (f"W-Net {'under-trained' if late else 'converged'}: best epoch "
-            + ", ".join(f"{epoch} of {n}" for epoch, n in best))
+            + ", ".join(f"{epoch} of {n}" for epoch, n, _ in best))
 
 
 CI_VERDICTS = stats.VERDICTS

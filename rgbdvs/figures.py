@@ -246,7 +246,7 @@ def figure4_from_committed(results: str | Path, *, device: str | torch.device = 
 
     from rgbdvs.checkpoint import load_compact, model_from_checkpoint
     from rgbdvs.constants import PAPER_MODELS
-    from rgbdvs.runs import RunTag
+    from rgbdvs.runs import RunTag, committed_runs
     from rgbdvs.scales import get_scale
     from rgbdvs.synthetic import generate_sample
 
@@ -256,8 +256,7 @@ def figure4_from_committed(results: str | Path, *, device: str | torch.device = 
     if not picks_path.is_file():
         raise FileNotFoundError(f"figure4_from_committed: {picks_path} is missing (the figure4 stage writes it)")
     picked = json.loads(picks_path.read_text())
-    tags = [RunTag.parse(d.name) for d in sorted((results / "runs").glob("*_seed*"))
-            if (d / "manifest.json").is_file() and (d / "best.compact.pt").is_file()]
+    tags = [t for t in committed_runs(results / "runs") if (results / "runs" / str(t) / "best.compact.pt").is_file()]
     sets = {entry["set"] for entry in picked.values()}
     models = [m for m in PAPER_MODELS if all(any((t.set, t.model) == (s, m) for t in tags) for s in sets)]
     if not models:

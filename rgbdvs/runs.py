@@ -123,13 +123,17 @@ def collect_test_results(eval_dir: Path, runs: Sequence[RunTag]) -> pd.DataFrame
     return pd.DataFrame(rows)
 
 
+def committed_runs(runs_dir: str | Path) -> list[RunTag]:
+    """The finished runs committed under ``runs_dir`` (``results/<scale>/runs``: a ``manifest.json``
+    is written last), in tag order."""
+    return sorted(RunTag.parse(m.parent.name) for m in Path(runs_dir).glob("*_seed*/manifest.json"))
+
+
 def longest_run_minutes(runs_dir: str | Path, model: str | None = None) -> float | None:
     """The longest training, in minutes (sum of its log's epoch ``seconds``), among the committed runs
     of ``model`` (None: of any model) under ``runs_dir`` (``results/<scale>/runs``); None when there is
     none. The queue (``scripts/run_queue.sh``) uses it to start no run that might not finish before
     its stop time."""
-    minutes = []
-    for log in sorted(Path(runs_dir).glob("*/log.csv")):
-        if model in (None, RunTag.parse(log.parent.name).model) and (log.parent / "manifest.json").is_file():
-            minutes.append(float(pd.read_csv(log)["seconds"].sum()) / 60)
+    minutes = [float(pd.read_csv(Path(runs_dir) / str(tag) / "log.csv")["seconds"].sum()) / 60
+               for tag in committed_runs(runs_dir) if model in (None, tag.model)]
     return max(minutes) if minutes else None
