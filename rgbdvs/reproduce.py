@@ -1340,6 +1340,13 @@ def _provenance_settings(plan: Plan) -> dict[str, Any]:
             "train_configs": {str(t): plan.train_config(t.model, t.seed).to_dict() for t in plan.run_list()}}
 
 
+def scale_line(plan: Plan, stages: Sequence[str]) -> str:
+    """The line ``run`` starts with: what it will do. W-Net's seeds only where W-Net is run."""
+    wnet = f" (W-Net {plan.wnet_seeds})" if "W-Net" in plan.models else ""
+    return (f"scale {plan.scale.name}: sets {plan.sets}, models {plan.models}, seeds {plan.seeds}{wnet}, "
+            f"device {plan.device}; stages {list(stages)}")
+
+
 def run(
     scale: str | Scale | None = None,
     *,
@@ -1382,8 +1389,7 @@ def run(
     ctx.say, ctx.wanted = cache.say, wanted
     with RunsLock(plan.runs, wait=wait, log=cache.say):
         _mkdir(plan.out)
-        cache.say(f"scale {plan.scale.name}: sets {plan.sets}, models {plan.models}, seeds {plan.seeds} "
-                  f"(W-Net {plan.wnet_seeds}), device {plan.device}; stages {wanted}")
+        cache.say(scale_line(plan, wanted))
         if plan.data_root:
             validate_data_root(ctx, again="data" in cache.force)
         for stage in (STAGE[name] for name in wanted):
