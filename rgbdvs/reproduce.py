@@ -4,8 +4,9 @@ Stages, in order: ``data`` (synthetic sets A and B in the authors' layout), ``tr
 A1 per seed, W-Net), ``evaluate`` (test metrics at batch size 1, FPS), ``table1``, ``figure3``,
 ``figure4``, then the analyses beyond Table 1: ``gaps``, ``claims``, ``ablation``, ``sweep``,
 ``sweep_ablation`` (A1's DVS ablation on the sweep set), ``sweep_arms`` (the class-mean arms'
-A1 − A0 gap on it) and ``sweep_class_ablation`` (the class-mean A1 arm's DVS ablation, per
-class). Checkpoints and data go under ``runs/<scale>/`` (not committed), everything the report
+A1 − A0 gap on it), ``sweep_class_ablation`` (the class-mean A1 arm's DVS ablation, per
+class) and ``dark_pair`` (a scale trained on darker nights: its A0/A1 pair against its
+``Scale.baseline``'s, scene by scene on the shared sweep set). Checkpoints and data go under ``runs/<scale>/`` (not committed), everything the report
 cites under ``results/<scale>/``.
 
 Stage cache: every stage's unit is keyed by a hash of its configuration and of the *content* of
@@ -674,6 +675,68 @@ def run_sweep_class_ablation(ctx: Context, set_name: str) -> None:
     class_ablation_figure(table, path=png)
 
 
+# --- a dark scale's pair against its baseline's, scene by scene (rgbdvs.dark_pair) ---------------
+DARK_PAIR_BOOT, DARK_PAIR_SEED = 2000, 0
+
+
+def _dark_pair_units(ctx: Context) -> list[str]:
+    return _sweep_units(ctx) if ctx.plan.scale.baseline else []
+
+
+def _baseline_scores(ctx: Context, set_name: str) -> list[Path]:
+    """The baseline scale's sweep scores of the same runs (results/<baseline>/sweep/eval/), which
+    must exist: the pair is set against them."""
+    baseline = get_scale(ctx.plan.scale.baseline)  # an unknown name raises, listing the known ones
+    folder = ctx.plan.out.parent / baseline.name / "sweep" / "eval"
+    paths = [folder / f"{tag}_per_sample.csv" for tag in _sweep_runs(ctx, set_name)]
+    missing = [p for p in paths if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(f"dark_pair/{set_name}: {', '.join(map(str, missing))} not found: the scale "
+                                f"{ctx.plan.scale.name!r} is set against {baseline.name!r}, whose same runs must be "
+                                f"scored on the sweep set first (reproduce --scale {baseline.name} --stages sweep)")
+    return paths
+
+
+def _dark_pair_key(ctx: Context, set_name: str) -> dict[str, Any]:
+    from rgbdvs.checkpoint import sha256_of
+
+    return {"sweep": ctx.hashes[f"sweep/{set_name}"], "baseline": ctx.plan.scale.baseline,
+            "baseline_scores": {p.name: sha256_of(p) for p in _baseline_scores(ctx, set_name)},
+            "n_boot": DARK_PAIR_BOOT, "seed": DARK_PAIR_SEED}
+
+
+def _dark_pair_outputs(ctx: Context, set_name: str) -> list[Path]:
+    folder = ctx.plan.out / "sweep"
+    return [folder / f"{set_name}_dark_pair_{what}.csv" for what in ("time_of_day", "night_light", "snr")] + [
+        folder / f"{set_name}_dark_pair.png"]
+
+
+def run_dark_pair(ctx: Context, set_name: str) -> None:
+    """The scale's A0/A1 pair against its baseline's on the shared sweep set: the A1 − A0 gap of
+    both, its shift and each model's shift, by time of day, at night by night light (per DVS model
+    and pooled), and by RGB SNR (DVS model × ego); the figure."""
+    from rgbdvs.dark_pair import dark_pair_figure, scene_table, shifts
+    from rgbdvs.stats import load_per_sample, write_csv
+
+    tags = _sweep_runs(ctx, set_name)
+    dark = _rows_of(load_per_sample(ctx.plan.out / "sweep" / "eval"), tags)
+    today = _rows_of(load_per_sample(_baseline_scores(ctx, set_name)[0].parent), tags)
+    scenes = scene_table(dark, today, set_name=set_name)
+    boot = dict(n_boot=DARK_PAIR_BOOT, seed=DARK_PAIR_SEED)
+    night = scenes[scenes["time_of_day"].astype(str) == "night"]
+    by_time = shifts(scenes, groups=("time_of_day",), **boot)
+    pooled = shifts(night, x="night_light", **boot)
+    by_light = pd.concat([pooled.assign(dvs_model="all"), shifts(night, x="night_light", groups=("dvs_model",), **boot)],
+                         ignore_index=True)
+    by_snr = shifts(scenes, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4, **boot)
+    time_csv, light_csv, snr_csv, png = _dark_pair_outputs(ctx, set_name)
+    write_csv(by_time, time_csv)
+    write_csv(by_light[["dvs_model", *pooled.columns]], light_csv)
+    write_csv(by_snr, snr_csv)
+    light = ctx.plan.scale.generator_settings().night_light
+    dark_pair_figure(by_time, pooled, dark_label=f"on nights at {light:.3g}", path=png)
+
+
 # --- committed runs: a finished run stored small under results/<scale>/runs/<tag>/ ---------------
 # log.csv, eval/<EVAL_TABLES>.csv + eval/fps.json, best.compact.pt (float16 weights: checkpoint.save_compact)
 # and manifest.json (written last: the run's key and each file's size and sha256). A fresh clone
@@ -999,6 +1062,8 @@ STAGES_LIST = (
                                                             "sweep.py", "rgb_signal.py", "sweep_class_ablation.py"),
           lambda ctx: [s for s in _sweep_units(ctx) if _set_runs(ctx, s, (CLASSMEAN_ARM,))], _sweep_class_key,
           _sweep_class_outputs, run_sweep_class_ablation, label=str, shareable=True),
+    Stage("dark_pair", ("sweep",), ("stats.py", "sweep_gaps.py", "dark_pair.py"), _dark_pair_units, _dark_pair_key,
+          _dark_pair_outputs, run_dark_pair, label=str, shareable=True),
 )
 STAGE = {stage.name: stage for stage in STAGES_LIST}
 STAGES = tuple(STAGE)

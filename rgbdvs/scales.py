@@ -47,6 +47,9 @@ class Scale:
     # Generator settings of the scale's own data (rgbdvs.degradation.Degradation fields, e.g.
     # {"night_light": 0.1} to train on darker nights); {} = today's. In the data key when not empty.
     degradation: dict = field(default_factory=dict)
+    # The scale whose runs of the same models and seeds this one's are set against, scene by scene
+    # on their shared sweep set (reproduce's "dark_pair" stage; the dark scales: "converged"); None = none.
+    baseline: str | None = None
 
     def __post_init__(self) -> None:
         missing = {"train", "val", "test"} - set(self.sizes)
@@ -160,7 +163,8 @@ def _trained_darker(night_light: float, label: str) -> Scale:
     from dataclasses import replace
 
     return replace(SCALES["converged"], name=f"converged_night{label}", seeds=(0,), wnet_seeds=(),
-                   classmean_seeds=(), degradation={"night_light": night_light}, precision="fp32")
+                   classmean_seeds=(), degradation={"night_light": night_light}, precision="fp32",
+                   baseline="converged")
 
 
 SCALES.update({s.name: s for s in (_trained_darker(1 / 3, "3"), _trained_darker(1 / 10, "10"))})

@@ -42,7 +42,8 @@ def test_the_darker_scales_are_the_converged_one_with_darker_nights_and_its_swee
 
     dark, base = SCALES[name], SCALES["converged"]
     differ = {k for k, v in asdict(dark).items() if asdict(base)[k] != v}
-    assert differ == {"name", "seeds", "wnet_seeds", "classmean_seeds", "degradation", "precision"}
+    assert differ == {"name", "seeds", "wnet_seeds", "classmean_seeds", "degradation", "precision", "baseline"}
+    assert dark.baseline == "converged" and base.baseline is None
     assert dark.precision == "fp32" and base.precision is None  # the pair's precision on any machine
     assert dark.generator_settings().night_light == night_light and dark.seeds == (0,)
 

@@ -8,6 +8,7 @@ import sys
 import types
 
 import pandas as pd
+import pytest
 from standins import RandomSamples
 from test_reproduce import TINY, _run, stand_ins  # noqa: F401 (stand_ins: a fixture)
 
@@ -139,3 +140,45 @@ def test_sweep_arms_scores_both_class_mean_arms_and_writes_their_gap(tmp_path, s
     assert "sweep_arms/A" not in {r.name for r in _run(tmp_path, scale=SWEPT, sets=("A",),
                                                       stages=["sweep_arms"]).stages}
     assert "sweep_arms/A" in {r.name for r in result.stages}
+
+
+# trained otherwise than its baseline (one epoch: the stand-ins' data ignores the darkness), same runs
+DARK = dataclasses.replace(SWEPT, name="tiny-swept-dark", max_epochs=1, baseline=SWEPT.name)
+
+
+def _mean_tm(out, scale, model):
+    """A model's TM on the sweep set, mean over its seeds, from the sweep stage's own score files."""
+    files = sorted((out / scale.name / "sweep" / "eval").glob(f"A_{model}_seed*_per_sample.csv"))
+    assert len(files) == len(scale.seeds)
+    return sum(pd.read_csv(f)["tm"].mean() for f in files) / len(files)
+
+
+def test_dark_pair_sets_a_dark_scales_pair_against_its_baselines_scene_by_scene(tmp_path, stand_ins,  # noqa: F811
+                                                                               monkeypatch):
+    from rgbdvs.scales import SCALES
+
+    monkeypatch.setitem(SCALES, SWEPT.name, SWEPT)
+    _fake_sweep(monkeypatch, [])
+    with pytest.raises(FileNotFoundError, match=r"set against 'tiny-swept'.*reproduce --scale tiny-swept --stages sweep"):
+        _run(tmp_path, scale=DARK, sets=("A",), stages=["dark_pair"])
+    _run(tmp_path, scale=SWEPT, sets=("A",), stages=["sweep"])
+    result = _run(tmp_path, scale=DARK, sets=("A",), stages=["dark_pair"])
+    assert not {r.name: r.cached for r in result.stages}["dark_pair/A"]
+    results, out = tmp_path / "results", tmp_path / "results" / DARK.name / "sweep"
+    # every stand-in sweep scene is a night: the night row holds them all
+    night = pd.read_csv(out / "A_dark_pair_time_of_day.csv").query("metric == 'tm'").set_index("quantity")
+    today = _mean_tm(results, SWEPT, "A1") - _mean_tm(results, SWEPT, "A0")
+    dark = _mean_tm(results, DARK, "A1") - _mean_tm(results, DARK, "A0")
+    assert set(night["n_samples"]) == {48} and set(night["time_of_day"]) == {"night"}
+    assert abs(dark - today) > 1e-6  # two pairs of differing weights
+    assert night.loc["gap_today", "estimate"] == pytest.approx(today)
+    assert night.loc["gap_dark", "estimate"] == pytest.approx(dark)
+    assert night.loc["gap_shift", "estimate"] == pytest.approx(dark - today)
+    assert night.loc["A1_shift", "estimate"] == pytest.approx(_mean_tm(results, DARK, "A1") - _mean_tm(results, SWEPT, "A1"))
+    light = pd.read_csv(out / "A_dark_pair_night_light.csv")
+    assert set(light["dvs_model"]) == {"all", "carla"} and sorted(light["x_mid"].unique()) == sorted(NIGHT_LIGHT)
+    assert set(light["n_samples"]) == {16} and pd.read_csv(out / "A_dark_pair_snr.csv")["x_bin"].nunique() == 4
+    assert (out / "A_dark_pair.png").stat().st_size > 0
+    again = _run(tmp_path, scale=DARK, sets=("A",), stages=["dark_pair"])
+    assert {r.name: r.cached for r in again.stages}["dark_pair/A"]
+    assert "dark_pair/A" not in {r.name for r in _run(tmp_path, scale=SWEPT, sets=("A",), stages=["dark_pair"]).stages}
