@@ -66,7 +66,9 @@ def _same_scenes(dark: pd.DataFrame, today: pd.DataFrame) -> None:
     for column in (c for c in SCENE_COLUMNS if c in dark and c in today):
         a, b = dark[column], today[column]
         if pd.api.types.is_numeric_dtype(a) and pd.api.types.is_numeric_dtype(b):
-            same = np.isclose(a.to_numpy(np.float64), b.to_numpy(np.float64), rtol=1e-6, atol=1e-9, equal_nan=True)
+            # measures of the rendered frames (boundary CNR, mean luma) differ by float32 rounding between
+            # machines: up to 1e-5 relative measured on the converged sweep set; the levels are exact
+            same = np.isclose(a.to_numpy(np.float64), b.to_numpy(np.float64), rtol=1e-4, atol=1e-9, equal_nan=True)
         else:
             same = (a.astype(str) == b.astype(str)).to_numpy()
         if not same.all():

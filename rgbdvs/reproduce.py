@@ -713,8 +713,9 @@ def _dark_pair_outputs(ctx: Context, set_name: str) -> list[Path]:
 
 def run_dark_pair(ctx: Context, set_name: str) -> None:
     """The scale's A0/A1 pair against its baseline's on the shared sweep set: the A1 − A0 gap of
-    both, its shift and each model's shift, by time of day, at night by night light (per DVS model
-    and pooled), and by RGB SNR (DVS model × ego); the figure."""
+    both, its shift and each model's shift, by time of day (and "day": morning, noon and evening
+    pooled), at night by night light (per DVS model and pooled), and by RGB SNR (DVS model × ego);
+    the figure."""
     from rgbdvs.dark_pair import dark_pair_figure, scene_table, shifts
     from rgbdvs.stats import load_per_sample, write_csv
 
@@ -723,8 +724,12 @@ def run_dark_pair(ctx: Context, set_name: str) -> None:
     today = _rows_of(load_per_sample(_baseline_scores(ctx, set_name)[0].parent), tags)
     scenes = scene_table(dark, today, set_name=set_name)
     boot = dict(n_boot=DARK_PAIR_BOOT, seed=DARK_PAIR_SEED)
-    night = scenes[scenes["time_of_day"].astype(str) == "night"]
-    by_time = shifts(scenes, groups=("time_of_day",), **boot)
+    is_night = scenes["time_of_day"].astype(str) == "night"
+    night, day = scenes[is_night], scenes[~is_night]
+    # each time of day, and "day": morning, noon and evening pooled (the figure's first point)
+    pooled_day = [shifts(day, **boot).assign(time_of_day="day")] if len(day) else []
+    by_time = pd.concat([*pooled_day, shifts(scenes, groups=("time_of_day",), **boot)], ignore_index=True)
+    by_time = by_time[["time_of_day", *by_time.columns.drop("time_of_day")]]
     pooled = shifts(night, x="night_light", **boot)
     by_light = pd.concat([pooled.assign(dvs_model="all"), shifts(night, x="night_light", groups=("dvs_model",), **boot)],
                          ignore_index=True)

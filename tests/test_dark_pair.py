@@ -104,6 +104,9 @@ def test_tables_of_different_scenes_are_refused_naming_what_differs():
     moved.loc[moved["index"] == 3, "night_light"] = 0.5
     with pytest.raises(ValueError, match=r"scene index 3 differs in 'night_light'"):
         scene_table(moved, today, set_name="A")
+    rounded = dark.copy()  # another machine's float32 rounding of a frame measure is the same scene
+    rounded["boundary_cnr"] *= 1 + 1e-5
+    assert len(scene_table(rounded, today, set_name="A")) == N
     with pytest.raises(ValueError, match="different scenes"):
         scene_table(dark[dark["index"] < N - 1], today, set_name="A")
     with pytest.raises(KeyError, match="dark table has no rows of set 'A', model 'A1'"):
