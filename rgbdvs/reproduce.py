@@ -6,8 +6,8 @@ A1 per seed, W-Net), ``evaluate`` (test metrics at batch size 1, FPS), ``table1`
 ``sweep_ablation`` (A1's DVS ablation on the sweep set), ``sweep_arms`` (the class-mean arms'
 A1 − A0 gap on it), ``sweep_class_ablation`` (the class-mean A1 arm's DVS ablation, per
 class) and ``dark_pair`` (a scale trained on darker nights: its A0/A1 pair against its
-``Scale.baseline``'s, scene by scene on the shared sweep set). Checkpoints and data go under ``runs/<scale>/`` (not committed), everything the report
-cites under ``results/<scale>/``.
+``Scale.baseline``'s, scene by scene on the shared sweep set). Checkpoints and data go under
+``runs/<scale>/`` (not committed), everything the report cites under ``results/<scale>/``.
 
 Stage cache: every stage's unit is keyed by a hash of its configuration and of the *content* of
 what the stages it reads wrote. Its stamp (``runs/<scale>/stages/``) records the size and blake2b
