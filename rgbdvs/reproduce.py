@@ -697,10 +697,19 @@ def _baseline_scores(ctx: Context, set_name: str) -> list[Path]:
     return paths
 
 
+def _dark_scores(ctx: Context, set_name: str) -> list[Path]:
+    """The scale's own sweep scores of its A0/A1 runs (the sweep stage's)."""
+    return [ctx.plan.out / "sweep" / "eval" / f"{tag}_per_sample.csv" for tag in _sweep_runs(ctx, set_name)]
+
+
 def _dark_pair_key(ctx: Context, set_name: str) -> dict[str, Any]:
+    # the sha256 of both scales' score files it reads, not the sweep stage's hash: a machine that
+    # takes the sweep as committed computes the same key (and the runs' hashes, so that only
+    # committed runs leave a record)
     from rgbdvs.checkpoint import sha256_of
 
-    return {"sweep": ctx.hashes[f"sweep/{set_name}"], "baseline": ctx.plan.scale.baseline,
+    return {"train": _hashes_of(ctx, "train", _sweep_runs(ctx, set_name)), "baseline": ctx.plan.scale.baseline,
+            "scores": {p.name: sha256_of(p) for p in _dark_scores(ctx, set_name)},
             "baseline_scores": {p.name: sha256_of(p) for p in _baseline_scores(ctx, set_name)},
             "n_boot": DARK_PAIR_BOOT, "seed": DARK_PAIR_SEED}
 
@@ -720,7 +729,7 @@ def run_dark_pair(ctx: Context, set_name: str) -> None:
     from rgbdvs.stats import load_per_sample, write_csv
 
     tags = _sweep_runs(ctx, set_name)
-    dark = _rows_of(load_per_sample(ctx.plan.out / "sweep" / "eval"), tags)
+    dark = _rows_of(load_per_sample(_dark_scores(ctx, set_name)[0].parent), tags)
     today = _rows_of(load_per_sample(_baseline_scores(ctx, set_name)[0].parent), tags)
     scenes = scene_table(dark, today, set_name=set_name)
     boot = dict(n_boot=DARK_PAIR_BOOT, seed=DARK_PAIR_SEED)
