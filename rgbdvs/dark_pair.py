@@ -32,7 +32,8 @@ from matplotlib.figure import Figure
 from rgbdvs.stats import SAMPLE_KEY, better_direction
 from rgbdvs.sweep_gaps import bin_samples
 
-__all__ = ["METRICS", "MODELS", "QUANTITIES", "SCENE_COLUMNS", "dark_pair_figure", "scene_table", "shifts"]
+__all__ = ["METRICS", "MODELS", "QUANTITIES", "SCENE_COLUMNS", "by_condition", "dark_pair_figure", "scene_table",
+           "shifts"]
 
 METRICS = ("tm", "mae", "iou")  # per-sample means: the mean of a per-scene difference is the difference of means
 MODELS = ("A0", "A1")
@@ -153,16 +154,23 @@ def _light_label(value: float) -> str:
     return "1" if np.isclose(value, 1.0) else f"1/{round(1 / value):d}" if value > 0 else f"{value:g}"
 
 
-def dark_pair_figure(by_time: pd.DataFrame, by_light: pd.DataFrame, *, metric: str = "tm", dark_label: str = "dark",
-                     path: str | Path | None = None) -> Figure:
-    """Three panels of ``metric`` by day and at each night light level (``by_time``: :func:`shifts`
-    by ``time_of_day``, ``by_light``: at night by ``night_light``, both pooled over the DVS models):
-    the A1 − A0 gap of both pairs, the shift of the gap, and each model's shift, with CIs. Points
-    have gid ``dark_pair:<quantity>/<condition>``."""
+def by_condition(by_time: pd.DataFrame, by_light: pd.DataFrame, *, metric: str = "tm") -> pd.DataFrame:
+    """The rows of ``metric`` by day, then at each night light level from the brightest, with a
+    ``condition`` label ("day", "night 1", "night 1/3", …). ``by_time``: :func:`shifts` by
+    ``time_of_day`` with a pooled "day"; ``by_light``: at night by ``night_light``, pooled over the
+    DVS models."""
     day = by_time[(by_time["time_of_day"].astype(str) == "day") & (by_time["metric"] == metric)].assign(condition="day")
     night = by_light[by_light["metric"] == metric].sort_values("x_mid", ascending=False)
     night = night.assign(condition=[f"night {_light_label(v)}" for v in night["x_mid"]])
-    rows = pd.concat([day, night], ignore_index=True)
+    return pd.concat([day, night], ignore_index=True)
+
+
+def dark_pair_figure(by_time: pd.DataFrame, by_light: pd.DataFrame, *, metric: str = "tm", dark_label: str = "dark",
+                     path: str | Path | None = None) -> Figure:
+    """Three panels of ``metric`` by day and at each night light level (:func:`by_condition`): the
+    A1 − A0 gap of both pairs, the shift of the gap, and each model's shift, with CIs. Points
+    have gid ``dark_pair:<quantity>/<condition>``."""
+    rows = by_condition(by_time, by_light, metric=metric)
     order = list(dict.fromkeys(rows["condition"]))
     position = {c: i for i, c in enumerate(order)}
     figure = Figure(figsize=(11, 3.2), layout="constrained")

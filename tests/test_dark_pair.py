@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rgbdvs.dark_pair import QUANTITIES, dark_pair_figure, scene_table, shifts
+from rgbdvs.dark_pair import QUANTITIES, by_condition, dark_pair_figure, scene_table, shifts
 
 LIGHTS = (1.0, 1 / 3, 0.1)
 
@@ -123,6 +123,9 @@ def test_the_figure_draws_day_and_each_light_level_for_every_quantity():
     by_time = shifts(scenes, x=None, groups=("time_of_day",), metrics=("tm",), n_boot=50, min_samples=1)
     by_light = shifts(scenes[scenes["time_of_day"] == "night"], x="night_light", metrics=("tm",), n_boot=50,
                       min_samples=1)
+    rows = by_condition(by_time, by_light)  # the figure's points, in its order
+    assert list(dict.fromkeys(rows["condition"])) == ["day", "night 1", "night 1/3", "night 1/10"]
+    assert set(rows["metric"]) == {"tm"} and len(rows) == 4 * len(QUANTITIES)
     figure = dark_pair_figure(by_time, by_light, dark_label="night 1/10")
     gids = {a.get_gid() for ax in figure.axes for a in ax.lines if a.get_gid()}
     for quantity in QUANTITIES:
