@@ -5,7 +5,8 @@
 One run, every variant timed round-robin (interleaved repeats, so load from other processes
 hits all variants alike), median of the rounds. Per image size (64 and 128 px): training at
 batch 16 (forward + backward + SGD step, samples/s) and inference at batch 1 (eval,
-inference_mode, FPS), in fp32 and bf16 (``rgbdvs.precision.autocast``), each as a ratio to
+inference_mode, FPS), in fp32 and bf16 (``rgbdvs.precision.autocast``; bf16 twice: torch's own
+kernels, "bf16", and float32 kernels on bf16-rounded operands, "bf16-emu"), each as a ratio to
 the per-view reference in fp32 and as a fraction of the compute limit: 3.4 GFLOP per 4-view
 A1 forward at 128 px (× (size/128)²), training 3× the forward, against matmul ceilings this
 script measures (2048² matmuls at the same thread count). Then the share of a training
@@ -33,9 +34,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from rgbdvs.models import MultiViewNet, ReferenceMultiViewNet, load_from_fast
-from rgbdvs.precision import autocast, has_fast_bf16
+from rgbdvs.precision import autocast, bf16_kernels, has_fast_bf16
 
 A1_FORWARD_GFLOP_128 = 3.4  # one 4-view A1 forward at 128 px (2 × 1.7 GMACs)
+# A row's precision label → (autocast precision, bf16 kernels).
+PRECISION_LABELS = {"fp32": ("fp32", None), "bf16": ("bf16", "native"), "bf16-emu": ("bf16", "fp32-emulated")}
 TARGETS = {  # (mode, size, variant precision) → speed-up over the per-view fp32 reference
     ("train", 128, "bf16"): 4.0, ("train", 128, "fp32"): 1.5, ("train", 64, "bf16"): 4.0,
     ("infer", 128, "fp32"): 3.0, ("infer", 128, "bf16"): 6.0,
@@ -82,11 +85,12 @@ def _timed(fn: Callable[[], object]) -> float:
     return time.perf_counter() - start
 
 
-def training_step(model: nn.Module, inputs, targets, precision: str) -> Callable[[], None]:
+def training_step(model: nn.Module, inputs, targets, label: str) -> Callable[[], None]:
     optimizer = torch.optim.SGD(model.parameters(), lr=0.01, momentum=0.9, weight_decay=1e-4)
+    precision, kernels = PRECISION_LABELS[label]
 
     def step() -> None:
-        with autocast("cpu", precision):
+        with autocast("cpu", precision, kernels=kernels):
             out = model(inputs)
         loss = F.binary_cross_entropy(out["seg"].float(), targets["seg"]) + F.smooth_l1_loss(
             out["depth"].float(), targets["depth"], beta=0.5)
@@ -97,9 +101,11 @@ def training_step(model: nn.Module, inputs, targets, precision: str) -> Callable
     return step
 
 
-def inference_call(model: nn.Module, inputs, precision: str) -> Callable[[], object]:
+def inference_call(model: nn.Module, inputs, label: str) -> Callable[[], object]:
+    precision, kernels = PRECISION_LABELS[label]
+
     def call() -> object:
-        with torch.inference_mode(), autocast("cpu", precision):
+        with torch.inference_mode(), autocast("cpu", precision, kernels=kernels):
             return model(inputs)
 
     return call
@@ -133,7 +139,7 @@ def bench_size(size: int, args, ceilings: dict[str, float]) -> list[tuple]:
     # --- training, batch 16 ---
     x, y = make_inputs(args.train_batch, size), make_targets(args.train_batch, size)
     jobs = {}
-    for precision in ("fp32", "bf16"):
+    for precision in args.precisions:
         jobs[("ref", precision)] = training_step(reference.train(), x, y, precision)
         for layout, model in grouped.items():
             jobs[(layout, precision)] = training_step(model.train(), x, y, precision)
@@ -145,7 +151,7 @@ def bench_size(size: int, args, ceilings: dict[str, float]) -> list[tuple]:
     eval_models = {"ref": reference.eval(), **{k: m.eval() for k, m in grouped.items()}}
     eval_models.update({f"{k} fused": m.fuse_for_inference() for k, m in grouped.items()})
     jobs = {}
-    for precision in ("fp32", "bf16"):
+    for precision in args.precisions:
         for variant, model in eval_models.items():
             jobs[(variant, precision)] = inference_call(model, x, precision)
         if args.compile:
@@ -160,9 +166,9 @@ def bench_size(size: int, args, ceilings: dict[str, float]) -> list[tuple]:
 
 def print_rows(rows: list[tuple]) -> None:
     base = {(m, size): s for m, size, v, p, s, *_ in rows if v == "ref" and p == "fp32"}
-    print(f"\n{'mode':<6}{'px':>4}  {'variant':<22}{'prec':<6}{'ms':>9}{'per s':>9}{'vs ref fp32':>13}{'of limit':>10}")
+    print(f"\n{'mode':<6}{'px':>4}  {'variant':<22}{'prec':<9}{'ms':>9}{'per s':>9}{'vs ref fp32':>13}{'of limit':>10}")
     for mode, size, variant, precision, s, rate, fraction in rows:
-        print(f"{mode:<6}{size:>4}  {variant:<22}{precision:<6}{1e3 * s:>9.1f}{rate:>9.1f}"
+        print(f"{mode:<6}{size:>4}  {variant:<22}{precision:<9}{1e3 * s:>9.1f}{rate:>9.1f}"
               f"{base[(mode, size)] / s:>12.2f}×{100 * fraction:>9.1f}%", flush=True)
 
 
@@ -172,6 +178,8 @@ def print_targets(rows: list[tuple]) -> None:
     for (mode, size, precision), target in TARGETS.items():
         candidates = [(base[(mode, sz)] / s, v) for m, sz, v, p, s, *_ in rows
                       if (m, sz, p) == (mode, size, precision) and v != "ref"]
+        candidates += [(base[(mode, sz)] / s, f"{v} ({p})") for m, sz, v, p, s, *_ in rows
+                       if (m, sz) == (mode, size) and p != precision and p.startswith(precision) and v != "ref"]
         if not candidates:
             continue
         ratio, variant = max(candidates)
@@ -193,7 +201,7 @@ def data_wait_share(args) -> None:
         model, _ = models()
         model = model["nhwc"].train()
         optimizer = torch.optim.SGD(model.parameters(), lr=0.01, momentum=0.9)
-        for precision in ("fp32", "bf16"):
+        for precision in args.precisions:
             loader = torch.utils.data.DataLoader(dataset, batch_size=args.train_batch, shuffle=True,
                                                  collate_fn=collate, num_workers=0,
                                                  generator=torch.Generator().manual_seed(0))
@@ -201,7 +209,7 @@ def data_wait_share(args) -> None:
             start = last = time.perf_counter()
             for batch in loader:
                 waiting += time.perf_counter() - last  # the step waits here for the next batch
-                with autocast("cpu", precision):
+                with autocast("cpu", PRECISION_LABELS[precision][0], kernels=PRECISION_LABELS[precision][1]):
                     out = model(model_inputs(batch))
                 loss = F.binary_cross_entropy(out["seg"].float(), batch["seg"])
                 optimizer.zero_grad(set_to_none=True)
@@ -239,16 +247,22 @@ def main() -> None:
     parser.add_argument("--data-root", default=None, help="an authors'-layout set A for the data-wait share "
                         "(default: write a ci-sized one to a temporary folder)")
     parser.add_argument("--skip-data", action="store_true")
-    parser.add_argument("--profile", choices=["fp32", "bf16"], default=None,
+    parser.add_argument("--precisions", nargs="+", choices=list(PRECISION_LABELS), default=list(PRECISION_LABELS),
+                        help="bf16 = torch's kernels (oneDNN: AMX/AVX512-BF16 where present, else emulated and "
+                             "slow), bf16-emu = float32 kernels on bf16-rounded operands (rgbdvs.precision)")
+    parser.add_argument("--profile", choices=list(PRECISION_LABELS), default=None,
                         help="only print a torch.profiler table of training at the first size, in this precision")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if args.profile:
         profile_training(args.sizes[0], args.profile, args)
         return
-    ceilings = {"fp32": matmul_ceiling(torch.float32), "bf16": matmul_ceiling(torch.bfloat16)}
+    ceilings = {"fp32": matmul_ceiling(torch.float32)}
+    ceilings["bf16"] = matmul_ceiling(torch.bfloat16) if "bf16" in args.precisions else float("nan")
+    ceilings["bf16-emu"] = ceilings["fp32"]  # float32 kernels
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, fast bf16: {has_fast_bf16('cpu')}, "
-          f"cpu capability {torch.backends.cpu.get_cpu_capability()}")
+          f"cpu capability {torch.backends.cpu.get_cpu_capability()}, "
+          f"rgbdvs trains bf16 here with kernels: {bf16_kernels('cpu')}")
     print(f"matmul ceilings measured now (2048²): fp32 {ceilings['fp32']:.0f} GFLOP/s, bf16 {ceilings['bf16']:.0f} "
           f"GFLOP/s (issue 8, idle machine: 284 and 1835)")
     print(f"compute limit: {A1_FORWARD_GFLOP_128} GFLOP per A1 forward at 128 px × (size/128)²; training 3× forward",

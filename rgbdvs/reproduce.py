@@ -837,6 +837,18 @@ def _committed_hashes(ctx: Context) -> dict[str, dict[str, Any]]:
     return out
 
 
+def committed_on(ctx: Context, tag: RunTag) -> dict[str, Any]:
+    """The machine that finished the run (and, for bf16, which kernels computed it there:
+    ``precision.bf16_kernels``); informative only, in no key. Runs committed before this field
+    existed were trained with torch's native bf16 kernels on an AMX Xeon (REPORT.md §7)."""
+    from rgbdvs.evaluate import device_description
+    from rgbdvs.precision import bf16_kernels
+
+    precision = ctx.plan.precision_of(tag.model)
+    return {"device": device_description(ctx.plan.device), "precision": precision,
+            "bf16_kernels": bf16_kernels(ctx.plan.device) if precision == "bf16" else None}
+
+
 def commit_run(ctx: Context, tag: RunTag) -> Path:
     """Write ``tag``'s committed form from runs/ (after its evaluation): the manifest last, atomically."""
     from rgbdvs.checkpoint import load_checkpoint, save_compact, sha256_of
@@ -854,7 +866,7 @@ def commit_run(ctx: Context, tag: RunTag) -> Path:
              for name in _committed_files(folder)}
     manifest = {"format": MANIFEST_FORMAT, "tag": str(tag), "finished": True, "epochs": len(log),
                 "best_epoch": int(best["epoch"]), "best_val_tm": float(best["val_tm"]),
-                "key_hash": _hash(key), "key": key, "files": files}
+                "key_hash": _hash(key), "key": key, "files": files, "committed_on": committed_on(ctx, tag)}
     ctx.manifests[tag] = manifest
     return write_text(folder / MANIFEST, json.dumps(manifest, indent=1, default=str))
 

@@ -6,22 +6,22 @@
 # A run whose committed form (results/<scale>/runs/<tag>/manifest.json) exists is skipped; a file
 # named PAUSE next to QUEUE holds the queue before the next run (the current one finishes).
 # STOP_AT (anything `date -d` reads, e.g. STOP_AT=04:40): start no run that might not finish by then,
-# judged by the longest committed run of its model (+20 %; where none is committed yet, the longest
-# committed run of any model, else 60 min); a
+# judged by `python -m rgbdvs.pace` (+20 %): the epochs the committed runs of its model needed, at the
+# speed of a few steps timed on this machine, and never less than its longest committed run; a
 # shorter run further down the queue that does fit goes first, and the queue stops when none fits.
 # A run's precision is the plan's, PRECISION, except where the scale sets its own
 # (rgbdvs.scales.Scale.precision_of: the converged scale trains W-Net in fp32, the converged_night
 # scales every run).
-# bf16 without fast bfloat16 hardware (no AMX/AVX512-BF16, no bf16 GPU) is emulated and far slower
-# (A1 training at 96 px on an AVX2-only AMD EPYC: 0.7 samples/s, against about 23 for the committed
-# runs on AMX), which the committed runs' durations would not foresee: such runs are skipped unless
-# ALLOW_SLOW_BF16=1, and the queue exits 3 when only they are left.
+# bf16 on a CPU without fast bfloat16 (no AMX/AVX512-BF16) runs on float32 kernels with bf16-rounded
+# operands (rgbdvs.precision, about fp32's speed). Only torch's own kernels there
+# (RGBDVS_BF16_KERNELS=native) are slow (A1 training at 96 px on an AVX2-only AMD EPYC: 1.2 samples/s):
+# such runs are skipped unless ALLOW_SLOW_BF16=1, and the queue exits 3 when only they are left.
 set -euo pipefail
 queue=$1; scale=${2:-converged}; precision=${3:-bf16}
 cd "$(dirname "$0")/.."
 slow_bf16=0
-python3 -c "import sys, torch; from rgbdvs.precision import has_fast_bf16
-sys.exit(0 if has_fast_bf16('cuda' if torch.cuda.is_available() else 'cpu') else 1)" || slow_bf16=1
+python3 -c "import sys, torch; from rgbdvs.precision import bf16_is_slow
+sys.exit(1 if bf16_is_slow('cuda' if torch.cuda.is_available() else 'cpu') else 0)" || slow_bf16=1
 [ -n "${ALLOW_SLOW_BF16:-}" ] && slow_bf16=0
 pause="$(dirname "$queue")/PAUSE"
 while true; do
@@ -40,8 +40,8 @@ while true; do
       refused=1; continue
     fi
     if [ -n "${STOP_AT:-}" ]; then
-      [ -n "${need_of[$model]:-}" ] || need_of[$model]=$(python3 -c \
-        "from rgbdvs.runs import longest_run_minutes as m; runs = 'results/$scale/runs'; print(int(1.2 * 60 * (m(runs, '$model') or m(runs) or 60)))")
+      [ -n "${need_of[$model]:-}" ] || need_of[$model]=$(( 72 * $(python3 -m rgbdvs.pace --scale "$scale" \
+        --model "$model" --precision "$precision" --verbose) ))  # seconds: minutes × 60 × 1.2
       need=${need_of[$model]}
       if (( $(date +%s) + need > $(date -d "$STOP_AT" +%s) )); then
         echo "[queue] $(date -u +%FT%TZ) $tag may take $(( need / 60 )) min, past STOP_AT=$STOP_AT; skipped"; continue
@@ -51,7 +51,8 @@ while true; do
   done <<<"$pending"
   if [ -z "$next" ] && [ "$refused" = 1 ]; then
     echo "[queue] $(date -u +%FT%TZ) bf16 has no fast hardware here ($(grep -m1 'model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2- | xargs)," \
-         "no AMX/AVX512-BF16, no CUDA): the pending bf16 runs are not started; ALLOW_SLOW_BF16=1 runs them anyway" >&2; exit 3
+         "no AMX/AVX512-BF16, no CUDA) and RGBDVS_BF16_KERNELS=native asks for torch's slow kernels: the pending bf16 runs" \
+         "are not started; unset it for the float32-kernel emulation, or ALLOW_SLOW_BF16=1 runs them anyway" >&2; exit 3
   fi
   [ -z "$next" ] && { echo "[queue] $(date -u +%FT%TZ) no pending run fits before STOP_AT=$STOP_AT; stopping"; exit 0; }
   read -r set model seed <<<"$next"

@@ -33,7 +33,10 @@ def test_bf16_conv_outputs_are_bfloat16_and_master_weights_stay_float32():
     torch.testing.assert_close(y.float(), conv(x), rtol=3e-2, atol=3e-2)
 
 
-def test_bf16_training_step_keeps_float32_weights_grads_and_optimizer_state():
+@pytest.mark.filterwarnings("ignore:precision 'bf16' on cpu")  # native kernels on a CPU without fast bf16
+@pytest.mark.parametrize("kernels", precision.BF16_KERNELS)
+def test_bf16_training_step_keeps_float32_weights_grads_and_optimizer_state(kernels, monkeypatch):
+    monkeypatch.setenv(precision.BF16_KERNELS_ENV, kernels)
     torch.manual_seed(0)
     model = build_model("A1", widths=(4, 4, 4, 8, 8)).train()
     optimizer = torch.optim.SGD(model.parameters(), lr=0.1, momentum=0.9)
@@ -83,6 +86,7 @@ def test_has_fast_bf16_follows_the_cpu_flags(monkeypatch):
 
 
 def test_bf16_without_fast_hardware_warns_once_in_one_line(monkeypatch):
+    monkeypatch.setenv(precision.BF16_KERNELS_ENV, "native")  # torch's own (slow) kernels asked for
     monkeypatch.setattr(precision, "has_fast_bf16", lambda device="cpu": False)
     monkeypatch.setattr(precision, "_warned", set())
     with pytest.warns(RuntimeWarning, match="no fast bfloat16") as record:
@@ -196,3 +200,108 @@ def test_cli_passes_precision():
     assert parser().parse_args(["reproduce"]).precision == "fp32"
     with pytest.raises(SystemExit):
         parser().parse_args(["reproduce", "--precision", "fp16"])
+
+
+# --- bf16 by float32 kernels (precision.Bf16Operands) --------------------------------------------
+
+
+def _bf16(t: torch.Tensor) -> torch.Tensor:
+    return t.to(torch.bfloat16).double()
+
+
+def _ulps_apart(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """How many bfloat16 steps (at b's magnitude) lie between two bfloat16-valued tensors."""
+    a, b = a.double(), b.double()
+    step = torch.ldexp(torch.ones_like(b), torch.frexp(b.abs().clamp_min(1e-30))[1] - 8)  # 8 significant bits
+    return (a - b).abs() / step
+
+
+LAYERS = {  # op → (args builder) on a fixed generator
+    "conv2d": lambda g: (torch.nn.functional.conv2d,
+                         (torch.randn(2, 8, 12, 12, generator=g), torch.randn(16, 4, 3, 3, generator=g) * 0.2,
+                          torch.randn(16, generator=g)), {"padding": 1, "groups": 2}),
+    "linear": lambda g: (torch.nn.functional.linear,
+                         (torch.randn(5, 40, generator=g), torch.randn(7, 40, generator=g), torch.randn(7, generator=g)),
+                         {}),
+    "matmul": lambda g: (torch.matmul, (torch.randn(3, 6, 50, generator=g), torch.randn(50, 4, generator=g)), {}),
+}
+
+
+@pytest.mark.parametrize("layer", sorted(LAYERS))
+def test_emulated_bf16_op_is_the_float64_op_on_bf16_operands_rounded_to_bf16(layer, monkeypatch):
+    """A bfloat16 kernel multiplies bfloat16 operands exactly and sums in float32: the exact result
+    rounded to bfloat16, give or take one step where the float32 sum lands near a rounding tie."""
+    monkeypatch.setenv(precision.BF16_KERNELS_ENV, "fp32-emulated")
+    op, args, kwargs = LAYERS[layer](torch.Generator().manual_seed(3))
+    with precision.autocast("cpu", "bf16"):
+        out = op(*args, **kwargs)
+    exact = op(*(_bf16(a) for a in args), **kwargs).to(torch.bfloat16)
+    assert out.dtype == torch.bfloat16
+    apart = _ulps_apart(out, exact)
+    assert apart.max() <= 1 and (apart == 0).float().mean() > 0.99
+    with torch.autocast("cpu", enabled=False):  # autocast off inside the context: the op as it is
+        with precision.autocast("cpu", "bf16"), torch.autocast("cpu", enabled=False):
+            plain = op(*args, **kwargs)
+    assert plain.dtype == torch.float32 and torch.equal(plain, op(*args, **kwargs))
+
+
+def test_emulated_bf16_convolution_backward_rounds_the_exact_gradients_once(monkeypatch):
+    """Backward too: the input and weight gradients are the float64 gradients of the bf16-rounded
+    operands and output gradient, rounded to bfloat16 (the weight's then held in float32)."""
+    monkeypatch.setenv(precision.BF16_KERNELS_ENV, "fp32-emulated")
+    g = torch.Generator().manual_seed(0)
+    conv = nn.Conv2d(6, 8, 3, padding=1, groups=2)
+    x = torch.rand(2, 6, 10, 10, generator=g).requires_grad_()
+    grad_out = torch.randn(2, 8, 10, 10, generator=g).to(torch.bfloat16)
+    with precision.autocast("cpu", "bf16"):
+        y = conv(x)
+    y.backward(grad_out)
+    x64, w64 = _bf16(x.detach()).requires_grad_(), _bf16(conv.weight.detach()).requires_grad_()
+    torch.nn.functional.conv2d(x64, w64, _bf16(conv.bias.detach()), padding=1, groups=2).backward(grad_out.double())
+    assert x.grad.dtype == conv.weight.grad.dtype == torch.float32  # float32 leaves, bf16 values
+    for emulated, exact in ((x.grad, x64.grad), (conv.weight.grad, w64.grad)):
+        apart = _ulps_apart(emulated, exact.to(torch.bfloat16))
+        assert apart.max() <= 1 and (apart == 0).float().mean() > 0.99
+
+
+def test_emulated_bf16_model_is_nearer_native_bf16_than_fp32_is(monkeypatch):
+    """Same rounding points: the emulation departs from native bf16 far less than fp32 does."""
+    torch.manual_seed(0)
+    model = build_model("A1", widths=(4, 4, 4, 8, 8)).eval()
+    x = _inputs(batch=1, size=32)
+    outputs = {}
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        outputs["fp32"] = model(x)
+        for kernels in precision.BF16_KERNELS:
+            monkeypatch.setenv(precision.BF16_KERNELS_ENV, kernels)
+            with precision.autocast("cpu", "bf16"):
+                outputs[kernels] = {k: v.float() for k, v in model(x).items()}
+    for task in ("seg", "depth"):
+        emulated = (outputs["fp32-emulated"][task] - outputs["native"][task]).abs().max()
+        fp32 = (outputs["fp32"][task] - outputs["native"][task]).abs().max()
+        assert emulated < 0.25 * fp32, task
+
+
+def test_bf16_kernels_are_native_on_fast_hardware_emulated_without_and_the_environment_decides(monkeypatch):
+    monkeypatch.delenv(precision.BF16_KERNELS_ENV, raising=False)
+    monkeypatch.setattr(precision, "has_fast_bf16", lambda device="cpu": False)
+    assert precision.bf16_kernels("cpu") == "fp32-emulated"
+    monkeypatch.setattr(precision, "has_fast_bf16", lambda device="cpu": True)
+    assert precision.bf16_kernels("cpu") == "native"
+    monkeypatch.setenv(precision.BF16_KERNELS_ENV, "fp32-emulated")
+    assert precision.bf16_kernels("cpu") == "fp32-emulated"
+    monkeypatch.setenv(precision.BF16_KERNELS_ENV, "onednn")
+    with pytest.raises(ValueError, match=r"RGBDVS_BF16_KERNELS must be 'auto' or one of .*native.*got 'onednn'"):
+        precision.autocast("cpu", "bf16")
+    monkeypatch.setenv(precision.BF16_KERNELS_ENV, "fp32-emulated")
+    with pytest.raises(ValueError, match="for the CPU"):
+        precision.autocast("cuda", "bf16")
+    with pytest.raises(ValueError, match=r"kernels must be one of \('native', 'fp32-emulated'\) or None, got 'amx'"):
+        precision.autocast("cpu", "bf16", kernels="amx")
+    monkeypatch.setattr(precision, "has_fast_bf16", lambda device="cpu": False)
+    monkeypatch.delenv(precision.BF16_KERNELS_ENV)
+    monkeypatch.setattr(precision, "_warned", set())
+    with _no_warning():  # the emulation is fast: no warning
+        with precision.autocast("cpu", "bf16"):
+            pass

@@ -197,6 +197,8 @@ def test_a_committed_finished_run_is_taken_as_done(tmp_path, stand_ins, monkeypa
     assert manifest["finished"] and set(manifest["files"]) == {
         "log.csv", "best.compact.pt", "eval/per_sample.csv", "eval/per_class.csv", "eval/by_condition.csv",
         "eval/summary.csv", "eval/fps.json"}
+    assert manifest["committed_on"]["precision"] == "fp32" and manifest["committed_on"]["bf16_kernels"] is None
+    assert manifest["committed_on"]["device"]  # the CPU's name
     table = (out / "table1.csv").read_bytes()
     first = json.loads((out / "provenance.json").read_text())["committed_runs"]["A_A0_seed0"]
     assert first["best_compact_sha256"] == sha256_of(tag_dir / "best.compact.pt") and not first["taken_as_done"]

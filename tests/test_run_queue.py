@@ -1,7 +1,7 @@
 """scripts/run_queue.sh, the unattended queue of long runs, against a stand-in ``rgbdvs``.
 
 The stand-in package (first on PYTHONPATH) records each ``reproduce`` call and writes the run's
-manifest as a finished run would; its ``longest_run_minutes``, ``has_fast_bf16`` and W-Net's
+manifest as a finished run would; its ``pace`` (minutes a run takes), ``bf16_is_slow`` and W-Net's
 ``precision_of`` answer what the test sets. The script itself, git and bash are the real ones.
 """
 from __future__ import annotations
@@ -32,15 +32,19 @@ run = pathlib.Path("results", a.scale, "runs", f"{a.sets}_{a.only}_seed{a.seeds}
 run.mkdir(parents=True, exist_ok=True)
 (run / "manifest.json").write_text("{}")
 ''',
-    "runs.py": '''
-import json, os
-def longest_run_minutes(runs_dir, model=None):  # "*": the longest of any model
-    return json.loads(os.environ.get("FAKE_MINUTES", "{}")).get(model or "*")
+    "pace.py": '''
+import argparse, json, os, sys
+p = argparse.ArgumentParser()
+p.add_argument("--scale"); p.add_argument("--model"); p.add_argument("--precision"); p.add_argument("--verbose", action="store_true")
+a = p.parse_args()
+with open("pace_calls.txt", "a") as calls:
+    calls.write(f"{a.scale} {a.model} {a.precision}\\n")
+print(json.loads(os.environ.get("FAKE_MINUTES", "{}")).get(a.model, 60))
 ''',
     "precision.py": '''
 import os
-def has_fast_bf16(device="cpu"):
-    return os.environ.get("FAKE_FAST_BF16") == "1"
+def bf16_is_slow(device="cpu"):
+    return os.environ.get("FAKE_FAST_BF16") != "1"
 ''',
     "scales.py": '''
 import os
@@ -119,24 +123,21 @@ def test_stop_at_skips_a_run_that_cannot_finish_and_starts_one_that_can(repo: Pa
     assert "no pending run fits" in result.stdout
 
 
-def test_stop_at_without_a_committed_run_of_the_model_assumes_an_hour(repo: Path) -> None:
-    result = queue(repo, STOP_AT=f"@{int(time.time()) + 50 * 60}", FAKE_MINUTES="{}")
+def test_stop_at_asks_rgbdvs_pace_once_per_model_with_the_scale_and_precision(repo: Path) -> None:
+    result = queue(repo, "converged", "bf16", STOP_AT=f"@{int(time.time()) + 50 * 60}",
+                   FAKE_MINUTES=json.dumps({"A0": 30, "A1": 45}))
     assert result.returncode == 0, result.stderr
-    assert calls(repo) == []  # 60 min + 20 % > 50 min, for both models
-    assert "A_A1_seed0 may take 72 min" in result.stdout and "B_A0_seed1 may take 72 min" in result.stdout
-
-
-def test_stop_at_judges_a_model_without_a_committed_run_by_the_longest_of_any(repo: Path) -> None:
-    result = queue(repo, STOP_AT=f"@{int(time.time()) + 50 * 60}", FAKE_MINUTES=json.dumps({"A0": 30, "*": 45}))
-    assert result.returncode == 0, result.stderr
-    assert calls(repo) == ["B A0 1 bf16"]  # A0: its own 30 min + 20 % fits in 50
-    assert "A_A1_seed0 may take 54 min" in result.stdout  # no A1 committed: the longest run, 45 min + 20 %
+    assert calls(repo) == ["B A0 1 bf16"]  # A0: 30 min + 20 % fits in 50
+    assert "A_A1_seed0 may take 54 min" in result.stdout  # 45 min + 20 %
+    asked = (repo / "pace_calls.txt").read_text().splitlines()
+    assert asked[:2] == ["converged A1 bf16", "converged A0 bf16"]  # then again after the A0 run, for A1
 
 
 def test_bf16_without_fast_hardware_is_refused_unless_allowed(repo: Path) -> None:
     refused = queue(repo, FAKE_FAST_BF16="0")
     assert refused.returncode == 3 and calls(repo) == []
     assert "bf16 has no fast hardware here" in refused.stderr and "ALLOW_SLOW_BF16=1" in refused.stderr
+    assert "RGBDVS_BF16_KERNELS=native" in refused.stderr
     allowed = queue(repo, FAKE_FAST_BF16="0", ALLOW_SLOW_BF16="1")
     assert allowed.returncode == 0, allowed.stderr
     assert calls(repo) == ["A A1 0 bf16", "B A0 1 bf16"]

@@ -1,0 +1,147 @@
+"""How long one run of a scale will take on this machine, for the queue's stop time.
+
+The committed runs' durations were measured on the machines that trained them (an AMX Xeon trains
+bf16 about three times faster than an AVX2 EPYC emulates it), so the queue cannot go by them alone.
+``expected_run_minutes`` times a few training steps and validation batches of the run's model here,
+at the scale's image and batch size and in the run's precision, and multiplies by the epochs that
+the committed runs of that model needed:
+
+    minutes = epochs × (train / train speed + val / eval speed) × DATA_OVERHEAD + test / eval speed
+
+It never answers less than the longest committed run of that model on this scale.
+
+    python -m rgbdvs.pace --scale converged --model A1 --precision bf16     # prints minutes
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+import torch
+
+from rgbdvs.runs import committed_runs, longest_run_minutes
+from rgbdvs.scales import Scale, get_scale
+
+__all__ = ["DATA_OVERHEAD", "Pace", "measure_speed", "committed_epochs", "expected_run_minutes"]
+
+# Epoch time beyond the timed steps (data loading, logging, checkpoints): the converged_night10
+# runs on an AVX2 EPYC took 47–73 s an epoch against about 45 s of timed steps.
+DATA_OVERHEAD = 1.4
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+
+
+@dataclass(frozen=True)
+class Pace:
+    minutes: float
+    epochs: int
+    epochs_from: str  # where the epoch count came from
+    train_samples_per_s: float
+    eval_samples_per_s: float
+    committed_minutes: float | None  # the longest committed run of the model on this scale
+
+    def __str__(self) -> str:
+        committed = "none" if self.committed_minutes is None else f"{self.committed_minutes:.0f} min"
+        return (f"{self.minutes:.0f} min: {self.epochs} epochs ({self.epochs_from}) at {self.train_samples_per_s:.1f} "
+                f"train / {self.eval_samples_per_s:.1f} eval samples/s measured here; longest committed {committed}")
+
+
+def measure_speed(model_name: str, *, image_size: int, batch_size: int, precision: str, steps: int = 2,
+                  model_options: dict | None = None, views: int = 4) -> tuple[float, float]:
+    """(train, eval) samples per second of ``model_name`` on random inputs on this CPU: the median of
+    ``steps`` SGD steps at ``batch_size`` (after one untimed), and of ``steps`` no-grad forwards."""
+    from rgbdvs.models import build_model
+    from rgbdvs.precision import autocast
+
+    if steps < 1:
+        raise ValueError(f"measure_speed: steps must be >= 1, got {steps}")
+    generator = torch.Generator().manual_seed(0)
+    model = build_model(model_name, **(model_options or {}))
+    inputs = {"rgb": torch.rand(batch_size, views, 3, image_size, image_size, generator=generator),
+              "dvs": (torch.rand(batch_size, views, 2, image_size, image_size, generator=generator) > 0.9).float()}
+    optimizer = torch.optim.SGD(model.parameters(), lr=1e-3, momentum=0.9)
+
+    def train_step() -> None:
+        with autocast("cpu", precision):
+            out = model(inputs)
+        loss = sum(v.float().square().mean() for v in out.values())  # the speed, not the loss, is measured
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    def eval_step() -> None:
+        with torch.no_grad(), autocast("cpu", precision):
+            model(inputs)
+
+    def median_seconds(fn, train: bool) -> float:
+        model.train(train)
+        fn()
+        times = []
+        for _ in range(steps):
+            start = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - start)
+        return sorted(times)[len(times) // 2]
+
+    return batch_size / median_seconds(train_step, True), batch_size / median_seconds(eval_step, False)
+
+
+def committed_epochs(scale: Scale, model: str, *, results: Path = RESULTS) -> tuple[int, str]:
+    """The most epochs any committed run of ``model`` took: on ``scale``, else on its baseline scale,
+    else of any model on ``scale``; else the scale's epoch cap (200 where it has none)."""
+    def most(scale_name: str, model_name: str | None) -> int | None:
+        runs = results / scale_name / "runs"
+        epochs = [len(pd.read_csv(runs / str(tag) / "log.csv")) for tag in committed_runs(runs)
+                  if model_name in (None, tag.model)]
+        return max(epochs) if epochs else None
+
+    for scale_name, model_name, source in ((scale.name, model, f"most of {model} on {scale.name}"),
+                                           (scale.baseline, model, f"most of {model} on {scale.baseline}"),
+                                           (scale.name, None, f"most of any model on {scale.name}")):
+        if scale_name and (epochs := most(scale_name, model_name)):
+            return epochs, source
+    cap = scale.wnet_max_epochs if model == "W-Net" else scale.max_epochs
+    return cap or 200, "the scale's cap"
+
+
+def expected_run_minutes(scale: Scale, model: str, precision: str, *, results: Path = RESULTS,
+                         steps: int = 2) -> Pace:
+    """The expected training-plus-test minutes of one run of ``model`` on ``scale`` here (no margin)."""
+    from rgbdvs.reproduce import Plan
+
+    plan = Plan(scale=scale, seeds=(0,), wnet_seeds=(0,), models=(model,), sets=("A",), device="cpu", runs=None,
+                out=None, precision=precision)
+    config = plan.train_config(model, 0)
+    train_speed, eval_speed = measure_speed(config.model, image_size=scale.image_size,
+                                            batch_size=config.batch_size, precision=config.precision, steps=steps,
+                                            model_options=config.model_options)
+    epochs, source = committed_epochs(scale, model, results=results)
+    n_train, n_val, n_test = (scale.sizes[k] for k in ("train", "val", "test"))
+    epoch_s = (n_train / train_speed + n_val / eval_speed) * DATA_OVERHEAD
+    minutes = (epochs * epoch_s + n_test / eval_speed) / 60
+    committed = longest_run_minutes(results / scale.name / "runs", model)
+    return Pace(max(minutes, committed or 0.0), epochs, source, train_speed, eval_speed, committed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m rgbdvs.pace", description=__doc__.split("\n")[0])
+    parser.add_argument("--scale", required=True)
+    parser.add_argument("--model", required=True)
+    parser.add_argument("--precision", default="fp32")
+    parser.add_argument("--verbose", action="store_true", help="say how the minutes were reached (on stderr)")
+    args = parser.parse_args(argv)
+    pace = expected_run_minutes(get_scale(args.scale), args.model, args.precision)
+    if args.verbose:
+        import sys
+
+        print(f"[pace] {args.scale} {args.model} ({args.precision}): {pace}", file=sys.stderr)
+    print(math.ceil(pace.minutes))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
