@@ -1432,9 +1432,11 @@ def _provenance_settings(plan: Plan) -> dict[str, Any]:
 
 
 def scale_line(plan: Plan, stages: Sequence[str]) -> str:
-    """The line ``run`` starts with: what it will do. W-Net's seeds only where W-Net is run."""
-    wnet = f" (W-Net {plan.wnet_seeds})" if "W-Net" in plan.models else ""
-    return (f"scale {plan.scale.name}: sets {plan.sets}, models {plan.models}, seeds {plan.seeds}{wnet}, "
+    """The line ``run`` starts with: what it will do. Only the models with a seed to run are named
+    (a darker-night scale has no W-Net seeds), and W-Net's seeds only where W-Net is run."""
+    models = tuple(m for m in plan.models if plan.runs_of(m))
+    wnet = f" (W-Net {plan.wnet_seeds})" if "W-Net" in models else ""
+    return (f"scale {plan.scale.name}: sets {plan.sets}, models {models}, seeds {plan.seeds}{wnet}, "
             f"device {plan.device}; stages {list(stages)}")
 
 

@@ -59,14 +59,16 @@ def test_the_darker_scales_are_the_converged_one_with_darker_nights_and_its_swee
     assert dark_data == {**base_data, "degradation": {"night_light": night_light}}
 
 
-@pytest.mark.parametrize("models, seeds, shown", [(("A0", "A1"), (0,), ""),  # the queue's command, a dark scale
-                                                   (("A0", "A1", "W-Net"), (0,), " (W-Net (0,))"),
-                                                   (("A1",), None, "")])
-def test_the_scale_line_names_w_nets_seeds_only_where_w_net_runs(tmp_path, models, seeds, shown):
+@pytest.mark.parametrize("models, seeds, shown_models, shown", [
+    (("A0", "A1"), (0,), ("A0", "A1"), ""),  # the queue's command, a dark scale
+    (("A0", "A1", "W-Net"), (0,), ("A0", "A1", "W-Net"), " (W-Net (0,))"),
+    (("A1",), None, ("A1",), ""),
+    (None, None, ("A0", "A1"), "")])  # the default models: W-Net has no seed on a dark scale
+def test_the_scale_line_names_w_nets_seeds_only_where_w_net_runs(tmp_path, models, seeds, shown_models, shown):
     from rgbdvs import reproduce
 
     plan = reproduce.make_plan("converged_night10", seeds=seeds, models=models, sets=("A",), device="cpu",
                                out=tmp_path, runs=tmp_path, data_root=None, progress=False)
     assert reproduce.scale_line(plan, ["data", "train"]) == (
-        f"scale converged_night10: sets ('A',), models {models}, seeds (0,){shown}, device cpu; "
+        f"scale converged_night10: sets ('A',), models {shown_models}, seeds (0,){shown}, device cpu; "
         "stages ['data', 'train']")
