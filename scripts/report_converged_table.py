@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Print the rows of REPORT.md §7's converged table from the committed results/converged CSVs,
-so that the report's numbers are read, not typed:  python scripts/report_converged_table.py"""
+and §8's dark-pair tables from each committed results/converged_night*/, so that the report's
+numbers are read, not typed:  python scripts/report_converged_table.py"""
 from pathlib import Path
 
 import pandas as pd
@@ -183,3 +184,22 @@ for s in "AB":
         rows = night[(night.metric == metric) & (night.dvs_model == "carla")].sort_values("x_mid", ascending=False)
         print(f"set {s} arms (A1-classmean − A0-classmean), {metric} at night, CARLA DVS, light 1 / ⅓ / ⅒: "
               + ", ".join(ci(r) for r in rows.itertuples()))
+
+# REPORT.md §8, "Trained in the dark": each darker-night scale whose dark_pair stage is committed
+for scale_dir in sorted(Path("results").glob("converged_night*")):
+    prefix = scale_dir / "sweep" / "A_dark_pair"
+    if not Path(f"{prefix}_time_of_day.csv").is_file():
+        continue
+    from rgbdvs.dark_pair import by_condition
+
+    light = pd.read_csv(f"{prefix}_night_light.csv")
+    rows = by_condition(pd.read_csv(f"{prefix}_time_of_day.csv"), light[light.dvs_model == "all"])
+    quantities = ("gap_today", "gap_dark", "gap_shift", "A0_shift", "A1_shift")
+    print(f"\n{scale_dir.name}, set A, TM, all DVS models pooled [CI over the scenes]:")
+    print("| condition (scenes) | gap today | gap dark | shift of the gap | A0: dark − today | A1: dark − today |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for condition, cell in rows.groupby("condition", sort=False):
+        cell = cell.set_index("quantity")
+        print(f"| {condition} ({int(cell.n_samples.iloc[0])}) | " + " | ".join(
+            f"{num(cell.at[q, 'estimate'])} [{num(cell.at[q, 'ci_low'])}, {num(cell.at[q, 'ci_high'])}]"
+            for q in quantities) + " |")
