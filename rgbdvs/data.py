@@ -23,7 +23,6 @@ import csv
 import json
 import os
 import struct
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -414,7 +413,7 @@ def meta_record(row: dict, path: Path, fid: str) -> dict:
         raise DataFileError(path, f"row of {fid}: {exc}") from exc
 
 
-def dataset_meta(dataset, indices: Sequence[int] | None = None) -> list[dict]:
+def dataset_meta(dataset, indices=None) -> list[dict]:
     """The metas of samples ``indices`` (default: all), without reading images where the dataset
     allows it: ``meta_of`` (AuthorsLayoutDataset), a Subset of such a dataset (only its own
     samples are looked up), or a list ``dataset.meta``."""
