@@ -29,8 +29,10 @@ from rgbdvs.scales import Scale, get_scale
 
 __all__ = ["DATA_OVERHEAD", "Pace", "measure_speed", "committed_epochs", "expected_run_minutes"]
 
-# Epoch time beyond the timed steps (data loading, logging, checkpoints): the converged_night10
-# runs on an AVX2 EPYC took 47–73 s an epoch against about 45 s of timed steps.
+# Epoch time beyond the timed steps (data loading, logging, checkpoints, other work on the cores):
+# converged_night3's A0 on an AVX2 EPYC took 37–43 s an epoch with the cores to itself, up to 121 s
+# while tests ran and 57 s on average over its run, against 35 s of steps timed there (12.2 train /
+# 50.7 validation samples/s): 1.1–1.2× alone, 1.6× that run. With the queue's +20 %, 1.4 covers both.
 DATA_OVERHEAD = 1.4
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 
