@@ -1,7 +1,7 @@
 """How long one run of a scale will take on this machine, for the queue's stop time.
 
-The committed runs' durations were measured on the machines that trained them (an AMX Xeon trains
-bf16 about three times faster than an AVX2 EPYC emulates it), so the queue cannot go by them alone.
+The committed runs' durations were measured on the machines that trained them (an AMX Xeon trained
+A1 in bf16 at about 23 samples/s, an AVX2 EPYC does about 9), so the queue cannot go by them alone.
 ``expected_run_minutes`` times a few training steps and validation batches of the run's model here,
 at the scale's image and batch size and in the run's precision, and multiplies by the epochs that
 the committed runs of that model needed:

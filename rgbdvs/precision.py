@@ -7,7 +7,7 @@ losses and metrics stay float32. Autocast casts the float32 master weights to bf
 the fly inside each op, so nothing is ever stored in bfloat16.
 
 Where the CPU has no fast bfloat16 (no AMX, no AVX512-BF16), oneDNN's bfloat16 convolutions
-are emulated and about 10x slower than float32. There ``autocast`` keeps the same numerics with
+are emulated and 7-10x slower than float32. There ``autocast`` keeps the same numerics with
 float32 kernels instead (``bf16_kernels`` "fp32-emulated"): each convolution/matmul that autocast
 runs in bfloat16 gets its operands rounded to bfloat16, computes in float32 (a product of two
 bfloat16 numbers is exact in float32, and the hardware kernels accumulate in float32 too) and
