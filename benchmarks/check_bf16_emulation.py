@@ -42,7 +42,8 @@ def convolution_check(seed: int = 0) -> None:
     y64 = F.conv2d(x64, w64, bias.to(torch.bfloat16).double(), padding=1, groups=4)
     y64.backward(grad_out.double())
     exact = {"output": y64.detach(), "input grad": x64.grad, "weight grad": w64.grad}
-    print("1. grouped conv2d 16→32 ch, 3×3, 4 groups, 2×24×24: agreement with the exact result rounded once to bf16")
+    print("1. grouped conv2d 16→32 ch, 3×3, 4 groups, 2×24×24: "
+          "agreement with the exact result rounded once to bf16")
     print(f"{'kernels':<16}{'tensor':<13}{'unequal':>16}{'max rel':>10}   (rel: to max(|exact|, 0.01))")
     for kernels in BF16_KERNELS:
         x = x0.clone().requires_grad_()
@@ -66,7 +67,8 @@ def checkpoint_check(tag: str, samples: int) -> None:
     run = ROOT / "results" / "converged" / "runs" / tag
     data = ROOT / "runs" / "converged" / "data" / tag[0]
     if not data.is_dir():
-        raise SystemExit(f"{data} is missing: python -m rgbdvs reproduce --scale converged --sets {tag[0]} --stages data")
+        raise SystemExit(f"{data} is missing: "
+                         f"python -m rgbdvs reproduce --scale converged --sets {tag[0]} --stages data")
     dataset = AuthorsLayoutDataset(data, (tag[0], "test"))
     model = model_from_checkpoint(load_compact(run / "best.compact.pt"))
     committed = pd.read_csv(run / "eval" / "per_sample.csv")[["tm", "mae", "iou"]].to_numpy()[:samples]

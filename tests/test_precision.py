@@ -221,7 +221,8 @@ LAYERS = {  # op → (args builder) on a fixed generator
                          (torch.randn(2, 8, 12, 12, generator=g), torch.randn(16, 4, 3, 3, generator=g) * 0.2,
                           torch.randn(16, generator=g)), {"padding": 1, "groups": 2}),
     "linear": lambda g: (torch.nn.functional.linear,
-                         (torch.randn(5, 40, generator=g), torch.randn(7, 40, generator=g), torch.randn(7, generator=g)),
+                         (torch.randn(5, 40, generator=g), torch.randn(7, 40, generator=g),
+                          torch.randn(7, generator=g)),
                          {}),
     "matmul": lambda g: (torch.matmul, (torch.randn(3, 6, 50, generator=g), torch.randn(50, 4, generator=g)), {}),
 }
@@ -305,3 +306,12 @@ def test_bf16_kernels_are_native_on_fast_hardware_emulated_without_and_the_envir
     with _no_warning():  # the emulation is fast: no warning
         with precision.autocast("cpu", "bf16"):
             pass
+
+
+def test_emulated_bf16_leaves_float64_ops_alone_as_autocast_does():
+    g = torch.Generator().manual_seed(1)
+    x = torch.randn(1, 3, 8, 8, generator=g, dtype=torch.float64)
+    w = torch.randn(4, 3, 3, 3, generator=g, dtype=torch.float64)
+    with precision.autocast("cpu", "bf16", kernels="fp32-emulated"):
+        inside = torch.nn.functional.conv2d(x, w, padding=1)
+    assert inside.dtype == torch.float64 and torch.equal(inside, torch.nn.functional.conv2d(x, w, padding=1))
