@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,11 +46,14 @@ class Pace:
     train_samples_per_s: float
     eval_samples_per_s: float
     committed_minutes: float | None  # the longest committed run of the model on this scale
+    load: float | None = None  # the 1-minute load average when the steps were timed (None: unknown)
 
     def __str__(self) -> str:
         committed = "none" if self.committed_minutes is None else f"{self.committed_minutes:.0f} min"
+        load = "" if self.load is None else f" (load average {self.load:.1f} on {os.cpu_count()} CPUs while timed)"
         return (f"{self.minutes:.0f} min: {self.epochs} epochs ({self.epochs_from}) at {self.train_samples_per_s:.1f} "
-                f"train / {self.eval_samples_per_s:.1f} eval samples/s measured here; longest committed {committed}")
+                f"train / {self.eval_samples_per_s:.1f} eval samples/s measured here{load}; "
+                f"longest committed {committed}")
 
 
 def measure_speed(model_name: str, *, image_size: int, batch_size: int, precision: str, steps: int = 2,
@@ -126,7 +130,8 @@ def expected_run_minutes(scale: Scale, model: str, precision: str, *, results: P
     epoch_s = (n_train / train_speed + n_val / eval_speed) * DATA_OVERHEAD
     minutes = (epochs * epoch_s + n_test / eval_speed) / 60
     committed = longest_run_minutes(results / scale.name / "runs", model)
-    return Pace(max(minutes, committed or 0.0), epochs, source, train_speed, eval_speed, committed)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None  # other work slows the timed steps
+    return Pace(max(minutes, committed or 0.0), epochs, source, train_speed, eval_speed, committed, load)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -53,6 +53,7 @@ def test_minutes_hand_worked_from_the_timed_speeds(tmp_path, monkeypatch):
     assert got.minutes == pytest.approx((30 * (100 / 10 + 20 / 40) * pace.DATA_OVERHEAD + 30 / 40) / 60)
     assert (got.epochs, got.committed_minutes) == (30, pytest.approx(0.5))
     assert "30 epochs (most of A1 on dark)" in str(got) and "longest committed 0 min" in str(got)
+    assert got.load is None or f"load average {got.load:.1f}" in str(got)
     commit(tmp_path, "dark", "B_A1_seed0", 30, seconds=100.0)  # 50 min on its machine: the floor
     assert pace.expected_run_minutes(s, "A1", "fp32", results=tmp_path).minutes == pytest.approx(50.0)
 
