@@ -22,10 +22,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import pandas as pd
 import torch
 
-from rgbdvs.runs import committed_runs, longest_run_minutes
+from rgbdvs.runs import ROOT, committed_logs, longest_run_minutes
 from rgbdvs.scales import Scale, get_scale
 
 __all__ = ["DATA_OVERHEAD", "Pace", "measure_speed", "committed_epochs", "expected_run_minutes"]
@@ -35,7 +34,7 @@ __all__ = ["DATA_OVERHEAD", "Pace", "measure_speed", "committed_epochs", "expect
 # while tests ran and 57 s on average over its run, against 35 s of steps timed there (12.2 train /
 # 50.7 validation samples/s): 1.1–1.2× alone, 1.6× that run. With the queue's +20 %, 1.4 covers both.
 DATA_OVERHEAD = 1.4
-RESULTS = Path(__file__).resolve().parents[1] / "results"
+RESULTS = ROOT / "results"
 
 
 @dataclass(frozen=True)
@@ -100,9 +99,7 @@ def committed_epochs(scale: Scale, model: str, *, results: Path = RESULTS) -> tu
     """The most epochs any committed run of ``model`` took: on ``scale``, else on its baseline scale,
     else of any model on ``scale``; else the scale's epoch cap (200 where it has none)."""
     def most(scale_name: str, model_name: str | None) -> int | None:
-        runs = results / scale_name / "runs"
-        epochs = [len(pd.read_csv(runs / str(tag) / "log.csv")) for tag in committed_runs(runs)
-                  if model_name in (None, tag.model)]
+        epochs = [len(log) for log in committed_logs(results / scale_name / "runs", model_name).values()]
         return max(epochs) if epochs else None
 
     for scale_name, model_name, source in ((scale.name, model, f"most of {model} on {scale.name}"),

@@ -134,6 +134,11 @@ def longest_run_minutes(runs_dir: str | Path, model: str | None = None) -> float
     of ``model`` (None: of any model) under ``runs_dir`` (``results/<scale>/runs``); None when there is
     none. The queue (``scripts/run_queue.sh``) uses it to start no run that might not finish before
     its stop time."""
-    minutes = [float(pd.read_csv(Path(runs_dir) / str(tag) / "log.csv")["seconds"].sum()) / 60
-               for tag in committed_runs(runs_dir) if model in (None, tag.model)]
+    minutes = [float(log["seconds"].sum()) / 60 for log in committed_logs(runs_dir, model).values()]
     return max(minutes) if minutes else None
+
+
+def committed_logs(runs_dir: str | Path, model: str | None = None) -> dict[RunTag, pd.DataFrame]:
+    """The training logs of the committed runs of ``model`` (None: of every model) under ``runs_dir``."""
+    return {tag: pd.read_csv(Path(runs_dir) / str(tag) / "log.csv")
+            for tag in committed_runs(runs_dir) if model in (None, tag.model)}
