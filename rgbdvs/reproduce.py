@@ -716,8 +716,25 @@ def _dark_pair_key(ctx: Context, set_name: str) -> dict[str, Any]:
 
 def _dark_pair_outputs(ctx: Context, set_name: str) -> list[Path]:
     folder = ctx.plan.out / "sweep"
-    return [folder / f"{set_name}_dark_pair_{what}.csv" for what in ("time_of_day", "night_light", "snr")] + [
+    return [folder / f"{set_name}_dark_pair_{what}.csv" for what in ("time_of_day", "night_light", "snr", "read_noise")] + [
         folder / f"{set_name}_dark_pair.png"]
+
+
+def _night_by_read_noise(night: pd.DataFrame, boot: dict[str, Any], min_samples: int = 10) -> pd.DataFrame:
+    """The night scenes by the RGB camera's read noise, all night lights pooled ("all") and per
+    light level where that light's every noise level has ≥ ``min_samples`` scenes: the pooled
+    night-light cells mix noise levels a model may not have been trained on."""
+    from rgbdvs.dark_pair import shifts
+
+    parts = [shifts(night, x="read_noise", min_samples=min_samples, **boot).assign(night_light="all")]
+    counts = night.groupby(["night_light", "read_noise"]).size()
+    full = [light for light, n in counts.groupby(level="night_light") if (n >= min_samples).all()]
+    if full:
+        per_light = shifts(night[night["night_light"].isin(full)], x="read_noise", groups=("night_light",),
+                           min_samples=min_samples, **boot)
+        parts.append(per_light.assign(night_light=[f"{light:.4g}" for light in per_light["night_light"]]))
+    table = pd.concat(parts, ignore_index=True)
+    return table[["night_light", *table.columns.drop("night_light")]]
 
 
 def run_dark_pair(ctx: Context, set_name: str) -> None:
@@ -743,10 +760,12 @@ def run_dark_pair(ctx: Context, set_name: str) -> None:
     by_light = pd.concat([pooled.assign(dvs_model="all"), shifts(night, x="night_light", groups=("dvs_model",), **boot)],
                          ignore_index=True)
     by_snr = shifts(scenes, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4, **boot)
-    time_csv, light_csv, snr_csv, png = _dark_pair_outputs(ctx, set_name)
+    by_noise = _night_by_read_noise(night, boot)
+    time_csv, light_csv, snr_csv, noise_csv, png = _dark_pair_outputs(ctx, set_name)
     write_csv(by_time, time_csv)
     write_csv(by_light[["dvs_model", *pooled.columns]], light_csv)
     write_csv(by_snr, snr_csv)
+    write_csv(by_noise, noise_csv)
     light = ctx.plan.scale.generator_settings().night_light
     dark_pair_figure(by_time, pooled, dark_label=f"on nights at {light:.3g}", path=png)
 

@@ -15,6 +15,7 @@ from test_reproduce import TINY, _run, stand_ins  # noqa: F401 (stand_ins: a fix
 SWEPT = dataclasses.replace(TINY, name="tiny-swept", seeds=(0, 1), sweep_samples=48)
 ARMED = dataclasses.replace(SWEPT, name="tiny-swept-armed", classmean_seeds=(0,))  # + the class-mean arms
 NIGHT_LIGHT = (1.0, 1 / 3, 0.1)
+READ_NOISE = (6.0, 24.0)  # 8 scenes per (light, noise) of 48: too few for per-light cells, 24 pooled
 
 
 class SweepSamples(RandomSamples):
@@ -24,7 +25,7 @@ class SweepSamples(RandomSamples):
         super().__init__(n, size=size, seed=99)
         for i, item in enumerate(self.items):
             item["meta"].update(time_of_day="night", ego_speed=5.0, dvs_model="carla", boundary_cnr=8.0 * i / n,
-                                night_light=NIGHT_LIGHT[i % 3])
+                                night_light=NIGHT_LIGHT[i % 3], read_noise=READ_NOISE[(i // 3) % 2])
 
 
 def _fake_sweep(monkeypatch, written):
@@ -179,6 +180,15 @@ def test_dark_pair_sets_a_dark_scales_pair_against_its_baselines_scene_by_scene(
     assert set(light["dvs_model"]) == {"all", "carla"} and sorted(light["x_mid"].unique()) == sorted(NIGHT_LIGHT)
     assert set(light["n_samples"]) == {16} and pd.read_csv(out / "A_dark_pair_snr.csv")["x_bin"].nunique() == 4
     assert (out / "A_dark_pair.png").stat().st_size > 0
+    noise = pd.read_csv(out / "A_dark_pair_read_noise.csv").query("metric == 'tm' and quantity == 'gap_dark'")
+    assert set(noise["night_light"]) == {"all"} and set(noise["n_samples"]) == {24}  # 8-scene cells left out
+    for level in READ_NOISE:  # the gap of the scenes at that noise, from the sweep's own score files
+        scores = {}
+        for model in ("A0", "A1"):
+            files = sorted((results / DARK.name / "sweep" / "eval").glob(f"A_{model}_seed*_per_sample.csv"))
+            rows = pd.concat(pd.read_csv(f) for f in files)
+            scores[model] = rows[rows["read_noise"] == level].groupby("index")["tm"].mean()
+        assert noise.set_index("x_bin").loc[level, "estimate"] == pytest.approx((scores["A1"] - scores["A0"]).mean())
     again = _run(tmp_path, scale=DARK, sets=("A",), stages=["dark_pair"])
     assert {r.name: r.cached for r in again.stages}["dark_pair/A"]
     assert "dark_pair/A" not in {r.name for r in _run(tmp_path, scale=SWEPT, sets=("A",), stages=["dark_pair"]).stages}
