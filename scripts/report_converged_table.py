@@ -203,3 +203,13 @@ for scale_dir in sorted(Path("results").glob("converged_night*")):
         print(f"| {condition} ({int(cell.n_samples.iloc[0])}) | " + " | ".join(
             f"{num(cell.at[q, 'estimate'])} [{num(cell.at[q, 'ci_low'])}, {num(cell.at[q, 'ci_high'])}]"
             for q in quantities) + " |")
+
+    noise = pd.read_csv(f"{prefix}_read_noise.csv").query("metric == 'tm'")
+    print(f"\n{scale_dir.name}, set A, TM A1 − A0 at night by RGB read noise, all DVS models pooled [CI over the scenes]:")
+    print("| night light | read noise (e⁻) | scenes | gap today | gap dark |")
+    print("| --- | --- | --- | --- | --- |")
+    for (light, level), cell in noise.groupby(["night_light", "x_bin"], sort=False):
+        cell = cell.set_index("quantity")
+        print(f"| {light} | {level:g} | {int(cell.n_samples.iloc[0])} | " + " | ".join(
+            f"{num(cell.at[q, 'estimate'])} [{num(cell.at[q, 'ci_low'])}, {num(cell.at[q, 'ci_high'])}]"
+            for q in ("gap_today", "gap_dark")) + " |")
