@@ -47,6 +47,11 @@ def ci(r):
     return f"{num(r.difference)} [{num(r.ci_low)}, {num(r.ci_high)}]"
 
 
+def estimate_ci(cell, quantity):
+    """A dark-pair quantity of ``cell`` (rows indexed by quantity) as "estimate [low, high]"."""
+    return f"{num(cell.at[quantity, 'estimate'])} [{num(cell.at[quantity, 'ci_low'])}, {num(cell.at[quantity, 'ci_high'])}]"
+
+
 f = lambda x: f"{x:.3f}"
 print(f"| 200 test samples per set; seeds A0 {seeds('A0','A')} / {seeds('A0','B')}, A1 {seeds('A1','A')} / {seeds('A1','B')} | A0 (A / B) | A1 (A / B) | A1 − A0, set A [95 % CI] | A1 − A0, set B |")
 print("| --- | --- | --- | --- | --- |")
@@ -200,9 +205,7 @@ for scale_dir in sorted(Path("results").glob("converged_night*")):
     print("| --- | --- | --- | --- | --- | --- |")
     for condition, cell in rows.groupby("condition", sort=False):
         cell = cell.set_index("quantity")
-        print(f"| {condition} ({int(cell.n_samples.iloc[0])}) | " + " | ".join(
-            f"{num(cell.at[q, 'estimate'])} [{num(cell.at[q, 'ci_low'])}, {num(cell.at[q, 'ci_high'])}]"
-            for q in quantities) + " |")
+        print(f"| {condition} ({int(cell.n_samples.iloc[0])}) | " + " | ".join(estimate_ci(cell, q) for q in quantities) + " |")
 
     noise = pd.read_csv(f"{prefix}_read_noise.csv").query("metric == 'tm'")
     print(f"\n{scale_dir.name}, set A, TM A1 − A0 at night by RGB read noise, all DVS models pooled [CI over the scenes]:")
@@ -210,6 +213,5 @@ for scale_dir in sorted(Path("results").glob("converged_night*")):
     print("| --- | --- | --- | --- | --- |")
     for (light, level), cell in noise.groupby(["night_light", "x_bin"], sort=False):
         cell = cell.set_index("quantity")
-        print(f"| {light} | {level:g} | {int(cell.n_samples.iloc[0])} | " + " | ".join(
-            f"{num(cell.at[q, 'estimate'])} [{num(cell.at[q, 'ci_low'])}, {num(cell.at[q, 'ci_high'])}]"
-            for q in ("gap_today", "gap_dark")) + " |")
+        print(f"| {light} | {level:g} | {int(cell.n_samples.iloc[0])} | "
+              + " | ".join(estimate_ci(cell, q) for q in ("gap_today", "gap_dark")) + " |")
