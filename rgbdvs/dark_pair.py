@@ -32,8 +32,8 @@ from matplotlib.figure import Figure
 from rgbdvs.stats import SAMPLE_KEY, better_direction
 from rgbdvs.sweep_gaps import bin_samples
 
-__all__ = ["METRICS", "MODELS", "QUANTITIES", "SCENE_COLUMNS", "by_condition", "dark_pair_figure", "scene_table",
-           "shifts"]
+__all__ = ["METRICS", "MODELS", "QUANTITIES", "SCENE_COLUMNS", "by_condition", "dark_pair_figure",
+           "read_noise_figure", "scene_table", "shifts"]
 
 METRICS = ("tm", "mae", "iou")  # per-sample means: the mean of a per-scene difference is the difference of means
 MODELS = ("A0", "A1")
@@ -197,6 +197,48 @@ def dark_pair_figure(by_time: pd.DataFrame, by_light: pd.DataFrame, *, metric: s
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6)
+    if path is not None:
+        from rgbdvs.figures import save_png
+
+        save_png(figure, path)
+    return figure
+
+
+def read_noise_figure(by_noise: pd.DataFrame, *, metric: str = "tm", dark_label: str = "dark",
+                      path: str | Path | None = None) -> Figure:
+    """The A1 − A0 gap of both pairs against the RGB read noise, one panel per ``night_light``
+    group of ``by_noise`` (:func:`shifts` of night scenes by ``read_noise``, with a
+    ``night_light`` column: "all" first, then each level from the brightest), with CIs. Points
+    have gid ``dark_pair_noise:<quantity>/<night_light>/<read noise>``."""
+    rows = by_noise[(by_noise["metric"] == metric) & by_noise["quantity"].isin(("gap_today", "gap_dark"))]
+    if rows.empty:
+        raise ValueError(f"dark_pair.read_noise_figure: no gap rows of metric {metric!r}; "
+                         f"metrics {sorted(by_noise['metric'].unique())}")
+    lights = [str(v) for v in dict.fromkeys(rows["night_light"].astype(str))]
+    lights = [v for v in lights if v == "all"] + sorted((v for v in lights if v != "all"), key=float, reverse=True)
+    figure = Figure(figsize=(3.0 * len(lights), 3.0), layout="constrained")
+    axes = np.atleast_1d(figure.subplots(1, len(lights), sharey=True))
+    sign = "<" if better_direction(metric) == "negative" else ">"
+    for ax, light in zip(axes, lights):
+        cell = rows[rows["night_light"].astype(str) == light]
+        for offset, (quantity, label, colour, style) in zip((-0.04, 0.04), (
+                ("gap_today", "trained on today's nights", "C0", "--"), ("gap_dark", f"trained {dark_label}", "C1", "-"))):
+            line = cell[cell["quantity"] == quantity].sort_values("x_mid")
+            where = np.log2(line["x_mid"].to_numpy(np.float64)) + offset
+            ax.plot(where, line["estimate"], style, marker="o", ms=3, color=colour, label=label)
+            for x_at, r in zip(where, line.itertuples()):
+                ax.plot([x_at] * 2, [r.ci_low, r.ci_high], "-", color=colour, lw=1, alpha=0.6,
+                        gid=f"dark_pair_noise:{quantity}/{light}/{r.x_mid:g}")
+        levels = sorted(cell["x_mid"].unique())
+        ax.set_xticks(np.log2(levels), [f"{v:g}" for v in levels])
+        ax.axhline(0.0, color="black", lw=0.8)
+        title = "night, all lights" if light == "all" else f"night light {_light_label(float(light))}"
+        ax.set_title(title, fontsize=8)
+        ax.set_xlabel("RGB read noise (e⁻)", fontsize=7)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel(f"{metric}: A1 − A0 ({sign} 0: A1 better)", fontsize=7)
+    axes[0].legend(fontsize=6)
     if path is not None:
         from rgbdvs.figures import save_png
 

@@ -717,7 +717,7 @@ def _dark_pair_key(ctx: Context, set_name: str) -> dict[str, Any]:
 def _dark_pair_outputs(ctx: Context, set_name: str) -> list[Path]:
     folder = ctx.plan.out / "sweep"
     return [folder / f"{set_name}_dark_pair_{what}.csv" for what in ("time_of_day", "night_light", "snr", "read_noise")] + [
-        folder / f"{set_name}_dark_pair.png"]
+        folder / f"{set_name}_dark_pair.png", folder / f"{set_name}_dark_pair_read_noise.png"]
 
 
 def _night_by_read_noise(night: pd.DataFrame, boot: dict[str, Any], min_samples: int = 10) -> pd.DataFrame:
@@ -742,7 +742,7 @@ def run_dark_pair(ctx: Context, set_name: str) -> None:
     both, its shift and each model's shift, by time of day (and "day": morning, noon and evening
     pooled), at night by night light (per DVS model and pooled), and by RGB SNR (DVS model × ego);
     the figure."""
-    from rgbdvs.dark_pair import dark_pair_figure, scene_table, shifts
+    from rgbdvs.dark_pair import dark_pair_figure, read_noise_figure, scene_table, shifts
     from rgbdvs.stats import load_per_sample, write_csv
 
     tags = _sweep_runs(ctx, set_name)
@@ -761,13 +761,14 @@ def run_dark_pair(ctx: Context, set_name: str) -> None:
                          ignore_index=True)
     by_snr = shifts(scenes, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4, **boot)
     by_noise = _night_by_read_noise(night, boot)
-    time_csv, light_csv, snr_csv, noise_csv, png = _dark_pair_outputs(ctx, set_name)
+    time_csv, light_csv, snr_csv, noise_csv, png, noise_png = _dark_pair_outputs(ctx, set_name)
     write_csv(by_time, time_csv)
     write_csv(by_light[["dvs_model", *pooled.columns]], light_csv)
     write_csv(by_snr, snr_csv)
     write_csv(by_noise, noise_csv)
     light = ctx.plan.scale.generator_settings().night_light
     dark_pair_figure(by_time, pooled, dark_label=f"on nights at {light:.3g}", path=png)
+    read_noise_figure(by_noise, dark_label=f"on nights at {light:.3g}", path=noise_png)
 
 
 # --- committed runs: a finished run stored small under results/<scale>/runs/<tag>/ ---------------

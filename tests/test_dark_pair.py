@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rgbdvs.dark_pair import QUANTITIES, by_condition, dark_pair_figure, scene_table, shifts
+from rgbdvs.dark_pair import QUANTITIES, by_condition, dark_pair_figure, read_noise_figure, scene_table, shifts
 
 LIGHTS = (1.0, 1 / 3, 0.1)
 
@@ -131,3 +131,23 @@ def test_the_figure_draws_day_and_each_light_level_for_every_quantity():
     for quantity in QUANTITIES:
         assert {f"dark_pair:{quantity}/{c}" for c in ("day", "night 1", "night 1/3", "night 1/10")} <= gids
     assert [t.get_text() for t in figure.axes[0].get_xticklabels()] == ["day", "night 1", "night 1/3", "night 1/10"]
+
+
+def test_the_read_noise_figure_puts_each_gap_at_its_cells_ci_one_panel_per_light_group():
+    scenes = _pair().assign(read_noise=[(6.0, 24.0)[i % 2] for i in range(N)])
+    night = scenes[scenes["time_of_day"] == "night"]  # all odd scenes: read noise 24 only
+    by_noise = pd.concat([shifts(night, x="read_noise", metrics=("tm",), n_boot=50, min_samples=1).assign(night_light="all"),
+                          shifts(night, x="read_noise", groups=("night_light",), metrics=("tm",), n_boot=50,
+                                 min_samples=1).assign(night_light=lambda t: [f"{v:.4g}" for v in t["night_light"]])])
+    figure = read_noise_figure(by_noise, dark_label="at 1/10")
+    assert [ax.get_title() for ax in figure.axes] == ["night, all lights", "night light 1", "night light 1/3",
+                                                      "night light 1/10"]
+    bars = {a.get_gid(): a.get_ydata() for ax in figure.axes for a in ax.lines if a.get_gid()}
+    for r in by_noise[by_noise["quantity"].isin(("gap_today", "gap_dark"))].itertuples():
+        assert list(bars.pop(f"dark_pair_noise:{r.quantity}/{r.night_light}/{r.x_mid:g}")) == [r.ci_low, r.ci_high]
+    assert not bars  # nothing drawn that is not a cell
+    # today's gap is +0.02 on every scene, the dark one −0.01 at night (the module's constants)
+    today = by_noise[(by_noise["quantity"] == "gap_today") & (by_noise["night_light"] == "all")]
+    assert today["estimate"].tolist() == pytest.approx([0.02]) and today["ci_low"].tolist() == pytest.approx([0.02])
+    with pytest.raises(ValueError, match="no gap rows of metric 'mae'"):
+        read_noise_figure(by_noise, metric="mae")

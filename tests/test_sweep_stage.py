@@ -179,7 +179,7 @@ def test_dark_pair_sets_a_dark_scales_pair_against_its_baselines_scene_by_scene(
     light = pd.read_csv(out / "A_dark_pair_night_light.csv")
     assert set(light["dvs_model"]) == {"all", "carla"} and sorted(light["x_mid"].unique()) == sorted(NIGHT_LIGHT)
     assert set(light["n_samples"]) == {16} and pd.read_csv(out / "A_dark_pair_snr.csv")["x_bin"].nunique() == 4
-    assert (out / "A_dark_pair.png").stat().st_size > 0
+    assert (out / "A_dark_pair.png").stat().st_size > 0 and (out / "A_dark_pair_read_noise.png").stat().st_size > 0
     noise = pd.read_csv(out / "A_dark_pair_read_noise.csv").query("metric == 'tm' and quantity == 'gap_dark'")
     assert set(noise["night_light"]) == {"all"} and set(noise["n_samples"]) == {24}  # 8-scene cells left out
     for level in READ_NOISE:  # the gap of the scenes at that noise, from the sweep's own score files
