@@ -32,7 +32,7 @@ from matplotlib.figure import Figure
 from rgbdvs.stats import SAMPLE_KEY, better_direction
 from rgbdvs.sweep_gaps import bin_samples
 
-__all__ = ["METRICS", "MODELS", "QUANTITIES", "SCENE_COLUMNS", "by_condition", "dark_pair_figure",
+__all__ = ["METRICS", "MODELS", "QUANTITIES", "SCENE_COLUMNS", "by_condition", "by_read_noise", "dark_pair_figure",
            "read_noise_figure", "scene_table", "shifts"]
 
 METRICS = ("tm", "mae", "iou")  # per-sample means: the mean of a per-scene difference is the difference of means
@@ -150,6 +150,22 @@ def shifts(scenes: pd.DataFrame, *, x: str | None = None, groups: Sequence[str] 
     return pd.DataFrame(rows).sort_values([*groups, "metric", "quantity", "x_mid"], kind="stable").reset_index(drop=True)
 
 
+def by_read_noise(night: pd.DataFrame, *, min_samples: int = 10, **options) -> pd.DataFrame:
+    """:func:`shifts` of the night scenes by the RGB camera's ``read_noise``: all night lights
+    pooled (``night_light`` "all") and per light level (labelled ``f"{light:.4g}"``) where each of
+    that light's noise levels has ≥ ``min_samples`` scenes. The pooled night-light cells mix noise
+    levels a model may not have been trained on. ``options``: as :func:`shifts`."""
+    parts = [shifts(night, x="read_noise", min_samples=min_samples, **options).assign(night_light="all")]
+    counts = night.groupby(["night_light", "read_noise"]).size()
+    full = [light for light, n in counts.groupby(level="night_light") if (n >= min_samples).all()]
+    if full:
+        per_light = shifts(night[night["night_light"].isin(full)], x="read_noise", groups=("night_light",),
+                           min_samples=min_samples, **options)
+        parts.append(per_light.assign(night_light=[f"{light:.4g}" for light in per_light["night_light"]]))
+    table = pd.concat(parts, ignore_index=True)
+    return table[["night_light", *table.columns.drop("night_light")]]
+
+
 def _light_label(value: float) -> str:
     return "1" if np.isclose(value, 1.0) else f"1/{round(1 / value):d}" if value > 0 else f"{value:g}"
 
@@ -165,6 +181,27 @@ def by_condition(by_time: pd.DataFrame, by_light: pd.DataFrame, *, metric: str =
     return pd.concat([day, night], ignore_index=True)
 
 
+def _gap_lines(dark_label: str) -> tuple[tuple[str, str, str, str], ...]:
+    """(quantity, label, colour, style) of the two pairs' A1 − A0 gaps, alike in every figure."""
+    return ("gap_today", "trained on today's nights", "C0", "--"), ("gap_dark", f"trained {dark_label}", "C1", "-")
+
+
+def _plot_with_cis(ax, where: np.ndarray, line: pd.DataFrame, *, colour: str, style: str, label: str,
+                   point_gids: Sequence[str], gid: str | None = None) -> None:
+    """``line``'s estimates at ``where``, joined, each with its CI as a vertical bar."""
+    ax.plot(where, line["estimate"], style, marker="o", ms=3, color=colour, label=label, gid=gid)
+    for x_at, low, high, point_gid in zip(where, line["ci_low"], line["ci_high"], point_gids):
+        ax.plot([x_at] * 2, [low, high], "-", color=colour, lw=1, alpha=0.6, gid=point_gid)
+
+
+def _finish_panel(ax, title: str) -> None:
+    """The zero line, title, small ticks and grid every panel of this module's figures has."""
+    ax.axhline(0.0, color="black", lw=0.8)
+    ax.set_title(title, fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
+
+
 def dark_pair_figure(by_time: pd.DataFrame, by_light: pd.DataFrame, *, metric: str = "tm", dark_label: str = "dark",
                      path: str | Path | None = None) -> Figure:
     """Three panels of ``metric`` by day and at each night light level (:func:`by_condition`): the
@@ -175,7 +212,7 @@ def dark_pair_figure(by_time: pd.DataFrame, by_light: pd.DataFrame, *, metric: s
     position = {c: i for i, c in enumerate(order)}
     figure = Figure(figsize=(11, 3.2), layout="constrained")
     axes = figure.subplots(1, 3)
-    panels = ((("gap_today", "trained on today's nights", "C0", "--"), ("gap_dark", f"trained {dark_label}", "C1", "-")),
+    panels = (_gap_lines(dark_label),
               (("gap_shift", f"gap {dark_label} − gap today", "C2", "-"),),
               (("A0_shift", f"A0: {dark_label} − today", "C3", "-"), ("A1_shift", f"A1: {dark_label} − today", "C4", "-")))
     sign = "<" if better_direction(metric) == "negative" else ">"
@@ -186,16 +223,10 @@ def dark_pair_figure(by_time: pd.DataFrame, by_light: pd.DataFrame, *, metric: s
         for offset, (quantity, label, colour, style) in zip(np.linspace(-0.08, 0.08, len(lines)), lines):
             line = rows[rows["quantity"] == quantity]
             where = np.array([position[c] for c in line["condition"]], dtype=np.float64) + offset
-            ax.plot(where, line["estimate"], style, marker="o", ms=3, color=colour, label=label,
-                    gid=f"dark_pair-line:{quantity}")
-            for x_at, (_, r) in zip(where, line.iterrows()):
-                ax.plot([x_at] * 2, [r["ci_low"], r["ci_high"]], "-", color=colour, lw=1, alpha=0.6,
-                        gid=f"dark_pair:{quantity}/{r['condition']}")
-        ax.axhline(0.0, color="black", lw=0.8)
+            _plot_with_cis(ax, where, line, colour=colour, style=style, label=label, gid=f"dark_pair-line:{quantity}",
+                           point_gids=[f"dark_pair:{quantity}/{c}" for c in line["condition"]])
         ax.set_xticks(range(len(order)), order)
-        ax.set_title(title, fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
+        _finish_panel(ax, title)
         ax.legend(fontsize=6)
     if path is not None:
         from rgbdvs.figures import save_png
@@ -214,29 +245,22 @@ def read_noise_figure(by_noise: pd.DataFrame, *, metric: str = "tm", dark_label:
     if rows.empty:
         raise ValueError(f"dark_pair.read_noise_figure: no gap rows of metric {metric!r}; "
                          f"metrics {sorted(by_noise['metric'].unique())}")
-    lights = [str(v) for v in dict.fromkeys(rows["night_light"].astype(str))]
+    lights = list(dict.fromkeys(rows["night_light"].astype(str)))
     lights = [v for v in lights if v == "all"] + sorted((v for v in lights if v != "all"), key=float, reverse=True)
     figure = Figure(figsize=(3.0 * len(lights), 3.0), layout="constrained")
     axes = np.atleast_1d(figure.subplots(1, len(lights), sharey=True))
     sign = "<" if better_direction(metric) == "negative" else ">"
     for ax, light in zip(axes, lights):
         cell = rows[rows["night_light"].astype(str) == light]
-        for offset, (quantity, label, colour, style) in zip((-0.04, 0.04), (
-                ("gap_today", "trained on today's nights", "C0", "--"), ("gap_dark", f"trained {dark_label}", "C1", "-"))):
+        for offset, (quantity, label, colour, style) in zip((-0.04, 0.04), _gap_lines(dark_label)):
             line = cell[cell["quantity"] == quantity].sort_values("x_mid")
             where = np.log2(line["x_mid"].to_numpy(np.float64)) + offset
-            ax.plot(where, line["estimate"], style, marker="o", ms=3, color=colour, label=label)
-            for x_at, r in zip(where, line.itertuples()):
-                ax.plot([x_at] * 2, [r.ci_low, r.ci_high], "-", color=colour, lw=1, alpha=0.6,
-                        gid=f"dark_pair_noise:{quantity}/{light}/{r.x_mid:g}")
+            _plot_with_cis(ax, where, line, colour=colour, style=style, label=label,
+                           point_gids=[f"dark_pair_noise:{quantity}/{light}/{x:g}" for x in line["x_mid"]])
         levels = sorted(cell["x_mid"].unique())
         ax.set_xticks(np.log2(levels), [f"{v:g}" for v in levels])
-        ax.axhline(0.0, color="black", lw=0.8)
-        title = "night, all lights" if light == "all" else f"night light {_light_label(float(light))}"
-        ax.set_title(title, fontsize=8)
+        _finish_panel(ax, "night, all lights" if light == "all" else f"night light {_light_label(float(light))}")
         ax.set_xlabel("RGB read noise (e⁻)", fontsize=7)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
     axes[0].set_ylabel(f"{metric}: A1 − A0 ({sign} 0: A1 better)", fontsize=7)
     axes[0].legend(fontsize=6)
     if path is not None:

@@ -716,25 +716,9 @@ def _dark_pair_key(ctx: Context, set_name: str) -> dict[str, Any]:
 
 def _dark_pair_outputs(ctx: Context, set_name: str) -> list[Path]:
     folder = ctx.plan.out / "sweep"
-    return [folder / f"{set_name}_dark_pair_{what}.csv" for what in ("time_of_day", "night_light", "snr", "read_noise")] + [
+    tables = ("time_of_day", "night_light", "snr", "read_noise")
+    return [folder / f"{set_name}_dark_pair_{what}.csv" for what in tables] + [
         folder / f"{set_name}_dark_pair.png", folder / f"{set_name}_dark_pair_read_noise.png"]
-
-
-def _night_by_read_noise(night: pd.DataFrame, boot: dict[str, Any], min_samples: int = 10) -> pd.DataFrame:
-    """The night scenes by the RGB camera's read noise, all night lights pooled ("all") and per
-    light level where that light's every noise level has ≥ ``min_samples`` scenes: the pooled
-    night-light cells mix noise levels a model may not have been trained on."""
-    from rgbdvs.dark_pair import shifts
-
-    parts = [shifts(night, x="read_noise", min_samples=min_samples, **boot).assign(night_light="all")]
-    counts = night.groupby(["night_light", "read_noise"]).size()
-    full = [light for light, n in counts.groupby(level="night_light") if (n >= min_samples).all()]
-    if full:
-        per_light = shifts(night[night["night_light"].isin(full)], x="read_noise", groups=("night_light",),
-                           min_samples=min_samples, **boot)
-        parts.append(per_light.assign(night_light=[f"{light:.4g}" for light in per_light["night_light"]]))
-    table = pd.concat(parts, ignore_index=True)
-    return table[["night_light", *table.columns.drop("night_light")]]
 
 
 def run_dark_pair(ctx: Context, set_name: str) -> None:
@@ -742,7 +726,7 @@ def run_dark_pair(ctx: Context, set_name: str) -> None:
     both, its shift and each model's shift, by time of day (and "day": morning, noon and evening
     pooled), at night by night light (per DVS model and pooled), and by RGB SNR (DVS model × ego);
     the figure."""
-    from rgbdvs.dark_pair import dark_pair_figure, read_noise_figure, scene_table, shifts
+    from rgbdvs.dark_pair import by_read_noise, dark_pair_figure, read_noise_figure, scene_table, shifts
     from rgbdvs.stats import load_per_sample, write_csv
 
     tags = _sweep_runs(ctx, set_name)
@@ -760,7 +744,7 @@ def run_dark_pair(ctx: Context, set_name: str) -> None:
     by_light = pd.concat([pooled.assign(dvs_model="all"), shifts(night, x="night_light", groups=("dvs_model",), **boot)],
                          ignore_index=True)
     by_snr = shifts(scenes, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4, **boot)
-    by_noise = _night_by_read_noise(night, boot)
+    by_noise = by_read_noise(night, **boot)
     time_csv, light_csv, snr_csv, noise_csv, png, noise_png = _dark_pair_outputs(ctx, set_name)
     write_csv(by_time, time_csv)
     write_csv(by_light[["dvs_model", *pooled.columns]], light_csv)

@@ -4,7 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rgbdvs.dark_pair import QUANTITIES, by_condition, dark_pair_figure, read_noise_figure, scene_table, shifts
+from rgbdvs.dark_pair import (QUANTITIES, by_condition, by_read_noise, dark_pair_figure, read_noise_figure,
+                              scene_table, shifts)
 
 LIGHTS = (1.0, 1 / 3, 0.1)
 
@@ -136,9 +137,7 @@ def test_the_figure_draws_day_and_each_light_level_for_every_quantity():
 def test_the_read_noise_figure_puts_each_gap_at_its_cells_ci_one_panel_per_light_group():
     scenes = _pair().assign(read_noise=[(6.0, 24.0)[i % 2] for i in range(N)])
     night = scenes[scenes["time_of_day"] == "night"]  # all odd scenes: read noise 24 only
-    by_noise = pd.concat([shifts(night, x="read_noise", metrics=("tm",), n_boot=50, min_samples=1).assign(night_light="all"),
-                          shifts(night, x="read_noise", groups=("night_light",), metrics=("tm",), n_boot=50,
-                                 min_samples=1).assign(night_light=lambda t: [f"{v:.4g}" for v in t["night_light"]])])
+    by_noise = by_read_noise(night, metrics=("tm",), n_boot=50, min_samples=1)
     figure = read_noise_figure(by_noise, dark_label="at 1/10")
     assert [ax.get_title() for ax in figure.axes] == ["night, all lights", "night light 1", "night light 1/3",
                                                       "night light 1/10"]
