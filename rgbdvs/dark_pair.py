@@ -30,7 +30,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from rgbdvs.stats import SAMPLE_KEY, better_direction
-from rgbdvs.sweep_gaps import bin_samples
+from rgbdvs.sweep_gaps import bin_samples, plot_with_cis
 
 __all__ = ["METRICS", "MODELS", "QUANTITIES", "SCENE_COLUMNS", "by_condition", "by_read_noise", "dark_pair_figure",
            "read_noise_figure", "scene_table", "shifts"]
@@ -186,14 +186,6 @@ def _gap_lines(dark_label: str) -> tuple[tuple[str, str, str, str], ...]:
     return ("gap_today", "trained on today's nights", "C0", "--"), ("gap_dark", f"trained {dark_label}", "C1", "-")
 
 
-def _plot_with_cis(ax, where: np.ndarray, line: pd.DataFrame, *, colour: str, style: str, label: str,
-                   point_gids: Sequence[str], gid: str | None = None) -> None:
-    """``line``'s estimates at ``where``, joined, each with its CI as a vertical bar."""
-    ax.plot(where, line["estimate"], style, marker="o", ms=3, color=colour, label=label, gid=gid)
-    for x_at, low, high, point_gid in zip(where, line["ci_low"], line["ci_high"], point_gids):
-        ax.plot([x_at] * 2, [low, high], "-", color=colour, lw=1, alpha=0.6, gid=point_gid)
-
-
 def _finish_panel(ax, title: str) -> None:
     """The zero line, title, small ticks and grid every panel of this module's figures has."""
     ax.axhline(0.0, color="black", lw=0.8)
@@ -223,8 +215,9 @@ def dark_pair_figure(by_time: pd.DataFrame, by_light: pd.DataFrame, *, metric: s
         for offset, (quantity, label, colour, style) in zip(np.linspace(-0.08, 0.08, len(lines)), lines):
             line = rows[rows["quantity"] == quantity]
             where = np.array([position[c] for c in line["condition"]], dtype=np.float64) + offset
-            _plot_with_cis(ax, where, line, colour=colour, style=style, label=label, gid=f"dark_pair-line:{quantity}",
-                           point_gids=[f"dark_pair:{quantity}/{c}" for c in line["condition"]])
+            plot_with_cis(ax, where, line["estimate"], line, colour=colour, style=style, label=label,
+                          gid=f"dark_pair-line:{quantity}",
+                          point_gids=[f"dark_pair:{quantity}/{c}" for c in line["condition"]])
         ax.set_xticks(range(len(order)), order)
         _finish_panel(ax, title)
         ax.legend(fontsize=6)
@@ -255,8 +248,8 @@ def read_noise_figure(by_noise: pd.DataFrame, *, metric: str = "tm", dark_label:
         for offset, (quantity, label, colour, style) in zip((-0.04, 0.04), _gap_lines(dark_label)):
             line = cell[cell["quantity"] == quantity].sort_values("x_mid")
             where = np.log2(line["x_mid"].to_numpy(np.float64)) + offset
-            _plot_with_cis(ax, where, line, colour=colour, style=style, label=label,
-                           point_gids=[f"dark_pair_noise:{quantity}/{light}/{x:g}" for x in line["x_mid"]])
+            plot_with_cis(ax, where, line["estimate"], line, colour=colour, style=style, label=label,
+                          point_gids=[f"dark_pair_noise:{quantity}/{light}/{x:g}" for x in line["x_mid"]])
         levels = sorted(cell["x_mid"].unique())
         ax.set_xticks(np.log2(levels), [f"{v:g}" for v in levels])
         _finish_panel(ax, "night, all lights" if light == "all" else f"night light {_light_label(float(light))}")

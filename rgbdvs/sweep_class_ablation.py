@@ -21,6 +21,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from rgbdvs.ablation import AblationResult, ablated_runs, dvs_changes
+from rgbdvs.sweep_gaps import plot_with_cis
 
 __all__ = ["ARM_ABLATIONS", "SHOWN_CLASSES", "class_ablation_figure", "class_ablation_table", "sweep_conditions"]
 
@@ -86,11 +87,9 @@ def class_ablation_figure(table: pd.DataFrame, *, dvs_models: tuple[str, ...] = 
             for k, (mode, line) in enumerate(cells.groupby("mode", sort=False)):
                 line = line.set_index("condition").reindex(conditions)
                 x = np.arange(len(conditions)) + 0.08 * (k - 0.5)
-                ax.plot(x, line["change"], marker="o", ms=3, color=f"C{k}", label=mode,
-                        gid=f"class-ablation-line:{dvs}/{cls}/{mode}")
-                for xi, (condition, cell) in zip(x, line.iterrows()):
-                    ax.plot([xi] * 2, [cell["ci_low"], cell["ci_high"]], color=f"C{k}", lw=1, alpha=0.6,
-                            gid=f"class-ablation:{dvs}/{cls}/{mode}/{condition}")
+                plot_with_cis(ax, x, line["change"], line, colour=f"C{k}", label=mode,
+                              gid=f"class-ablation-line:{dvs}/{cls}/{mode}",
+                              point_gids=[f"class-ablation:{dvs}/{cls}/{mode}/{c}" for c in conditions])
             intact = cells.drop_duplicates("condition").set_index("condition").reindex(conditions)["intact"]
             # the floor: a change this low means all of the class's IoU went with the events
             ax.plot(range(len(conditions)), -intact.to_numpy(), "--", color="grey", lw=0.8, label="− intact IoU",

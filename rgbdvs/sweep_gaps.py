@@ -88,6 +88,16 @@ def sweep_gaps(table: pd.DataFrame, *, set_name: str, x: str, groups: Sequence[s
 _LINESTYLES = ("-", "--", ":", "-.")
 
 
+def plot_with_cis(ax, where: Sequence[float], values: Sequence[float], cis: pd.DataFrame, *, colour: str,
+                  point_gids: Sequence[str], style: str = "-", label: str | None = None,
+                  gid: str | None = None) -> None:
+    """``values`` at ``where``, joined, each with its CI (``cis``' ci_low, ci_high) as a vertical bar;
+    the line of every gap and ablation figure of the sweep."""
+    ax.plot(where, values, style, marker="o", ms=3, color=colour, label=label, gid=gid)
+    for x_at, low, high, point_gid in zip(where, cis["ci_low"], cis["ci_high"], point_gids, strict=True):
+        ax.plot([x_at] * 2, [low, high], "-", color=colour, lw=1, alpha=0.6, gid=point_gid)
+
+
 def sweep_figure(gaps: pd.DataFrame, *, groups: Sequence[str] = (), x_label: str | None = None,
                  path: str | Path | None = None) -> Figure:
     """One panel per metric: the gap against the bins' median ``x``, a line per group (colour by
@@ -108,11 +118,9 @@ def sweep_figure(gaps: pd.DataFrame, *, groups: Sequence[str] = (), x_label: str
             colour = colour_of.get(str(values[0]), "C0") if groups else "C0"
             style = style_of.get(str(values[1]), "-") if len(groups) > 1 else "-"
             line = line.sort_values("x_mid")
-            ax.plot(line["x_mid"], line["difference"], style, marker="o", ms=3, color=colour, label=name,
-                    gid=f"sweep-line:{metric}/{name}")
-            for _, r in line.iterrows():
-                ax.plot([r["x_mid"]] * 2, [r["ci_low"], r["ci_high"]], "-", color=colour, lw=1, alpha=0.6,
-                        gid=f"sweep:{metric}/{name}/{r['x_mid']:g}")
+            plot_with_cis(ax, line["x_mid"], line["difference"], line, colour=colour, style=style, label=name,
+                          gid=f"sweep-line:{metric}/{name}",
+                          point_gids=[f"sweep:{metric}/{name}/{x:g}" for x in line["x_mid"]])
         ax.axhline(0.0, color="black", lw=0.8)
         if (rows["x_mid"] > 0).all() and rows["x_mid"].max() > 5 * rows["x_mid"].min():
             ax.set_xscale("log")  # contrast-to-noise spans an order of magnitude
