@@ -344,38 +344,54 @@ def seed_plan(table: pd.DataFrame, *, planned_seeds: int = 5, paper_gaps: dict[s
 SPEED_CLAIMS = (("A0", "A1", "A0 is faster than A1"), ("A1", "W-Net", "one A1 is faster than four W-Nets"))
 
 
-def _speed_rows(table1: pd.DataFrame) -> list[dict]:
-    """The speed claims (point verdicts from Table 1's FPS), for the sets whose rows exist."""
+def _speed_rows(fps: pd.DataFrame) -> list[dict]:
+    """The speed claims (point verdicts on FPS), for the sets whose rows exist. ``fps`` has a row per
+    run (test_results.csv) or per model (table1.csv): dataset, model, fps and, where known,
+    fps_device ("a; b" for a Table 1 row of runs timed on several machines). FPS timed on different
+    machines do not compare, so a claim is decided on one machine that timed runs of both models
+    (of those, the one that timed the most), from the mean FPS of the runs timed there."""
     rows = []
     for set_name in SETS:
         dataset = dataset_label(set_name)
-        fps = table1[table1["dataset"] == dataset].set_index("model")["fps"]
-        devices = (table1[table1["dataset"] == dataset].set_index("model")["fps_device"]
-                   if "fps_device" in table1 else None)
+        here = fps[fps["dataset"] == dataset]
+        devices = here["fps_device"].astype(str) if "fps_device" in here else pd.Series("", index=here.index)
         for fast, slow, claim in SPEED_CLAIMS:
-            if fast in fps and slow in fps:
-                note = f"{fast} {fps[fast]:.1f}, {slow} {fps[slow]:.1f} FPS"
-                if devices is not None and (devices[fast] != devices[slow] or ";" in str(devices[fast])):
-                    verdict = "not comparable: measured on different machines"
-                    note += f" ({fast} on {devices[fast]}; {slow} on {devices[slow]})"
-                else:
-                    verdict = "held" if fps[fast] > fps[slow] else "did not hold"
-                rows.append({"claim": f"{claim} ({dataset})", "set": set_name, "quantity": "FPS", "estimate": np.nan,
-                             "ci_low": np.nan, "ci_high": np.nan, "verdict": verdict, "note": note})
+            of = {m: here["model"] == m for m in (fast, slow)}
+            if not (of[fast].any() and of[slow].any()):
+                continue
+            mean = {m: float(here.loc[of[m], "fps"].mean()) for m in (fast, slow)}
+            timed_on = {m: sorted(set(devices[of[m]])) for m in (fast, slow)}
+            shared = [d for d in timed_on[fast] if d in timed_on[slow] and ";" not in d]
+            note = f"{fast} {mean[fast]:.1f}, {slow} {mean[slow]:.1f} FPS"
+            if not shared:
+                verdict = "not comparable: measured on different machines"
+                note += f" ({fast} on {'; '.join(timed_on[fast])}; {slow} on {'; '.join(timed_on[slow])})"
+            else:
+                device = max(shared, key=lambda d: (int(((devices == d) & (of[fast] | of[slow])).sum()), d))
+                on = {m: of[m] & (devices == device) for m in (fast, slow)}
+                mean_on = {m: float(here.loc[on[m], "fps"].mean()) for m in (fast, slow)}
+                verdict = "held" if mean_on[fast] > mean_on[slow] else "did not hold"
+                if any(on[m].sum() < of[m].sum() for m in (fast, slow)):  # some runs were timed elsewhere
+                    note = (f"{fast} {mean_on[fast]:.1f}, {slow} {mean_on[slow]:.1f} FPS on {device} "
+                            f"({fast} {on[fast].sum()} of {of[fast].sum()} runs, {slow} {on[slow].sum()} of "
+                            f"{of[slow].sum()}: the rest were timed on other machines)")
+            rows.append({"claim": f"{claim} ({dataset})", "set": set_name, "quantity": "FPS", "estimate": np.nan,
+                         "ci_low": np.nan, "ci_high": np.nan, "verdict": verdict, "note": note})
     return rows
 
 
-def claims_table(table: pd.DataFrame, *, table1: pd.DataFrame | None, logs: dict,
+def claims_table(table: pd.DataFrame, *, fps: pd.DataFrame | None, logs: dict,
                  n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
-    """Every claim on a per-sample table (``claim_rows``), the speed claims from ``table1`` (if
-    given) and, first, the ``basis`` column: from the runs' ``logs``, whether they had converged."""
+    """Every claim on a per-sample table (``claim_rows``), the speed claims from ``fps`` (if given:
+    test_results.csv's rows, one per run, or Table 1's) and, first, the ``basis`` column: from the
+    runs' ``logs``, whether they had converged."""
     frame = claim_rows(table, n_boot=n_boot, seed=seed)
     for set_name in SETS:  # an A1-vs-W-Net verdict says how far W-Net trained
         wnet = frame["quantity"].str.contains("W-Net") & (frame["set"] == set_name)
         if wnet.any() and (basis := wnet_basis(logs, set_name)):
             frame.loc[wnet, "note"] = frame.loc[wnet, "note"] + f"; {basis}"
-    if table1 is not None:
-        frame = pd.concat([frame, pd.DataFrame(_speed_rows(table1))], ignore_index=True)
+    if fps is not None:
+        frame = pd.concat([frame, pd.DataFrame(_speed_rows(fps))], ignore_index=True)
     frame.insert(0, "basis", training_basis(logs))
     return frame
 
@@ -399,4 +415,5 @@ def decide_claims(results: Results, *, n_boot: int = 2000, seed: int = 0,
     ``basis`` column says, from the logs, whether the runs had converged (training_basis).
     """
     table = stats.load_per_sample(Path(eval_dir) if eval_dir is not None else Path(results.path) / "eval")
-    return claims_table(table, table1=results.table1, logs=results.logs, n_boot=n_boot, seed=seed)
+    fps = results.test_results if results.test_results is not None else results.table1
+    return claims_table(table, fps=fps, logs=results.logs, n_boot=n_boot, seed=seed)

@@ -424,7 +424,7 @@ def run_claims(ctx: Context, _: None) -> None:
     out, runs = ctx.plan.out, ctx.plan.run_list()
     table = _rows_of(load_per_sample(out / "eval"), runs)
     logs = {tag: pd.read_csv(out / "logs" / f"{tag}.csv") for tag in runs}
-    frame = claims_table(table, table1=pd.read_csv(out / "table1.csv"), logs=logs, n_boot=CLAIMS_BOOT,
+    frame = claims_table(table, fps=pd.read_csv(out / "test_results.csv"), logs=logs, n_boot=CLAIMS_BOOT,
                          seed=CLAIMS_SEED)
     claims_csv, claims_md = _claims_outputs(ctx, None)
     write_csv(frame, claims_csv)

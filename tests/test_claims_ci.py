@@ -180,6 +180,31 @@ def test_speed_claims_compare_fps_only_from_one_machine():
     assert got["A0 is faster than A1 (test_B)"][0] == "not comparable: measured on different machines"
 
 
+def test_speed_claims_from_runs_decide_on_the_machine_both_models_were_timed_on():
+    from rgbdvs.claims import _speed_rows
+
+    intel, amd = "Intel(R) Xeon(R) Processor (2 logical CPUs)", "AMD EPYC (2 logical CPUs)"
+    runs = pd.DataFrame([("test_A", "A0", 0, 98.0, intel), ("test_A", "A0", 1, 100.0, intel),
+                         ("test_A", "A1", 0, 80.0, intel), ("test_A", "A1", 1, 78.0, intel),
+                         ("test_A", "A1", 2, 22.0, amd),  # a seed timed on a slower machine
+                         ("test_A", "W-Net", 0, 15.0, amd),
+                         ("test_B", "A0", 0, 40.0, amd), ("test_B", "A0", 1, 96.0, intel),
+                         ("test_B", "A1", 0, 30.0, amd), ("test_B", "A1", 1, 28.0, amd), ("test_B", "A1", 2, 99.0, intel)],
+                        columns=["dataset", "model", "seed", "fps", "fps_device"])
+    got = {r["claim"]: (r["verdict"], r["note"]) for r in _speed_rows(runs)}
+    # set A: only the Intel machine timed both; the AMD seed would have pulled A1's mean to 60.0
+    assert got["A0 is faster than A1 (test_A)"] == (
+        "held", f"A0 99.0, A1 79.0 FPS on {intel} (A0 2 of 2 runs, A1 2 of 3: the rest were timed on other machines)")
+    # A1 and W-Net share the AMD machine through A1's third seed: 22.0 against 15.0
+    assert got["one A1 is faster than four W-Nets (test_A)"][0] == "held"
+    assert got["one A1 is faster than four W-Nets (test_A)"][1].startswith(f"A1 22.0, W-Net 15.0 FPS on {amd}")
+    # set B: both machines timed both models; the AMD one timed more runs (3 of 5) and decides
+    assert got["A0 is faster than A1 (test_B)"] == (
+        "held", f"A0 40.0, A1 29.0 FPS on {amd} (A0 1 of 2 runs, A1 2 of 3: the rest were timed on other machines)")
+    # every run on one machine: the plain note, as from Table 1
+    assert _speed_rows(runs[runs["fps_device"] == intel].iloc[:4])[0]["note"] == "A0 99.0, A1 79.0 FPS"
+
+
 def test_table1_names_the_machines_that_timed_each_row():
     from rgbdvs.tables import table1, to_markdown
 
