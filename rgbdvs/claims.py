@@ -347,7 +347,8 @@ SPEED_CLAIMS = (("A0", "A1", "A0 is faster than A1"), ("A1", "W-Net", "one A1 is
 def _speed_rows(fps: pd.DataFrame) -> list[dict]:
     """The speed claims (point verdicts on FPS), for the sets whose rows exist. ``fps`` has a row per
     run (test_results.csv) or per model (table1.csv): dataset, model, fps and, where known,
-    fps_device ("a; b" for a Table 1 row of runs timed on several machines). FPS timed on different
+    fps_device (in tables from before a row's cell kept to one machine, "a; b" for a row of
+    runs timed on several). FPS timed on different
     machines do not compare, so a claim is decided on one machine that timed runs of both models
     (of those, the one that timed the most), from the mean FPS of the runs timed there."""
     rows = []

@@ -38,11 +38,34 @@ def check_identity(table: pd.DataFrame, *, tolerance: float = IDENTITY_TOLERANCE
         raise AssertionError(f"TM ≠ MAE + 1 − IoU in rows:\n{bad}")
 
 
+def _most_timing_machine(runs: pd.Series) -> str:
+    """Of ``runs`` (machine → runs it timed), the machine that timed the most (ties: the later name)."""
+    return max(runs.index, key=lambda d: (int(runs[d]), d))
+
+
+def _fps_cell(group: pd.DataFrame, reference: str | None) -> dict:
+    """A row's FPS: the mean over its runs timed on ``reference`` (the table's machine), or, if
+    none was, on the machine that timed most of them. FPS from different machines do not compare,
+    so runs timed elsewhere stay out of the cell and are named in ``fps_elsewhere``."""
+    if reference is None:  # older results: no machine recorded
+        return {"fps": float(group["fps"].mean())}
+    devices = group["fps_device"].astype(str)
+    device = reference if (devices == reference).any() else _most_timing_machine(devices.value_counts())
+    cell = {"fps": float(group.loc[devices == device, "fps"].mean()), "fps_device": device,
+            "fps_runs": int((devices == device).sum()), "fps_elsewhere": None}
+    others = group[devices != device].groupby(devices[devices != device], sort=True)["fps"]
+    if len(others):
+        cell["fps_elsewhere"] = "; ".join(f"{len(fps)} run{'s' * (len(fps) > 1)} at {fps.mean():.1f} FPS on {d}"
+                                          for d, fps in others)
+    return cell
+
+
 def table1(results: pd.DataFrame) -> pd.DataFrame:
     """Aggregate per-seed results into Table 1 rows (paper order), our values and the paper's."""
     missing = {"dataset", "model", "seed", *COLUMNS, *(f"{m}_var" for m in COLUMNS), "fps"} - set(results)
     if missing:
         raise ValueError(f"table1: results lack columns {sorted(missing)}")
+    reference = _most_timing_machine(results["fps_device"].astype(str).value_counts()) if "fps_device" in results else None
     rows = []
     for (dataset, model), group in results.groupby(["dataset", "model"], sort=False):
         row = {"dataset": dataset, "model": model, "n_seeds": int(group["seed"].nunique())}
@@ -50,9 +73,7 @@ def table1(results: pd.DataFrame) -> pd.DataFrame:
             row[theirs] = float(group[ours].mean())
             row[f"{theirs}_seed_std"] = float(group[ours].std(ddof=1)) if len(group) > 1 else float("nan")
             row[f"{theirs}_var"] = float(group[f"{ours}_var"].mean())
-        row["fps"] = float(group["fps"].mean())
-        if "fps_device" in group:  # FPS of runs measured on different machines do not compare
-            row["fps_device"] = "; ".join(sorted(set(group["fps_device"].astype(str))))
+        row.update(_fps_cell(group, reference))
         rows.append(row)
     table = pd.DataFrame(rows)
     order = {(dataset_label(s), m): i for i, (s, m) in enumerate((s, m) for s in SETS for m in ARMS)}
@@ -100,15 +121,24 @@ def to_markdown(table: pd.DataFrame, *, title: str = "Table 1: model performance
     lines += ["", "± is the variance over per-sample test results (mean over seeds); "
               f"sd is the standard deviation of the test mean across seeds (seeds per row: {', '.join(map(str, seeds))}). "
               "Our FPS is measured on this run's device (see provenance.json), the paper's on an RTX 3090."]
-    devices = table["fps_device"].astype(str) if "fps_device" in table else None
-    if devices is not None and devices.nunique() > 1:  # committed runs timed on different machines
-        timed = {d: [f"{r.model} ({r.dataset.replace('test_', 'test ')})" for r in table[devices == d].itertuples()]
-                 for d in dict.fromkeys(devices)}
+    if "fps_device" in table and (table["fps_device"].nunique() > 1 or table["fps_elsewhere"].notna().any()):
         lines[-1] = lines[-1].replace("Our FPS is measured on this run's device (see provenance.json), the paper's",
-                                      "Our FPS compare only within one machine ("
-                                      + "; ".join(f"{', '.join(rows)} on {d}" for d, rows in timed.items())
-                                      + "); the paper's are")
+                                      _fps_note(table) + "; the paper's are")
     return "\n".join(lines) + "\n"
+
+
+def _fps_note(table: pd.DataFrame) -> str:
+    """Which machine timed each FPS cell, and which runs were left out of it (timed elsewhere)."""
+    name = {i: f"{r.model} ({r.dataset.replace('test_', 'test ')})" for i, r in table.iterrows()}
+    # the machine table1 chose: the one with the most runs in cells (every run it timed is in one)
+    reference = _most_timing_machine(table.groupby("fps_device")["fps_runs"].sum())
+    note = f"Our FPS compare only within one machine: a cell is the mean over the row's runs timed on {reference}"
+    if (elsewhere := table["fps_device"] != reference).any():
+        note += ", except " + "; ".join(f"{name[i]} on {table.at[i, 'fps_device']}" for i in table.index[elsewhere])
+    if (left_out := table["fps_elsewhere"].notna()).any():
+        note += ("; runs timed on other machines are left out of their cell: "
+                 + "; ".join(f"{name[i]}: {table.at[i, 'fps_elsewhere']}" for i in table.index[left_out]))
+    return note
 
 
 def write_table1(results: pd.DataFrame, directory: str | Path) -> dict[str, Path]:

@@ -205,18 +205,27 @@ def test_speed_claims_from_runs_decide_on_the_machine_both_models_were_timed_on(
     assert _speed_rows(runs[runs["fps_device"] == intel].iloc[:4])[0]["note"] == "A0 99.0, A1 79.0 FPS"
 
 
-def test_table1_names_the_machines_that_timed_each_row():
+def test_table1_keeps_each_fps_cell_to_one_machine_and_names_the_rest():
     from rgbdvs.tables import table1, to_markdown
 
     runs = pd.DataFrame([{"dataset": "test_A", "model": "A1", "seed": seed, "tm": 0.2, "mae": 0.1, "iou": 0.9,
-                          "tm_var": 0.0, "mae_var": 0.0, "iou_var": 0.0, "fps": 80.0, "fps_device": device}
-                         for seed, device in ((0, "b"), (1, "a"), (2, "b"))])
-    assert table1(runs)["fps_device"].tolist() == ["a; b"]
+                          "tm_var": 0.0, "mae_var": 0.0, "iou_var": 0.0, "fps": fps, "fps_device": device}
+                         for seed, fps, device in ((0, 80.0, "b"), (1, 20.0, "a"), (2, 70.0, "b"))])
+    row = table1(runs).iloc[0]  # machine b timed two of the three runs: its mean, not 56.7 over both machines
+    assert (row["fps"], row["fps_device"], row["fps_runs"]) == (75.0, "b", 2)
+    assert row["fps_elsewhere"] == "1 run at 20.0 FPS on a"
     assert "fps_device" not in table1(runs.drop(columns="fps_device"))  # older results: no column
-    two = pd.concat([runs, runs.assign(model="W-Net", seed=0, fps_device="c")], ignore_index=True)
+    assert table1(runs.drop(columns="fps_device"))["fps"].iloc[0] == 170.0 / 3
+    # W-Net timed only on c: its cell is c's; the table's machine stays b (more runs)
+    two = pd.concat([runs, runs.iloc[:1].assign(model="W-Net", fps=15.0, fps_device="c")], ignore_index=True)
+    assert table1(two).set_index("model").loc["W-Net", ["fps", "fps_device", "fps_runs"]].tolist() == [15.0, "c", 1]
     assert to_markdown(table1(two)).splitlines()[-1].endswith(
-        "Our FPS compare only within one machine (A1 (test A) on a; b; W-Net (test A) on c); "
-        "the paper's are on an RTX 3090.")
+        "Our FPS compare only within one machine: a cell is the mean over the row's runs timed on b, "
+        "except W-Net (test A) on c; runs timed on other machines are left out of their cell: "
+        "A1 (test A): 1 run at 20.0 FPS on a; the paper's are on an RTX 3090.")
+    one = table1(runs[runs["fps_device"] == "b"])  # one machine, nothing left out: the plain sentence
+    assert to_markdown(one).splitlines()[-1].endswith("Our FPS is measured on this run's device (see provenance.json), "
+                                                      "the paper's on an RTX 3090.")
 
 
 def test_one_seed_per_model_is_never_decided():
