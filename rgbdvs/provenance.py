@@ -66,7 +66,13 @@ def code_fingerprint(entries: Iterable[str]) -> dict[str, str]:
 
 def write_provenance(path: Path, *, command: Iterable[str], stages: list[dict[str, Any]], total_seconds: float,
                      **settings: Any) -> Path:
-    """``provenance.json``: the command, the run's settings, git and environment, every stage's record."""
+    """``provenance.json``: the command, the run's settings, git and environment, every stage's record.
+
+    Records of stages that an earlier invocation wrote into the same file and this one did not run
+    (``reproduce --stages claims`` after a full run) are kept, each with the command that recorded
+    it as ``recorded_by``, so the file describes every output in its folder, not only the last
+    invocation's."""
+    stages = [*stages, *_carried_stages(path, {s["name"] for s in stages})]
     provenance = {
         "command": list(command), **settings,
         "git": git_state(),
@@ -77,3 +83,13 @@ def write_provenance(path: Path, *, command: Iterable[str], stages: list[dict[st
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     return write_text(path, json.dumps(provenance, indent=1, default=str))
+
+
+def _carried_stages(path: Path, names: set[str]) -> list[dict[str, Any]]:
+    """The stage records of the provenance already at ``path`` whose names are not in ``names``."""
+    try:
+        previous = json.loads(Path(path).read_text())
+    except (OSError, ValueError):  # none yet, or unreadable: nothing to carry
+        return []
+    return [{**record, "recorded_by": record.get("recorded_by", previous.get("command"))}
+            for record in previous.get("stages", []) if record.get("name") not in names]

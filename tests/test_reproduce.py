@@ -52,9 +52,9 @@ def stand_ins(monkeypatch):
     return written
 
 
-def _run(tmp_path, scale=TINY, **kwargs):
+def _run(tmp_path, scale=TINY, command=("test",), **kwargs):
     return reproduce.run(scale, out=tmp_path / "results", runs=tmp_path / "runs", device="cpu",
-                         progress=False, verbose=False, command=["test"], **kwargs)
+                         progress=False, verbose=False, command=list(command), **kwargs)
 
 
 @pytest.fixture
@@ -85,6 +85,20 @@ def test_provenance_names_command_scale_git_environment_and_stages(tmp_path, fir
     assert prov["environment"]["cpu"] and prov["environment"]["torch_threads"] >= 1
     assert [s["name"] for s in prov["stages"]] == [r.name for r in first_run.stages]
     assert prov["stage_seconds"] == pytest.approx(sum(r.seconds for r in first_run.stages))
+
+
+def test_provenance_keeps_the_records_of_stages_a_later_invocation_did_not_run(tmp_path, first_run):
+    path = tmp_path / "results" / "tiny" / "provenance.json"
+    _run(tmp_path, stages=("table1",), force=["table1"], command=["table1 only"])
+    prov = json.loads(path.read_text())
+    assert prov["command"] == ["table1 only"]
+    assert [s["name"] for s in prov["stages"]].count("table1") == 1
+    by_name = {s["name"]: s for s in prov["stages"]}
+    assert set(by_name) == {r.name for r in first_run.stages}  # figure3 and the rest: still described
+    assert "recorded_by" not in by_name["table1"] and not by_name["table1"]["cached"]
+    assert by_name["figure3"]["recorded_by"] == ["test"]
+    _run(tmp_path, stages=("table1",), force=["table1"], command=["again"])  # carried twice: the first recorder
+    assert {s["name"]: s.get("recorded_by") for s in json.loads(path.read_text())["stages"]}["figure3"] == ["test"]
 
 
 def test_same_configuration_is_cached_and_regenerates_nothing(tmp_path, first_run, stand_ins):
