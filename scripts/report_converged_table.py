@@ -13,6 +13,7 @@ base = "results/converged"
 t = pd.read_csv(f"{base}/test_results.csv")
 g = pd.read_csv(f"{base}/gaps.csv")
 a = pd.read_csv(f"{base}/ablation.csv")
+table1 = pd.read_csv(f"{base}/table1.csv")
 pc = {}
 for tag in t.apply(lambda r: f"{r.dataset[-1]}_{r.model}_seed{int(r.seed)}", axis=1):
     pc[tag] = pd.read_csv(f"{base}/eval/{tag}_per_class.csv").set_index("class")["iou_pooled"]
@@ -105,12 +106,12 @@ for s in "AB":  # W-Net (capped, one seed), where its run is committed; FPS with
     if not seeds("W-Net", s):
         continue
     w = t[(t.model == "W-Net") & (t.dataset == f"test_{s}")].iloc[0]
-    a1_fps = t[(t.model == "A1") & (t.dataset == f"test_{s}")]
+    a1_fps = table1[(table1.model == "A1") & (table1.dataset == f"test_{s}")].iloc[0]  # one machine's cell
     print(f"(W-Net, set {s}, seed 0: best epoch {int(w.best_epoch)}; TM {f(w.tm)}, depth MAE {f(w.mae)}, joint IoU {f(w.iou)}; "
           f"IoU pole, pedestrian, vehicle {cls('W-Net', s)}; class-mean IoU {f(cm('W-Net', s).mean())}; "
           f"A1 − W-Net, TM {gap(s, 'tm', b_='W-Net')}, at night {gap(s, 'tm', 'time_of_day', 'night', b_='W-Net')}, "
           f"class-mean IoU {gap(s, 'iou_class_mean', b_='W-Net')}; FPS {w.fps:.1f} on {w.fps_device} "
-          f"(A1 {a1_fps.fps.mean():.1f} on {'; '.join(sorted(set(a1_fps.fps_device)))}))")
+          f"(A1 {a1_fps.fps:.1f} on {a1_fps.fps_device}, {a1_fps.fps_runs} runs))")
 
 # REPORT.md §8: A1 − A0 TM on the sweep set by RGB CNR quartile (moving ego), and at night by light level
 label = {"carla": "carla", "carla_sigma": "carla σ = 0.03", "linear": "linear"}
