@@ -121,7 +121,7 @@ def to_markdown(table: pd.DataFrame, *, title: str = "Table 1: model performance
     lines += ["", "± is the variance over per-sample test results (mean over seeds); "
               f"sd is the standard deviation of the test mean across seeds (seeds per row: {', '.join(map(str, seeds))}). "
               "Our FPS is measured on this run's device (see provenance.json), the paper's on an RTX 3090."]
-    if "fps_device" in table and (table["fps_device"].nunique() > 1 or table["fps_elsewhere"].notna().any()):
+    if "fps_runs" in table and (table["fps_device"].nunique() > 1 or table["fps_elsewhere"].notna().any()):
         lines[-1] = lines[-1].replace("Our FPS is measured on this run's device (see provenance.json), the paper's",
                                       _fps_note(table) + "; the paper's are")
     return "\n".join(lines) + "\n"

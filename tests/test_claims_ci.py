@@ -223,6 +223,8 @@ def test_table1_keeps_each_fps_cell_to_one_machine_and_names_the_rest():
         "Our FPS compare only within one machine: a cell is the mean over the row's runs timed on b, "
         "except W-Net (test A) on c; runs timed on other machines are left out of their cell: "
         "A1 (test A): 1 run at 20.0 FPS on a; the paper's are on an RTX 3090.")
+    older = table1(two).drop(columns=["fps_runs", "fps_elsewhere"])  # a table1.csv from before those columns
+    assert to_markdown(older).splitlines()[-1].endswith("(see provenance.json), the paper's on an RTX 3090.")
     one = table1(runs[runs["fps_device"] == "b"])  # one machine, nothing left out: the plain sentence
     assert to_markdown(one).splitlines()[-1].endswith("Our FPS is measured on this run's device (see provenance.json), "
                                                       "the paper's on an RTX 3090.")
