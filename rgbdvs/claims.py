@@ -29,6 +29,7 @@ from rgbdvs import stats
 from rgbdvs.welch import seeds_to_resolve, welch_half_width, welch_interval
 from rgbdvs.runs import Results
 from rgbdvs.splits import SETS, dataset_label
+from rgbdvs.tables import most_timing_machine
 
 # The paper's largest A1-vs-W-Net TM gap (test B: 0.220 vs 0.186); "comparable" means no larger.
 COMPARABLE_TM = 0.035
@@ -368,7 +369,7 @@ def _speed_rows(fps: pd.DataFrame) -> list[dict]:
                 verdict = "not comparable: measured on different machines"
                 note += f" ({fast} on {'; '.join(timed_on[fast])}; {slow} on {'; '.join(timed_on[slow])})"
             else:
-                device = max(shared, key=lambda d: (int(((devices == d) & (of[fast] | of[slow])).sum()), d))
+                device = most_timing_machine(devices[(of[fast] | of[slow]) & devices.isin(shared)].value_counts())
                 on = {m: of[m] & (devices == device) for m in (fast, slow)}
                 mean_on = {m: float(here.loc[on[m], "fps"].mean()) for m in (fast, slow)}
                 verdict = "held" if mean_on[fast] > mean_on[slow] else "did not hold"

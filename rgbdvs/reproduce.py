@@ -1069,7 +1069,7 @@ STAGES_LIST = (
           lambda ctx: [None] if {"A0", "A1"} <= {t.model for t in _gap_runs(ctx)} else [],
           lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", _gap_runs(ctx))},
           _gaps_outputs, run_gaps, shareable=True),
-    Stage("claims", ("table1",), ("runs.py", "stats.py", "welch.py", "claims.py"), _claims_units,
+    Stage("claims", ("table1",), ("runs.py", "stats.py", "welch.py", "tables.py", "claims.py"), _claims_units,
           lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", ctx.plan.run_list()),
                           "n_boot": CLAIMS_BOOT, "seed": CLAIMS_SEED},
           _claims_outputs, run_claims, shareable=True),

@@ -38,7 +38,7 @@ def check_identity(table: pd.DataFrame, *, tolerance: float = IDENTITY_TOLERANCE
         raise AssertionError(f"TM ≠ MAE + 1 − IoU in rows:\n{bad}")
 
 
-def _most_timing_machine(runs: pd.Series) -> str:
+def most_timing_machine(runs: pd.Series) -> str:
     """Of ``runs`` (machine → runs it timed), the machine that timed the most (ties: the later name)."""
     return max(runs.index, key=lambda d: (int(runs[d]), d))
 
@@ -50,7 +50,7 @@ def _fps_cell(group: pd.DataFrame, reference: str | None) -> dict:
     if reference is None:  # older results: no machine recorded
         return {"fps": float(group["fps"].mean())}
     devices = group["fps_device"].astype(str)
-    device = reference if (devices == reference).any() else _most_timing_machine(devices.value_counts())
+    device = reference if (devices == reference).any() else most_timing_machine(devices.value_counts())
     cell = {"fps": float(group.loc[devices == device, "fps"].mean()), "fps_device": device,
             "fps_runs": int((devices == device).sum()), "fps_elsewhere": None}
     others = group[devices != device].groupby(devices[devices != device], sort=True)["fps"]
@@ -65,7 +65,7 @@ def table1(results: pd.DataFrame) -> pd.DataFrame:
     missing = {"dataset", "model", "seed", *COLUMNS, *(f"{m}_var" for m in COLUMNS), "fps"} - set(results)
     if missing:
         raise ValueError(f"table1: results lack columns {sorted(missing)}")
-    reference = _most_timing_machine(results["fps_device"].astype(str).value_counts()) if "fps_device" in results else None
+    reference = most_timing_machine(results["fps_device"].astype(str).value_counts()) if "fps_device" in results else None
     rows = []
     for (dataset, model), group in results.groupby(["dataset", "model"], sort=False):
         row = {"dataset": dataset, "model": model, "n_seeds": int(group["seed"].nunique())}
@@ -131,7 +131,7 @@ def _fps_note(table: pd.DataFrame) -> str:
     """Which machine timed each FPS cell, and which runs were left out of it (timed elsewhere)."""
     name = {i: f"{r.model} ({r.dataset.replace('test_', 'test ')})" for i, r in table.iterrows()}
     # the machine table1 chose: the one with the most runs in cells (every run it timed is in one)
-    reference = _most_timing_machine(table.groupby("fps_device")["fps_runs"].sum())
+    reference = most_timing_machine(table.groupby("fps_device")["fps_runs"].sum())
     note = f"Our FPS compare only within one machine: a cell is the mean over the row's runs timed on {reference}"
     if (elsewhere := table["fps_device"] != reference).any():
         note += ", except " + "; ".join(f"{name[i]} on {table.at[i, 'fps_device']}" for i in table.index[elsewhere])
