@@ -8,8 +8,11 @@ instead of 0 (held: the CI lies inside it; refuted: outside it; undecided: acros
 With ≥ 2 seeds per model the A1-versus-A0 claims must also pass Welch's t interval over the
 per-seed test values (rgbdvs.welch), which corrects the bootstrap's narrowness at few seeds:
 a verdict other than "undecided" needs both intervals to agree; with one seed of a model they
-stay "undecided" (their CI holds no seed level). The speed claims keep their point verdicts. Scales whose runs stopped before converging are
-labelled from their logs (training_basis: medium is the "under-trained baseline").
+stay "undecided" (their CI holds no seed level). Where a scale trains the class-mean Dice arms,
+the thin-object claims are also decided between A1-classmean and A0-classmean, the two models
+that segment thin classes at all. The speed claims keep their point verdicts. Scales whose runs
+stopped before converging are labelled from their logs (training_basis: medium is the
+"under-trained baseline").
 
 `check_claims(results)` (the descriptive first version, kept for notebook 05) turns what `reproduce` wrote (Table 1 rows, per-class IoU, the
 breakdown by condition) into one row per claim: the paper's evidence, ours, and a verdict.
@@ -219,8 +222,8 @@ def _class_iou_of(run: pd.DataFrame, cls: str) -> float:
     return float(num.sum() / den.sum()) if den.sum() > 0 else np.nan
 
 
-def _welch(table: pd.DataFrame, set_name: str, value) -> dict:
-    return welch_interval(_seed_values(table, set_name, "A1", value), _seed_values(table, set_name, "A0", value))
+def _welch(table: pd.DataFrame, set_name: str, value, model_a: str = "A1", model_b: str = "A0") -> dict:
+    return welch_interval(_seed_values(table, set_name, model_a, value), _seed_values(table, set_name, model_b, value))
 
 
 def _night_minus_day(run: pd.DataFrame) -> float:
@@ -256,15 +259,35 @@ def _a1_a0_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> l
                     tm["ci_high"], tm["verdict"], f"{tm['seeds_a']} / {tm['seeds_b']} seeds, {tm['n_samples']} samples",
                     _welch(table, set_name, lambda run: run["tm"].mean()), "negative")]
     rows.append(_night_row(table, set_name, n_boot, seed))
+    return rows + _thin_class_rows(table, set_name, by_metric, "A1", "A0")
+
+
+def _thin_class_rows(table: pd.DataFrame, set_name: str, by_metric: pd.DataFrame, model_a: str, model_b: str,
+                     *, trained: str = "") -> list[dict]:
+    """"``model_a`` segments <class>es better than ``model_b``" for each of THIN_CLASSES, from
+    ``by_metric`` (their paired bootstrap, indexed by metric); ``trained`` says how both trained."""
+    rows = []
     for cls in THIN_CLASSES:
         row = by_metric.loc[f"iou_{cls}"]
         untested = max(row["mean_a"], row["mean_b"]) < MIN_CLASS_IOU
-        rows.append(_ci_row(f"A1 segments {cls}s better than A0", set_name, f"IoU {cls} A1 − A0", row["difference"],
-                            row["ci_low"], row["ci_high"], row["verdict"],
-                            f"IoU A0 {row['mean_b']:.3f}, A1 {row['mean_a']:.3f}"
+        rows.append(_ci_row(f"A1 segments {cls}s better than A0{trained}", set_name, f"IoU {cls} {model_a} − {model_b}",
+                            row["difference"], row["ci_low"], row["ci_high"], row["verdict"],
+                            f"IoU {model_b} {row['mean_b']:.3f}, {model_a} {row['mean_a']:.3f}"
                             + ("; neither model segments this class" if untested else ""),
-                            _welch(table, set_name, lambda run, cls=cls: _class_iou_of(run, cls)), "positive"))
+                            _welch(table, set_name, lambda run, cls=cls: _class_iou_of(run, cls), model_a, model_b),
+                            "positive"))
     return rows
+
+
+def _classmean_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> list[dict]:
+    """The paper's Fig. 4 thin-object claim on the class-mean Dice arms: with the paper's joint
+    Dice neither A0 nor A1 segments thin classes here, so the claim can only show between two
+    models that do (issue 9)."""
+    arms = ("A1-classmean", "A0-classmean")
+    comparison = stats.paired_bootstrap(table, set_name=set_name, model_a=arms[0], model_b=arms[1],
+                                        n_boot=n_boot, seed=seed, conditions=())
+    return _thin_class_rows(table, set_name, comparison.set_index("metric"), *arms,
+                            trained=", both with the class-mean Dice")
 
 
 def _a1_wnet_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> list[dict]:
@@ -277,7 +300,8 @@ def _a1_wnet_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) ->
 
 
 # The model pairs the comparative claims compare, each with the function that writes its rows.
-CLAIM_PAIRS = {("A1", "A0"): _a1_a0_rows, ("A1", "W-Net"): _a1_wnet_rows}
+CLAIM_PAIRS = {("A1", "A0"): _a1_a0_rows, ("A1", "W-Net"): _a1_wnet_rows,
+               ("A1-classmean", "A0-classmean"): _classmean_rows}
 
 
 def has_comparative_claims(models) -> bool:
@@ -296,7 +320,9 @@ def claim_rows(table: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.
             if set(pair) <= have:
                 rows += rows_of(table, set_name, n_boot, seed)
     if not rows:
-        raise KeyError(f"claim_rows: the table has no A1 with A0 or W-Net; models {sorted(set(table['model']))}")
+        pairs = ", ".join(" with ".join(pair) for pair in CLAIM_PAIRS)
+        raise KeyError(f"claim_rows: the table has none of the model pairs {pairs}; "
+                       f"models {sorted(set(table['model']))}")
     return pd.DataFrame(rows)
 
 

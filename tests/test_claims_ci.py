@@ -279,3 +279,39 @@ def test_claim_notes_and_markdown_print_a_true_minus_sign():
     frame.insert(0, "basis", "converged (73–152 epochs)")
     markdown = claims_markdown(frame)
     assert "−0.0500 [" in markdown and not any(f"-{d}" in markdown for d in "0123456789")
+
+
+def _arms(table, *, pole_a1=30, pole_a0=2, seeds=(0,)):
+    """``table`` plus class-mean arms: the A1 arm's pole intersections ``pole_a1`` (of 100), the A0 arm's ``pole_a0``."""
+    arms = []
+    for model, pole in (("A1-classmean", pole_a1), ("A0-classmean", pole_a0)):
+        for s in seeds:
+            rows = table[(table["model"] == "A0") & (table["run_seed"] == 0)].copy()
+            rows["model"], rows["run_seed"] = model, s
+            rows["inter_pole"], rows["iou_pole"] = pole + s, (pole + s) / 100
+            arms.append(rows)
+    return pd.concat([table, *arms], ignore_index=True)
+
+
+def test_the_class_mean_arms_get_their_own_thin_object_rows():
+    frame = claim_rows(_arms(_table()), n_boot=400, seed=0)
+    arms = frame[frame["claim"].str.contains("both with the class-mean Dice")]
+    assert list(arms["quantity"]) == ["IoU pole A1-classmean − A0-classmean", "IoU vehicle A1-classmean − A0-classmean"]
+    pole = arms.iloc[0]
+    assert pole["claim"] == "A1 segments poles better than A0, both with the class-mean Dice (test_A)"
+    assert pole["estimate"] == pytest.approx(0.28) and pole["ci_low"] == pytest.approx(0.28)
+    # one seed an arm: the bootstrap excludes 0, but no CI across trainings can, so it stays undecided
+    assert pole["bootstrap_verdict"] == "held" and pole["verdict"] == "undecided"
+    assert pole["note"] == "IoU A0-classmean 0.020, A1-classmean 0.300; one seed of a model: no seed level, undecided"
+    # the paper's-loss rows are those of the table without the arms
+    plain = claim_rows(_table(), n_boot=400, seed=0)
+    pd.testing.assert_frame_equal(frame.iloc[:len(plain)], plain)
+
+
+def test_the_class_mean_arms_decide_with_seeds_on_both_sides():
+    # three seeds an arm, pole IoU 0.30–0.32 against 0.02–0.04: Welch's interval excludes 0 as well
+    pole = claim_rows(_arms(_table(), seeds=(0, 1, 2)), n_boot=400, seed=0).set_index("quantity").loc[
+        "IoU pole A1-classmean − A0-classmean"]
+    assert pole["verdict"] == "held" and 0 < pole["t_low"] < pole["estimate"] < pole["t_high"]
+    refuted = claim_rows(_arms(_table(), pole_a1=2, pole_a0=30, seeds=(0, 1, 2)), n_boot=400, seed=0)
+    assert refuted.set_index("quantity").loc["IoU pole A1-classmean − A0-classmean", "verdict"] == "refuted"
