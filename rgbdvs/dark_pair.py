@@ -30,7 +30,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from rgbdvs.stats import SAMPLE_KEY, better_direction
-from rgbdvs.sweep_gaps import bin_samples, plot_with_cis
+from rgbdvs.sweep_gaps import bin_samples, finish_panel, plot_with_cis, save_figure
 
 __all__ = ["METRICS", "MODELS", "QUANTITIES", "SCENE_COLUMNS", "by_condition", "by_read_noise", "dark_pair_figure",
            "read_noise_figure", "scene_table", "shifts"]
@@ -186,14 +186,6 @@ def _gap_lines(dark_label: str) -> tuple[tuple[str, str, str, str], ...]:
     return ("gap_today", "trained on today's nights", "C0", "--"), ("gap_dark", f"trained {dark_label}", "C1", "-")
 
 
-def _finish_panel(ax, title: str) -> None:
-    """The zero line, title, small ticks and grid every panel of this module's figures has."""
-    ax.axhline(0.0, color="black", lw=0.8)
-    ax.set_title(title, fontsize=8)
-    ax.tick_params(labelsize=7)
-    ax.grid(alpha=0.3)
-
-
 def dark_pair_figure(by_time: pd.DataFrame, by_light: pd.DataFrame, *, metric: str = "tm", dark_label: str = "dark",
                      path: str | Path | None = None) -> Figure:
     """Three panels of ``metric`` by day and at each night light level (:func:`by_condition`): the
@@ -219,13 +211,9 @@ def dark_pair_figure(by_time: pd.DataFrame, by_light: pd.DataFrame, *, metric: s
                           gid=f"dark_pair-line:{quantity}",
                           point_gids=[f"dark_pair:{quantity}/{c}" for c in line["condition"]])
         ax.set_xticks(range(len(order)), order)
-        _finish_panel(ax, title)
+        finish_panel(ax, title)
         ax.legend(fontsize=6)
-    if path is not None:
-        from rgbdvs.figures import save_png
-
-        save_png(figure, path)
-    return figure
+    return save_figure(figure, path)
 
 
 def read_noise_figure(by_noise: pd.DataFrame, *, metric: str = "tm", dark_label: str = "dark",
@@ -252,12 +240,8 @@ def read_noise_figure(by_noise: pd.DataFrame, *, metric: str = "tm", dark_label:
                           point_gids=[f"dark_pair_noise:{quantity}/{light}/{x:g}" for x in line["x_mid"]])
         levels = sorted(cell["x_mid"].unique())
         ax.set_xticks(np.log2(levels), [f"{v:g}" for v in levels])
-        _finish_panel(ax, "night, all lights" if light == "all" else f"night light {_light_label(float(light))}")
+        finish_panel(ax, "night, all lights" if light == "all" else f"night light {_light_label(float(light))}")
         ax.set_xlabel("RGB read noise (e⁻)", fontsize=7)
     axes[0].set_ylabel(f"{metric}: A1 − A0 ({sign} 0: A1 better)", fontsize=7)
     axes[0].legend(fontsize=6)
-    if path is not None:
-        from rgbdvs.figures import save_png
-
-        save_png(figure, path)
-    return figure
+    return save_figure(figure, path)

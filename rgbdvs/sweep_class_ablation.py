@@ -21,7 +21,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from rgbdvs.ablation import AblationResult, ablated_runs, dvs_changes
-from rgbdvs.sweep_gaps import plot_with_cis
+from rgbdvs.sweep_gaps import plot_with_cis, save_figure
 
 __all__ = ["ARM_ABLATIONS", "SHOWN_CLASSES", "class_ablation_figure", "class_ablation_table", "sweep_conditions"]
 
@@ -101,8 +101,4 @@ def class_ablation_figure(table: pd.DataFrame, *, dvs_models: tuple[str, ...] = 
             ax.tick_params(axis="y", labelsize=7)
             ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=6, title=str(rows["model"].iloc[0]), title_fontsize=6)
-    if path is not None:
-        from rgbdvs.figures import save_png
-
-        save_png(figure, path)
-    return figure
+    return save_figure(figure, path)

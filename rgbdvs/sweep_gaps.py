@@ -22,7 +22,8 @@ from matplotlib.ticker import NullLocator
 
 from rgbdvs import stats
 
-__all__ = ["SWEEP_METRICS", "bin_samples", "sweep_figure", "sweep_gaps"]
+__all__ = ["SWEEP_METRICS", "bin_samples", "finish_panel", "plot_with_cis", "save_figure", "sweep_figure",
+           "sweep_gaps"]
 
 SWEEP_METRICS = ("tm", "iou_pole", "iou_vehicle", "iou_pedestrian")
 _SAMPLE = stats.SAMPLE_KEY
@@ -86,6 +87,7 @@ def sweep_gaps(table: pd.DataFrame, *, set_name: str, x: str, groups: Sequence[s
 
 
 _LINESTYLES = ("-", "--", ":", "-.")
+TITLE_LINE = 56  # characters of an 8-pt title that fit one line over a 3.6-inch panel beside another such title
 
 
 def plot_with_cis(ax, where: Sequence[float], values: Sequence[float], cis: pd.DataFrame, *, colour: str,
@@ -121,19 +123,31 @@ def sweep_figure(gaps: pd.DataFrame, *, groups: Sequence[str] = (), x_label: str
             plot_with_cis(ax, line["x_mid"], line["difference"], line, colour=colour, style=style, label=name,
                           gid=f"sweep-line:{metric}/{name}",
                           point_gids=[f"sweep:{metric}/{name}/{x:g}" for x in line["x_mid"]])
-        ax.axhline(0.0, color="black", lw=0.8)
         if (rows["x_mid"] > 0).all() and rows["x_mid"].max() > 5 * rows["x_mid"].min():
             ax.set_xscale("log")  # contrast-to-noise spans an order of magnitude
             ax.xaxis.set_minor_locator(NullLocator())
         ticks = sorted(rows["x_mid"].unique())
         ax.set_xticks(ticks, [f"{t:.3g}" for t in ticks])
         model_a, model_b = rows["model_a"].iloc[0], rows["model_b"].iloc[0]
-        better = f"{'<' if stats.better_direction(metric) == 'negative' else '>'} 0: {model_a} better"
-        ax.set_title(f"{metric}: {model_a} − {model_b} ({better})", fontsize=8)
+        sign = "<" if stats.better_direction(metric) == "negative" else ">"
+        title, better = f"{metric}: {model_a} − {model_b}", f"({sign} 0: {model_a} better)"
+        finish_panel(ax, f"{title} {better}" if len(title) + 1 + len(better) <= TITLE_LINE else f"{title}\n{better}")
         ax.set_xlabel(x_label or str(gaps["x"].iloc[0]), fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
     axes[0].legend(fontsize=6, title="/".join(groups) or None, title_fontsize=6)
+    return save_figure(figure, path)
+
+
+def finish_panel(ax, title: str) -> None:
+    """The zero line, title, small ticks and grid of every gap and ablation panel of the sweep."""
+    ax.axhline(0.0, color="black", lw=0.8)
+    ax.set_title(title, fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
+
+
+def save_figure(figure: Figure, path: str | Path | None) -> Figure:
+    """``figure`` as a PNG at ``path`` (None: no file), and the figure back. rgbdvs.figures, which
+    pulls in torch, is imported only when a file is asked for."""
     if path is not None:
         from rgbdvs.figures import save_png
 

@@ -79,3 +79,13 @@ def test_figure_has_one_line_per_group_and_a_bar_per_cell(tmp_path):
     assert sum(g.startswith("sweep-line:tm/") for g in gids) == 4
     assert sum(g.startswith("sweep:tm/carla/moving/") for g in gids) == 3
     assert (tmp_path / "sweep.png").stat().st_size > 0
+
+
+def test_figure_titles_wrap_only_where_two_would_overlap():
+    gaps = sweep_gaps(_table(), set_name="A", x="snr", groups=("dvs_model",), bins=2, n_boot=20)
+    titles = [ax.get_title() for ax in sweep_figure(gaps, groups=("dvs_model",)).axes]
+    assert "tm: A1 − A0 (< 0: A1 better)" in titles  # short: one line, as before
+    arms = gaps.assign(model_a="A1-classmean", model_b="A0-classmean")
+    titles = [ax.get_title() for ax in sweep_figure(arms, groups=("dvs_model",)).axes]
+    assert "tm: A1-classmean − A0-classmean\n(< 0: A1-classmean better)" in titles
+    assert all(len(line) <= 56 for title in titles for line in title.split("\n"))
