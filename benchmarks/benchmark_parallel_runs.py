@@ -5,9 +5,9 @@ run on every core? The question behind running a queue's runs two at a time on a
 
 Each layout (``processes × threads``, their product the machine's cores) starts its processes
 together; each times ``--steps`` training steps (forward, the paper's two losses, backward, SGD)
-after two warm-up steps, in the precision the converged queue trains in. Printed: seconds a
-step in each process and the samples per second of all processes together. Run it with nothing
-else on the machine (pause the queue: ``touch scripts/PAUSE``).
+after two warm-up steps (benchmark_models.training_step), in the precision the converged queue
+trains in. Printed: seconds a step in each process and the samples per second of all processes
+together. Run it with nothing else on the machine (pause the queue: ``touch scripts/PAUSE``).
 """
 from __future__ import annotations
 
@@ -17,33 +17,17 @@ import os
 import time
 
 import torch
-import torch.nn.functional as F
+from benchmark_models import make_inputs, make_targets, training_step  # this folder's model benchmark
 
 from rgbdvs.models import build_model
-from rgbdvs.precision import autocast, bf16_kernels
+from rgbdvs.precision import bf16_kernels
 
 
-def _worker(model_name: str, size: int, batch: int, steps: int, threads: int, precision: str,
+def _worker(model_name: str, size: int, batch: int, steps: int, threads: int, label: str,
             start: mp.Barrier, out: mp.Queue) -> None:
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    model = build_model(model_name)
-    generator = torch.Generator().manual_seed(0)
-    inputs = {"rgb": torch.rand(batch, 4, 3, size, size, generator=generator),
-              "dvs": (torch.rand(batch, 4, 2, size, size, generator=generator) > 0.9).float()}
-    seg = (torch.rand(batch, 4, 6, size, size, generator=generator) > 0.5).float()
-    depth = torch.rand(batch, 4, 1, size, size, generator=generator)
-    optimizer = torch.optim.SGD(model.parameters(), lr=0.01, momentum=0.9, weight_decay=1e-4)
-
-    def step() -> None:
-        with autocast("cpu", precision):
-            predicted = model(inputs)
-        loss = F.binary_cross_entropy(predicted["seg"].float(), seg) + F.smooth_l1_loss(
-            predicted["depth"].float(), depth, beta=0.5)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-
+    step = training_step(build_model(model_name), make_inputs(batch, size), make_targets(batch, size), label)
     for _ in range(2):
         step()
     start.wait()  # time the layout's processes over the same wall-clock span
@@ -57,8 +41,10 @@ def run_layout(processes: int, threads: int, args) -> tuple[list[float], float]:
     """Per-process seconds a step, and all processes' samples per second."""
     context = mp.get_context("spawn")
     start, out = context.Barrier(processes), context.Queue()
+    # benchmark_models' precision label: bf16 with the kernels the queue trains with on this machine
+    label = "fp32" if args.precision == "fp32" else {"native": "bf16", "fp32-emulated": "bf16-emu"}[bf16_kernels("cpu")]
     workers = [context.Process(target=_worker, args=(args.model, args.size, args.batch, args.steps, threads,
-                                                     args.precision, start, out)) for _ in range(processes)]
+                                                     label, start, out)) for _ in range(processes)]
     for w in workers:
         w.start()
     seconds = [out.get() for _ in workers]
