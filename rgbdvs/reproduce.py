@@ -139,6 +139,7 @@ class Context:
         self.manifests: dict[RunTag, dict[str, Any] | None] = {}  # read_committed, read once per tag
         self.wanted: list[str] = []  # the stages of this invocation
         self.unneeded_data: set[str] = set()  # sets whose every reader is committed: not generated
+        self.rerun: set[str] = set()  # the stage kinds this invocation reruns (--force and their dependents)
         self.say: Callable[[str], None] = print
         self._open: dict[tuple[str, str], Any] = {}
 
@@ -264,13 +265,18 @@ def publish_train(ctx: Context, tag: RunTag) -> None:
     copy_file(source / "log.csv", ctx.plan.out / "logs" / f"{tag}.csv")
 
 
-def best_checkpoint(ctx: Context, tag: RunTag) -> dict[str, Any]:
-    """A run's best checkpoint: from runs/ when it trained here, from its compact form when committed."""
+def best_checkpoint(ctx: Context, tag: RunTag, *, own: bool = False) -> dict[str, Any]:
+    """A run's best checkpoint as the stages after its evaluation read it: its committed float16 form
+    wherever it has one, even where runs/ still holds the full best.pt, so that this machine and a
+    fresh clone (which has only the float16 form) score the same weights. ``own``: the run's own
+    evaluation, which reads the full best.pt where the run trained here (its committed files came
+    from those weights)."""
     from rgbdvs.checkpoint import load_checkpoint, load_compact
 
-    if tag in ctx.committed:
+    full = train_dir(ctx, tag) / "best.pt"
+    if tag in ctx.committed or (not (own and full.is_file()) and read_committed(ctx, tag) is not None):
         return load_compact(committed_dir(ctx, tag) / COMPACT_NAME, map_location=ctx.plan.device)
-    return load_checkpoint(train_dir(ctx, tag) / "best.pt", map_location=ctx.plan.device)
+    return load_checkpoint(full, map_location=ctx.plan.device)
 
 
 def _eval_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
@@ -291,7 +297,7 @@ def run_evaluate(ctx: Context, tag: RunTag) -> None:
     from rgbdvs.evaluate import evaluate, measure_fps
 
     plan, test_set = ctx.plan, ctx.dataset(tag.set, "test")
-    best = best_checkpoint(ctx, tag)
+    best = best_checkpoint(ctx, tag, own=True)
     model = model_from_checkpoint(best, device=plan.device)
     precision = plan.precision_of(tag.model)
     evaluation = evaluate(model, test_set, device=plan.device, limit=plan.scale.eval_samples, progress=plan.progress,
@@ -984,9 +990,9 @@ def committed_data(ctx: Context, set_name: str) -> dict[str, Any] | None:
     if ctx.plan.data_root:
         return None  # --data ROOT is opened and checked, never generated
     readers = _data_readers(ctx, set_name)
-    done = bool(readers) and all(
+    done = bool(readers) and all(stage.name not in ctx.rerun and (  # a forced reader reads the set
         read_committed(ctx, unit) is not None if stage.name in ("train", "evaluate") else
-        committed_stage(ctx, stage, unit) is not None for stage, unit in readers)
+        committed_stage(ctx, stage, unit) is not None) for stage, unit in readers)
     if not done:
         return None
     ctx.unneeded_data.add(set_name)
@@ -1484,6 +1490,7 @@ def run(
                          + (f", committed {sorted(plan.only)}" if plan.only is not None else ""))
     wanted = _with_needs(stages)
     cache, ctx = StageCache(plan.runs / "stages", force=force, verbose=verbose), Context(plan)
+    ctx.rerun = cache.rerun
     ctx.say, ctx.wanted = cache.say, wanted
     with RunsLock(plan.runs, wait=wait, log=cache.say):
         _mkdir(plan.out)

@@ -34,6 +34,32 @@ def test_gaps_and_ablation_stages_write_their_tables(tmp_path, stand_ins):  # no
 
 
 
+def test_a_run_trained_here_is_rescored_from_its_committed_weights_as_a_fresh_clone_would(
+        tmp_path, stand_ins, monkeypatch):  # noqa: F811
+    """Stages after a run's evaluation read its committed float16 weights even where runs/ still holds
+    the full best.pt, so that rerunning them here and on a fresh clone scores the same weights."""
+    import shutil
+
+    import rgbdvs.checkpoint
+
+    only = dict(models=("A1",), sets=("A",), stages=["ablation"])
+    _run(tmp_path, **{**only, "stages": ["evaluate", "ablation"]})  # evaluating the run commits it
+    out = tmp_path / "results" / "tiny"
+    assert (out / "runs" / "A_A1_seed0" / "best.compact.pt").is_file()
+    loaded, load_compact, load_checkpoint = [], rgbdvs.checkpoint.load_compact, rgbdvs.checkpoint.load_checkpoint
+    monkeypatch.setattr(rgbdvs.checkpoint, "load_compact", lambda p, **k: (loaded.append(p.name), load_compact(p, **k))[1])
+    monkeypatch.setattr(rgbdvs.checkpoint, "load_checkpoint",
+                        lambda p, **k: (loaded.append(p.name), load_checkpoint(p, **k))[1])
+    here = _run(tmp_path, force=["ablation"], **only)
+    assert {r.name: r.source for r in here.stages}["train/A/A1/seed0"] != "committed"  # runs/ has its best.pt
+    assert loaded == ["best.compact.pt"]
+    on_this_machine = (out / "ablation.csv").read_bytes()
+    shutil.rmtree(tmp_path / "runs")  # a fresh clone: the committed float16 weights only
+    _run(tmp_path, force=["ablation"], **only)  # set A generated again: the forced ablation reads it
+    assert stand_ins == ["A", "A"]
+    assert loaded == ["best.compact.pt"] * 2 and (out / "ablation.csv").read_bytes() == on_this_machine
+
+
 def test_the_ablation_ci_averages_a1s_seeds_and_covers_their_mean(tmp_path, stand_ins):  # noqa: F811
     two = dataclasses.replace(TINY, name="tiny-two", seeds=(0, 1))
     _run(tmp_path, scale=two, models=("A1",), sets=("A",), stages=["ablation"])
