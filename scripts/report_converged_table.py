@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Print the rows of REPORT.md §7's converged table from the committed results/converged CSVs,
-and §8's dark-pair tables from each committed results/converged_night*/, so that the report's
-numbers are read, not typed:  python scripts/report_converged_table.py"""
+its ledger of the committed runs from their manifests and logs, and §8's dark-pair tables from each
+committed results/converged_night*/, so that the report's numbers are read, not typed:
+python scripts/report_converged_table.py"""
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -112,6 +114,20 @@ for s in "AB":  # W-Net (capped, one seed), where its run is committed; FPS with
           f"A1 − W-Net, TM {gap(s, 'tm', b_='W-Net')}, at night {gap(s, 'tm', 'time_of_day', 'night', b_='W-Net')}, "
           f"class-mean IoU {gap(s, 'iou_class_mean', b_='W-Net')}; FPS {w.fps:.1f} on {w.fps_device} "
           f"(A1 {a1_fps.fps:.1f} on {a1_fps.fps_device}, {a1_fps.fps_runs} runs))")
+
+# REPORT.md §7: the ledger of committed runs. The machine is the one that timed its FPS (it finished and
+# evaluated the run); bf16's kernels are those its manifest records (manifests before A_A1_seed2 record none).
+print("\n| run | epochs (best) | best val TM | minutes of epochs | s / epoch (median) | finished on | precision |")
+print("| --- | --- | --- | --- | --- | --- | --- |")
+for run in sorted(Path(f"{base}/runs").glob("*/manifest.json")):
+    manifest = json.loads(run.read_text())
+    seconds = pd.read_csv(run.parent / "log.csv").seconds
+    fps = json.loads((run.parent / "eval" / "fps.json").read_text())
+    precision = manifest["key"]["train"]["precision"]
+    if precision == "bf16":
+        precision += f" ({(manifest.get('committed_on') or {}).get('bf16_kernels') or 'kernels not recorded'})"
+    print(f"| {manifest['tag']} | {manifest['epochs']} ({manifest['best_epoch']}) | {manifest['best_val_tm']:.3f} "
+          f"| {seconds.sum() / 60:.1f} | {seconds.median():.0f} | {fps['device']} | {precision} |")
 
 # REPORT.md §8: A1 − A0 TM on the sweep set by RGB CNR quartile (moving ego), and at night by light level
 label = {"carla": "carla", "carla_sigma": "carla σ = 0.03", "linear": "linear"}
