@@ -33,7 +33,6 @@ def test_gaps_and_ablation_stages_write_their_tables(tmp_path, stand_ins):  # no
     assert all(r.cached for r in again.stages if r.name in ("gaps", "ablation"))
 
 
-
 def test_a_run_trained_here_is_rescored_from_its_committed_weights_as_a_fresh_clone_would(
         tmp_path, stand_ins, monkeypatch):  # noqa: F811
     """Stages after a run's evaluation read its committed float16 weights even where runs/ still holds
