@@ -78,7 +78,11 @@ if Path(f"{base}/ablation_ci.csv").is_file():  # the same with a CI over A1's se
         print(f"| A1's TM change, {value}: zeroed / matched swap [CI over seeds, then samples] | | | "
               + " | ".join(" / ".join(ci(pick(s, m, cond, value)) for m in ("zero", "swap_matched")) for s in "AB") + " |")
 
-for s in "AB":  # the class-mean Dice arm, where its run is committed
+for s in "AB":  # the class-mean Dice arms, where their runs are committed
+    if seeds("A0-classmean", s) and not seeds("A1-classmean", s):  # the A0 arm alone: no pair to compare yet
+        print(f"(A0-classmean, set {s}: TM {f(mean('A0-classmean', s, 'tm'))}, joint IoU {f(mean('A0-classmean', s, 'iou'))}; "
+              f"IoU pole, pedestrian, vehicle {cls('A0-classmean', s)}; class-mean IoU {f(cm('A0-classmean', s).mean())}; "
+              "A1-classmean not committed yet)")
     if not seeds("A1-classmean", s):
         continue
     arm = a[(a.set == s) & (a.model == "A1-classmean")]
