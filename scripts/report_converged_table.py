@@ -33,6 +33,15 @@ def cm(model, set_):
     return pd.concat([v for k, v in pc.items() if k.startswith(f"{set_}_{model}_")], axis=1).mean(axis=1)
 
 
+def night_iou(model, set_, classes=("pole", "pedestrian", "vehicle")):
+    """IoUs of ``classes`` pooled over the night test samples of each seed, then averaged over seeds."""
+    per_seed = []
+    for path in sorted(Path(f"{base}/eval").glob(f"{set_}_{model}_seed*_per_sample.csv")):
+        night = pd.read_csv(path).query("time_of_day == 'night'")
+        per_seed.append([night[f"inter_{c}"].sum() / night[f"union_{c}"].sum() for c in classes])
+    return ", ".join(f(v) for v in pd.DataFrame(per_seed).mean())
+
+
 def gap(set_, metric, cond="all", value="all", a_="A1", b_="A0"):
     r = g[(g.set == set_) & (g.metric == metric) & (g.condition == cond) & (g.value == value) & (g.model_a == a_) & (g.model_b == b_)]
     if r.empty:
@@ -81,8 +90,8 @@ if Path(f"{base}/ablation_ci.csv").is_file():  # the same with a CI over A1's se
 for s in "AB":  # the class-mean Dice arms, where their runs are committed
     if seeds("A0-classmean", s) and not seeds("A1-classmean", s):  # the A0 arm alone: no pair to compare yet
         print(f"(A0-classmean, set {s}: TM {f(mean('A0-classmean', s, 'tm'))}, joint IoU {f(mean('A0-classmean', s, 'iou'))}; "
-              f"IoU pole, pedestrian, vehicle {cls('A0-classmean', s)}; class-mean IoU {f(cm('A0-classmean', s).mean())}; "
-              "A1-classmean not committed yet)")
+              f"IoU pole, pedestrian, vehicle {cls('A0-classmean', s)}, at night {night_iou('A0-classmean', s)}; "
+              f"class-mean IoU {f(cm('A0-classmean', s).mean())}; A1-classmean not committed yet)")
     if not seeds("A1-classmean", s):
         continue
     arm = a[(a.set == s) & (a.model == "A1-classmean")]
