@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from rgbdvs.ablation import _class_iou
 from rgbdvs.claims import seed_plan
 from rgbdvs.stats import load_per_sample
 
@@ -16,6 +17,7 @@ t = pd.read_csv(f"{base}/test_results.csv")
 g = pd.read_csv(f"{base}/gaps.csv")
 a = pd.read_csv(f"{base}/ablation.csv")
 table1 = pd.read_csv(f"{base}/table1.csv")
+per_sample = load_per_sample(Path(f"{base}/eval"))
 pc = {}
 for tag in t.apply(lambda r: f"{r.dataset[-1]}_{r.model}_seed{int(r.seed)}", axis=1):
     pc[tag] = pd.read_csv(f"{base}/eval/{tag}_per_class.csv").set_index("class")["iou_pooled"]
@@ -35,11 +37,9 @@ def cm(model, set_):
 
 def night_iou(model, set_, classes=("pole", "pedestrian", "vehicle")):
     """IoUs of ``classes`` pooled over the night test samples of each seed, then averaged over seeds."""
-    per_seed = []
-    for path in sorted(Path(f"{base}/eval").glob(f"{set_}_{model}_seed*_per_sample.csv")):
-        night = pd.read_csv(path).query("time_of_day == 'night'")
-        per_seed.append([night[f"inter_{c}"].sum() / night[f"union_{c}"].sum() for c in classes])
-    return ", ".join(f(v) for v in pd.DataFrame(per_seed).mean())
+    night = per_sample[(per_sample.model == model) & (per_sample.set.astype(str) == set_)
+                       & (per_sample.time_of_day == "night")].groupby("run_seed")
+    return ", ".join(f(night.apply(_class_iou, c).mean()) for c in classes)
 
 
 def gap(set_, metric, cond="all", value="all", a_="A1", b_="A0"):
@@ -161,7 +161,7 @@ for s in "AB":
     print(f"set {s}: largest |IoU gap| of a thin class in any cell: {thin.difference.abs().max():.3f}")
 
 # REPORT.md §7: how many seeds per model Welch's check needs (rgbdvs.claims.seed_plan)
-plan = seed_plan(load_per_sample(Path(f"{base}/eval")), planned_seeds=5)
+plan = seed_plan(per_sample, planned_seeds=5)
 count = lambda k: "> 10 000" if pd.isna(k) else f"{int(k)}"
 print("\n| set, quantity | estimate | seeds A1 / A0 | seed SD A1 / A0 | Welch ± now | Welch ± at 5 seeds "
       "| seeds for the paper's gap | seeds for the estimate |")
