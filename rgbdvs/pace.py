@@ -8,9 +8,13 @@ the committed runs of that model needed:
 
     minutes = epochs × (train / train speed + val / eval speed) × DATA_OVERHEAD + test / eval speed
 
-It never answers less than the longest committed run of that model on this scale.
+It never answers less than the longest committed run of that model on this scale. For a run that
+an earlier sitting left half-done (``--log`` names its ``log.csv``), it counts only the epochs still to
+come, and no fewer than the early stop's patience still needs after the run's best epoch:
 
     python -m rgbdvs.pace --scale converged --model A1 --precision bf16     # prints minutes
+    python -m rgbdvs.pace --scale converged --model A1 --precision bf16 \
+        --log runs/converged/train/A/A1/seed3-f786d9e2/log.csv             # the rest of that run
 """
 
 from __future__ import annotations
@@ -27,7 +31,8 @@ import torch
 from rgbdvs.runs import ROOT, committed_logs, longest_run_minutes
 from rgbdvs.scales import Scale, get_scale
 
-__all__ = ["DATA_OVERHEAD", "Pace", "measure_speed", "committed_epochs", "expected_run_minutes"]
+__all__ = ["DATA_OVERHEAD", "Pace", "Progress", "measure_speed", "committed_epochs", "expected_run_minutes",
+           "read_progress"]
 
 # Epoch time beyond the timed steps (data loading, logging, checkpoints, other work on the cores):
 # converged_night3's A0 on an AVX2 EPYC took 37–43 s an epoch with the cores to itself, up to 121 s
@@ -46,11 +51,13 @@ class Pace:
     eval_samples_per_s: float
     committed_minutes: float | None  # the longest committed run of the model on this scale
     load: float | None = None  # the 1-minute load average when the steps were timed (None: unknown)
+    done: int = 0  # epochs an interrupted run already has; ``minutes`` and ``epochs`` are what remains
 
     def __str__(self) -> str:
         committed = "none" if self.committed_minutes is None else f"{self.committed_minutes:.0f} min"
         load = "" if self.load is None else f" (load average {self.load:.1f} on {os.cpu_count()} CPUs while timed)"
-        return (f"{self.minutes:.0f} min: {self.epochs} epochs ({self.epochs_from}) at {self.train_samples_per_s:.1f} "
+        done = f", {self.done} done" if self.done else ""
+        return (f"{self.minutes:.0f} min: {self.epochs} epochs ({self.epochs_from}{done}) at {self.train_samples_per_s:.1f} "
                 f"train / {self.eval_samples_per_s:.1f} eval samples/s measured here{load}; "
                 f"longest committed {committed}")
 
@@ -95,6 +102,24 @@ def measure_speed(model_name: str, *, image_size: int, batch_size: int, precisio
     return batch_size / median_seconds(train_step, True), batch_size / median_seconds(eval_step, False)
 
 
+@dataclass(frozen=True)
+class Progress:
+    """How far an interrupted run got: epochs in its log, and epochs since its best one."""
+    epochs: int
+    epochs_since_best: int
+
+
+def read_progress(log: str | Path) -> Progress:
+    """The progress of the run whose ``log.csv`` (rgbdvs.train's, one row per epoch) is ``log``."""
+    import pandas as pd
+
+    table = pd.read_csv(log)
+    if "epochs_since_best" not in table.columns:
+        raise ValueError(f"{log}: no 'epochs_since_best' column (columns: {', '.join(table.columns)}); "
+                         "is it a training log.csv?")
+    return Progress(len(table), int(table["epochs_since_best"].iloc[-1]) if len(table) else 0)
+
+
 def committed_epochs(scale: Scale, model: str, *, results: Path = RESULTS) -> tuple[int, str]:
     """The most epochs any committed run of ``model`` took: on ``scale``, else on its baseline scale,
     else of any model on ``scale``; else the scale's epoch cap (200 where it has none)."""
@@ -112,8 +137,11 @@ def committed_epochs(scale: Scale, model: str, *, results: Path = RESULTS) -> tu
 
 
 def expected_run_minutes(scale: Scale, model: str, precision: str, *, results: Path = RESULTS,
-                         steps: int = 2) -> Pace:
-    """The expected training-plus-test minutes of one run of ``model`` on ``scale`` here (no margin)."""
+                         steps: int = 2, progress: Progress | None = None) -> Pace:
+    """The expected training-plus-test minutes of one run of ``model`` on ``scale`` here (no margin);
+    with ``progress``, of the rest of that interrupted run: the epochs the committed runs needed less
+    those done, but at least the early stop's patience less the epochs since its best, and within the
+    epoch cap. The committed-run floor shrinks in the same proportion."""
     from rgbdvs.reproduce import Plan
 
     plan = Plan(scale=scale, seeds=(0,), wnet_seeds=(0,), models=(model,), sets=("A",), device="cpu", runs=None,
@@ -122,13 +150,20 @@ def expected_run_minutes(scale: Scale, model: str, precision: str, *, results: P
     train_speed, eval_speed = measure_speed(config.model, image_size=scale.image_size,
                                             batch_size=config.batch_size, precision=config.precision, steps=steps,
                                             model_options=config.model_options)
-    epochs, source = committed_epochs(scale, model, results=results)
+    total, source = committed_epochs(scale, model, results=results)
+    epochs, done = total, 0
+    if progress is not None:
+        done = progress.epochs
+        epochs = max(total - done, config.early_stop_patience - progress.epochs_since_best, 1)
+        if config.max_epochs:
+            epochs = max(min(epochs, config.max_epochs - done), 0)
     n_train, n_val, n_test = (scale.sizes[k] for k in ("train", "val", "test"))
     epoch_s = (n_train / train_speed + n_val / eval_speed) * DATA_OVERHEAD
     minutes = (epochs * epoch_s + n_test / eval_speed) / 60
     committed = longest_run_minutes(results / scale.name / "runs", model)
+    floor = (committed or 0.0) * min(epochs / total, 1.0)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None  # other work slows the timed steps
-    return Pace(max(minutes, committed or 0.0), epochs, source, train_speed, eval_speed, committed, load)
+    return Pace(max(minutes, floor), epochs, source, train_speed, eval_speed, committed, load, done)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -136,9 +171,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scale", required=True)
     parser.add_argument("--model", required=True)
     parser.add_argument("--precision", default="fp32")
+    parser.add_argument("--log", type=Path, help="log.csv of an interrupted run of this model: time only its rest")
     parser.add_argument("--verbose", action="store_true", help="say how the minutes were reached (on stderr)")
     args = parser.parse_args(argv)
-    pace = expected_run_minutes(get_scale(args.scale), args.model, args.precision)
+    progress = read_progress(args.log) if args.log else None
+    pace = expected_run_minutes(get_scale(args.scale), args.model, args.precision, progress=progress)
     if args.verbose:
         import sys
 

@@ -7,8 +7,9 @@
 # named PAUSE next to QUEUE holds the queue before the next run (the current one finishes).
 # STOP_AT (anything `date -d` reads, e.g. STOP_AT=04:40): start no run that might not finish by then,
 # judged by `python -m rgbdvs.pace` (+20 %): the epochs the committed runs of its model needed, at the
-# speed of a few steps timed on this machine, and never less than its longest committed run; a
-# shorter run further down the queue that does fit goes first, and the queue stops when none fits.
+# speed of a few steps timed on this machine, and never less than its longest committed run (for a
+# run left half-done under runs/, only the epochs it has left); a shorter run further down the queue
+# that does fit goes first, and the queue stops when none fits.
 # A run's precision is the plan's, PRECISION, except where the scale sets its own
 # (rgbdvs.scales.Scale.precision_of: the converged scale trains W-Net in fp32, the converged_night
 # scales every run).
@@ -40,9 +41,12 @@ while true; do
       refused=1; continue
     fi
     if [ -n "${STOP_AT:-}" ]; then
-      [ -n "${need_of[$model]:-}" ] || need_of[$model]=$(( 72 * $(python3 -m rgbdvs.pace --scale "$scale" \
-        --model "$model" --precision "$precision" --verbose) ))  # seconds: minutes × 60 × 1.2
-      need=${need_of[$model]}
+      # a run an earlier sitting left half-done resumes from its last.pt: time only its rest
+      log=$(ls -t runs/"$scale"/train/"$set"/"$model"/seed"$seed"-*/log.csv 2>/dev/null | head -1 || true)
+      key=$model; [ -n "$log" ] && key=$tag
+      [ -n "${need_of[$key]:-}" ] || need_of[$key]=$(( 72 * $(python3 -m rgbdvs.pace --scale "$scale" \
+        --model "$model" --precision "$precision" ${log:+--log "$log"} --verbose) ))  # s: min × 60 × 1.2
+      need=${need_of[$key]}
       if (( $(date +%s) + need > $(date -d "$STOP_AT" +%s) )); then
         echo "[queue] $(date -u +%FT%TZ) $tag may take $(( need / 60 )) min, past STOP_AT=$STOP_AT; skipped"; continue
       fi

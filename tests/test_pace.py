@@ -90,3 +90,43 @@ def test_cli_prints_whole_minutes_rounded_up(monkeypatch, capsys):
     assert pace.main(["--scale", "ci", "--model", "A0", "--verbose"]) == 0
     captured = capsys.readouterr()
     assert captured.out == "13\n" and "[pace] ci A0 (fp32): 12 min: 3 epochs (x)" in captured.err
+
+
+def training_log(path: Path, since_best: list[int]) -> Path:
+    """A log.csv as rgbdvs.train writes it, reduced to the columns the pace reads."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame({"epoch": range(1, len(since_best) + 1), "epochs_since_best": since_best}).to_csv(path, index=False)
+    return path
+
+
+def test_an_interrupted_run_is_timed_for_the_epochs_it_has_left(tmp_path, monkeypatch):
+    monkeypatch.setattr(pace, "measure_speed", lambda *a, **k: (10.0, 40.0))
+    s = scale(max_epochs=None)
+    commit(tmp_path, "dark", "A_A1_seed0", 100, seconds=6.0)  # 100 epochs in 10 min on its machine
+    epoch_s = (100 / 10 + 20 / 40) * pace.DATA_OVERHEAD  # 14.7 s
+    whole = pace.expected_run_minutes(s, "A1", "fp32", results=tmp_path)
+    assert (whole.epochs, whole.done) == (100, 0)
+    # 60 epochs done, the best 2 epochs ago: the committed run's 40 remaining beat the patience's 33
+    log = training_log(tmp_path / "run" / "log.csv", [0] * 58 + [1, 2])
+    assert pace.read_progress(log) == pace.Progress(60, 2)
+    rest = pace.expected_run_minutes(s, "A1", "fp32", results=tmp_path, progress=pace.read_progress(log))
+    assert (rest.epochs, rest.done) == (40, 60) and "60 done" in str(rest)
+    assert rest.minutes == pytest.approx((40 * epoch_s + 30 / 40) / 60)
+    # past the committed run's length, the early stop still needs 35 − 5 epochs
+    late = pace.expected_run_minutes(s, "A1", "fp32", results=tmp_path, progress=pace.Progress(120, 5))
+    assert late.epochs == 30
+    # an epoch cap bounds what is left
+    capped = pace.expected_run_minutes(scale(max_epochs=50), "A1", "fp32", results=tmp_path,
+                                       progress=pace.Progress(45, 0))
+    assert capped.epochs == 5
+    # the committed floor (10 min for 100 epochs) shrinks with the epochs left: 30 epochs, ≥ 3 min
+    commit(tmp_path, "dark", "B_A1_seed0", 100, seconds=60.0)  # 100 min: now the floor
+    assert pace.expected_run_minutes(s, "A1", "fp32", results=tmp_path,
+                                     progress=pace.Progress(120, 5)).minutes == pytest.approx(30.0)
+
+
+def test_a_file_that_is_not_a_training_log_is_named(tmp_path):
+    bad = tmp_path / "log.csv"
+    pd.DataFrame({"epoch": [1]}).to_csv(bad, index=False)
+    with pytest.raises(ValueError, match=r"log\.csv: no 'epochs_since_best' column"):
+        pace.read_progress(bad)

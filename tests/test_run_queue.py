@@ -36,10 +36,12 @@ run.mkdir(parents=True, exist_ok=True)
 import argparse, json, os, sys
 p = argparse.ArgumentParser()
 p.add_argument("--scale"); p.add_argument("--model"); p.add_argument("--precision"); p.add_argument("--verbose", action="store_true")
+p.add_argument("--log")
 a = p.parse_args()
 with open("pace_calls.txt", "a") as calls:
-    calls.write(f"{a.scale} {a.model} {a.precision}\\n")
-print(json.loads(os.environ.get("FAKE_MINUTES", "{}")).get(a.model, 60))
+    calls.write(f"{a.scale} {a.model} {a.precision}" + (f" --log {a.log}" if a.log else "") + "\\n")
+minutes = json.loads(os.environ.get("FAKE_MINUTES", "{}")).get(a.model, 60)
+print(os.environ.get("FAKE_REST_MINUTES", minutes) if a.log else minutes)
 ''',
     "precision.py": '''
 import os
@@ -131,6 +133,19 @@ def test_stop_at_asks_rgbdvs_pace_once_per_model_with_the_scale_and_precision(re
     assert "A_A1_seed0 may take 54 min" in result.stdout  # 45 min + 20 %
     asked = (repo / "pace_calls.txt").read_text().splitlines()
     assert asked[:2] == ["converged A1 bf16", "converged A0 bf16"]  # then again after the A0 run, for A1
+
+
+def test_stop_at_times_a_half_done_run_by_its_log_and_resumes_it_when_the_rest_fits(repo: Path) -> None:
+    log = repo / "runs" / "converged" / "train" / "A" / "A1" / "seed0-f786d9e2" / "log.csv"
+    log.parent.mkdir(parents=True)
+    log.write_text("epoch,epochs_since_best\n1,0\n")
+    result = queue(repo, STOP_AT=f"@{int(time.time()) + 30 * 60}",
+                   FAKE_MINUTES=json.dumps({"A1": 600, "A0": 600}), FAKE_REST_MINUTES="20")
+    assert result.returncode == 0, result.stderr
+    assert calls(repo) == ["A A1 0 bf16"]  # its 20 min left (24 with the margin) fit; a whole A0 run does not
+    asked = (repo / "pace_calls.txt").read_text().splitlines()
+    assert asked[0] == f"converged A1 bf16 --log {log.relative_to(repo)}"
+    assert "B_A0_seed1 may take 720 min" in result.stdout
 
 
 def test_bf16_without_fast_hardware_is_refused_unless_allowed(repo: Path) -> None:
