@@ -15,6 +15,8 @@ come, and no fewer than the early stop's patience still needs after the run's be
     python -m rgbdvs.pace --scale converged --model A1 --precision bf16     # prints minutes
     python -m rgbdvs.pace --scale converged --model A1 --precision bf16 \
         --log runs/converged/train/A/A1/seed3-f786d9e2/log.csv             # the rest of that run
+    python -m rgbdvs.pace --scale converged --model A1 --precision bf16 --set A --seed 3
+                                          # the same, finding the folder reproduce would resume in
 """
 
 from __future__ import annotations
@@ -172,14 +174,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", required=True)
     parser.add_argument("--precision", default="fp32")
     parser.add_argument("--log", type=Path, help="log.csv of an interrupted run of this model: time only its rest")
+    parser.add_argument("--set", help="with --seed: the run; if runs/ holds it half-done (the folder reproduce "
+                                      "resumes it in), time only its rest")
+    parser.add_argument("--seed", type=int)
     parser.add_argument("--verbose", action="store_true", help="say how the minutes were reached (on stderr)")
     args = parser.parse_args(argv)
-    progress = read_progress(args.log) if args.log else None
+    if (args.set is None) != (args.seed is None) or (args.set is not None and args.log is not None):
+        parser.error("--set and --seed go together, and not with --log")
+    log = args.log
+    if args.set is not None:
+        from rgbdvs.reproduce import resume_dir
+        from rgbdvs.runs import RunTag
+
+        folder = resume_dir(args.scale, RunTag(args.set, args.model, args.seed), precision=args.precision)
+        log = folder / "log.csv" if folder is not None and (folder / "log.csv").is_file() else None
+    progress = read_progress(log) if log else None
     pace = expected_run_minutes(get_scale(args.scale), args.model, args.precision, progress=progress)
     if args.verbose:
         import sys
 
-        print(f"[pace] {args.scale} {args.model} ({args.precision}): {pace}", file=sys.stderr)
+        rest = f" (the rest of {log})" if log else ""
+        print(f"[pace] {args.scale} {args.model} ({args.precision}){rest}: {pace}", file=sys.stderr)
     print(math.ceil(pace.minutes))
     return 0
 

@@ -241,6 +241,22 @@ def train_dir(ctx: Context, tag: RunTag) -> Path:
     return ctx.plan.runs / "train" / tag.set / tag.model / f"seed{tag.seed}-{_hash(_train_key(ctx, tag))[:8]}"
 
 
+def resume_dir(scale: str | Scale, tag: RunTag, *, precision: str = "fp32", device: str | None = None,
+               runs: str | Path = ROOT / "runs", out: str | Path = ROOT / "results") -> Path | None:
+    """The folder under ``runs`` in which ``run(scale, precision=...)`` would resume ``tag``, when it
+    exists: ``train_dir`` with the data hash of the set's stamp. None where the set has no stamp of
+    this scale's configuration or the run no folder. Reads no data (for the queue's time estimate)."""
+    plan = make_plan(scale, seeds=(tag.seed,), models=(tag.model,), sets=(tag.set,), device=device, out=out,
+                     runs=runs, data_root=None, progress=False, precision=precision)
+    ctx, label = Context(plan), f"data/{tag.set}"
+    stamp = StageCache(plan.runs / "stages", verbose=False)._read_stamp(label)
+    if stamp is None or stamp["hash"] != _hash({"stage": "data", "key": _data_key(ctx, tag.set)}):
+        return None
+    ctx.hashes[label] = stamp["content"]  # what the data stage returns while its outputs match the stamp
+    folder = train_dir(ctx, tag)
+    return folder if folder.is_dir() else None
+
+
 def _train_outputs(ctx: Context, tag: RunTag) -> list[Path]:
     return [train_dir(ctx, tag) / "best.pt", train_dir(ctx, tag) / "log.csv"]
 

@@ -142,3 +142,21 @@ def committed_logs(runs_dir: str | Path, model: str | None = None) -> dict[RunTa
     """The training logs of the committed runs of ``model`` (None: of every model) under ``runs_dir``."""
     return {tag: pd.read_csv(Path(runs_dir) / str(tag) / "log.csv")
             for tag in committed_runs(runs_dir) if model in (None, tag.model)}
+
+
+def stopping_note(manifest: Mapping[str, Any]) -> str:
+    """How a committed run ended, from its ``manifest.json`` (``reproduce.commit_run``'s): its
+    learning-rate schedule, and whether the early stop or the epoch cap ended it. The queue's commit
+    message says this, so a run the cap stopped is not called trained to the paper's rule."""
+    train, epochs, best = manifest["key"]["train"], int(manifest["epochs"]), int(manifest["best_epoch"])
+    patience, cap = train["early_stop_patience"], train["max_epochs"]
+    schedule = (f"plateau halving (patience {train['plateau_patience']}) down to {train['min_lr']:g}"
+                if train["plateau"] else f"constant learning rate {train['lr']:g}")
+    if patience is not None and epochs - best >= patience:
+        end = f"early stop at epoch {epochs}, {epochs - best} epochs after the best ({best})"
+    elif cap is not None and epochs >= cap:
+        end = (f"stopped by the {cap}-epoch cap, {epochs - best} epoch{'s' * (epochs - best != 1)} after the best ({best})"
+               + (f", before the early stop's {patience}" if patience is not None else ""))
+    else:
+        end = f"ended at epoch {epochs}, best {best}"
+    return f"{schedule}; {end}"

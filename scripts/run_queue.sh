@@ -8,7 +8,7 @@
 # STOP_AT (anything `date -d` reads, e.g. STOP_AT=04:40): start no run that might not finish by then,
 # judged by `python -m rgbdvs.pace` (+20 %): the epochs the committed runs of its model needed, at the
 # speed of a few steps timed on this machine, and never less than its longest committed run (for a
-# run left half-done under runs/, only the epochs it has left); a shorter run further down the queue
+# run left half-done under runs/, only the epochs it has left: `pace --set --seed`); a shorter run further down the queue
 # that does fit goes first, and the queue stops when none fits.
 # A run's precision is the plan's, PRECISION, except where the scale sets its own
 # (rgbdvs.scales.Scale.precision_of: the converged scale trains W-Net in fp32, the converged_night
@@ -41,11 +41,11 @@ while true; do
       refused=1; continue
     fi
     if [ -n "${STOP_AT:-}" ]; then
-      # a run an earlier sitting left half-done resumes from its last.pt: time only its rest
-      log=$(ls -t runs/"$scale"/train/"$set"/"$model"/seed"$seed"-*/log.csv 2>/dev/null | head -1 || true)
-      key=$model; [ -n "$log" ] && key=$tag
+      # a run an earlier sitting left half-done resumes from its last.pt: pace finds its folder (the one
+      # reproduce resumes in) and times only its rest, so such a run is asked about on its own
+      key=$model; compgen -G "runs/$scale/train/$set/$model/seed$seed-*" >/dev/null && key=$tag
       [ -n "${need_of[$key]:-}" ] || need_of[$key]=$(( 72 * $(python3 -m rgbdvs.pace --scale "$scale" \
-        --model "$model" --precision "$precision" ${log:+--log "$log"} --verbose) ))  # s: min × 60 × 1.2
+        --model "$model" --precision "$precision" --set "$set" --seed "$seed" --verbose) ))  # s: min × 60 × 1.2
       need=${need_of[$key]}
       if (( $(date +%s) + need > $(date -d "$STOP_AT" +%s) )); then
         echo "[queue] $(date -u +%FT%TZ) $tag may take $(( need / 60 )) min, past STOP_AT=$STOP_AT; skipped"; continue
@@ -67,11 +67,12 @@ while true; do
   python3 -m rgbdvs reproduce --scale "$scale" --precision "$precision" --sets "$set" --only "$model" \
       --seeds "$seed" --stages evaluate --quiet --wait
   echo "[queue] $(date -u +%FT%TZ) finished $tag in $(( $(date +%s) - start )) s"
-  rule="trained to the paper's stopping rule"
-  [ "$model" = W-Net ] && rule="trained at the W-Net paper's constant learning rate up to its epoch cap (Scale.wnet_max_epochs), or to the early stop after 35 epochs without improvement if that came first"
+  # how it ended (early stop, or the epoch cap first), from its manifest: rgbdvs.runs.stopping_note
+  ended=$(python3 -c "import json, sys; from rgbdvs.runs import stopping_note
+print(stopping_note(json.load(open(sys.argv[1]))))" "results/$scale/runs/$tag/manifest.json") || ended="ending not read"
   for try in 1 2 3 4 5; do
     git add "results/$scale/runs/$tag" && \
-      git commit -q -m "results/$scale/runs/$tag: $model on set $set, seed $seed ($run_precision, $scale scale), $rule" -- "results/$scale/runs/$tag" && break
+      git commit -q -m "results/$scale/runs/$tag: $model on set $set, seed $seed ($run_precision, $scale scale): $ended" -- "results/$scale/runs/$tag" && break
     sleep 10
   done
 done

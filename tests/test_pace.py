@@ -130,3 +130,25 @@ def test_a_file_that_is_not_a_training_log_is_named(tmp_path):
     pd.DataFrame({"epoch": [1]}).to_csv(bad, index=False)
     with pytest.raises(ValueError, match=r"log\.csv: no 'epochs_since_best' column"):
         pace.read_progress(bad)
+
+
+def test_cli_set_and_seed_time_the_rest_of_the_run_in_the_folder_reproduce_resumes(tmp_path, monkeypatch, capsys):
+    from rgbdvs import reproduce
+    from rgbdvs.runs import RunTag
+
+    log = training_log(tmp_path / "seed3-abcd" / "log.csv", [0, 0, 1])
+    asked, seen = [], []
+    monkeypatch.setattr(reproduce, "resume_dir", lambda scale, tag, **k: asked.append((scale, tag, k)) or log.parent)
+    monkeypatch.setattr(pace, "expected_run_minutes",
+                        lambda *a, progress=None, **k: seen.append(progress) or pace.Pace(5.0, 1, "x", 1.0, 1.0, None))
+    assert pace.main(["--scale", "converged", "--model", "A1", "--precision", "bf16", "--set", "B", "--seed", "3",
+                      "--verbose"]) == 0
+    assert asked == [("converged", RunTag("B", "A1", 3), {"precision": "bf16"})]
+    assert seen == [pace.Progress(3, 1)] and f"(the rest of {log})" in capsys.readouterr().err
+    monkeypatch.setattr(reproduce, "resume_dir", lambda *a, **k: None)  # not started here: a whole run
+    assert pace.main(["--scale", "converged", "--model", "A1", "--set", "B", "--seed", "3"]) == 0
+    assert seen[-1] is None
+    for argv in (["--set", "B"], ["--seed", "3"], ["--set", "B", "--seed", "3", "--log", str(log)]):
+        with pytest.raises(SystemExit):
+            pace.main(["--scale", "converged", "--model", "A1", *argv])
+    assert "--set and --seed go together" in capsys.readouterr().err

@@ -129,6 +129,18 @@ def test_a_longer_schedule_retrains_only_what_depends_on_it(tmp_path, first_run)
     assert len(pd.read_csv(tmp_path / "results" / "tiny" / "logs" / "A_A1_seed0.csv")) == 3
 
 
+def test_resume_dir_finds_the_folder_the_train_stage_used(tmp_path, first_run):
+    where = dict(device="cpu", runs=tmp_path / "runs", out=tmp_path / "results")
+    stamp = json.loads((tmp_path / "runs" / "tiny" / "stages" / "train__A__A1__seed0.json").read_text())
+    used = {Path(p).parent for p in stamp["outputs"]}  # best.pt and log.csv, as the stage recorded them
+    assert len(used) == 1
+    assert reproduce.resume_dir(TINY, RunTag("A", "A1", 0), **where) == used.pop()
+    assert reproduce.resume_dir(TINY, RunTag("A", "A1", 5), **where) is None  # never started
+    assert reproduce.resume_dir(TINY, RunTag("A", "A1", 0), precision="bf16", **where) is None  # other settings
+    other_data = Scale(**{**TINY.to_dict(), "data_seed": TINY.data_seed + 1})
+    assert reproduce.resume_dir(other_data, RunTag("A", "A1", 0), **where) is None  # the set's stamp is of other data
+
+
 def test_stage_records_list_each_stage_once_in_dependency_order():
     names = [stage.name for stage in reproduce.STAGES_LIST]
     assert names == list(reproduce.STAGES) and len(set(names)) == len(names)

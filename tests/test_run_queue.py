@@ -30,18 +30,24 @@ with open("calls.txt", "a") as calls:
     calls.write(f"{a.sets} {a.only} {a.seeds} {a.precision}\\n")
 run = pathlib.Path("results", a.scale, "runs", f"{a.sets}_{a.only}_seed{a.seeds}")
 run.mkdir(parents=True, exist_ok=True)
-(run / "manifest.json").write_text("{}")
+(run / "manifest.json").write_text(json.dumps({"ended": "early stop at epoch 9"}))  # read by the stand-in stopping_note
+''',
+    "runs.py": '''
+def stopping_note(manifest):
+    return manifest["ended"]
 ''',
     "pace.py": '''
-import argparse, json, os, sys
+import argparse, glob, json, os, sys
 p = argparse.ArgumentParser()
 p.add_argument("--scale"); p.add_argument("--model"); p.add_argument("--precision"); p.add_argument("--verbose", action="store_true")
-p.add_argument("--log")
+p.add_argument("--set"); p.add_argument("--seed")
 a = p.parse_args()
 with open("pace_calls.txt", "a") as calls:
-    calls.write(f"{a.scale} {a.model} {a.precision}" + (f" --log {a.log}" if a.log else "") + "\\n")
+    calls.write(f"{a.scale} {a.model} {a.precision} {a.set} {a.seed}\\n")
+# the real pace finds the folder reproduce resumes in (reproduce.resume_dir); here: any of the run
+half_done = glob.glob(f"runs/{a.scale}/train/{a.set}/{a.model}/seed{a.seed}-*/log.csv")
 minutes = json.loads(os.environ.get("FAKE_MINUTES", "{}")).get(a.model, 60)
-print(os.environ.get("FAKE_REST_MINUTES", minutes) if a.log else minutes)
+print(os.environ.get("FAKE_REST_MINUTES", minutes) if half_done else minutes)
 ''',
     "precision.py": '''
 import os
@@ -109,9 +115,9 @@ def test_trains_the_pending_runs_in_order_and_commits_each(repo: Path) -> None:
     assert result.returncode == 0, result.stderr
     assert calls(repo) == ["A A1 0 bf16", "B A0 1 bf16"]  # A_A0_seed0 is committed already
     subjects = git(repo, "log", "--format=%s").splitlines()
-    assert subjects[:2] == [
-        "results/converged/runs/B_A0_seed1: A0 on set B, seed 1 (bf16, converged scale), trained to the paper's stopping rule",
-        "results/converged/runs/A_A1_seed0: A1 on set A, seed 0 (bf16, converged scale), trained to the paper's stopping rule"]
+    assert subjects[:2] == [  # how each ended: rgbdvs.runs.stopping_note of its manifest
+        "results/converged/runs/B_A0_seed1: A0 on set B, seed 1 (bf16, converged scale): early stop at epoch 9",
+        "results/converged/runs/A_A1_seed0: A1 on set A, seed 0 (bf16, converged scale): early stop at epoch 9"]
     assert "nothing left" in result.stdout
     assert queue(repo).returncode == 0 and len(calls(repo)) == 2  # a second pass has nothing to do
 
@@ -132,20 +138,32 @@ def test_stop_at_asks_rgbdvs_pace_once_per_model_with_the_scale_and_precision(re
     assert calls(repo) == ["B A0 1 bf16"]  # A0: 30 min + 20 % fits in 50
     assert "A_A1_seed0 may take 54 min" in result.stdout  # 45 min + 20 %
     asked = (repo / "pace_calls.txt").read_text().splitlines()
-    assert asked[:2] == ["converged A1 bf16", "converged A0 bf16"]  # then again after the A0 run, for A1
+    assert asked[:2] == ["converged A1 bf16 A 0", "converged A0 bf16 B 1"]  # then again after the A0 run, for A1
 
 
-def test_stop_at_times_a_half_done_run_by_its_log_and_resumes_it_when_the_rest_fits(repo: Path) -> None:
-    log = repo / "runs" / "converged" / "train" / "A" / "A1" / "seed0-f786d9e2" / "log.csv"
+def test_stop_at_times_a_half_done_run_on_its_own_and_resumes_it_when_the_rest_fits(repo: Path) -> None:
+    (repo / "scripts" / "queue.txt").write_text("A A1 0\nA A1 1\nB A0 1\n")
+    log = repo / "runs" / "converged" / "train" / "A" / "A1" / "seed1-f786d9e2" / "log.csv"
     log.parent.mkdir(parents=True)
     log.write_text("epoch,epochs_since_best\n1,0\n")
     result = queue(repo, STOP_AT=f"@{int(time.time()) + 30 * 60}",
                    FAKE_MINUTES=json.dumps({"A1": 600, "A0": 600}), FAKE_REST_MINUTES="20")
     assert result.returncode == 0, result.stderr
-    assert calls(repo) == ["A A1 0 bf16"]  # its 20 min left (24 with the margin) fit; a whole A0 run does not
+    # seed 1's 20 min left (24 with the margin) fit; a whole A1 (seed 0) or A0 run does not
+    assert calls(repo) == ["A A1 1 bf16"]
     asked = (repo / "pace_calls.txt").read_text().splitlines()
-    assert asked[0] == f"converged A1 bf16 --log {log.relative_to(repo)}"
-    assert "B_A0_seed1 may take 720 min" in result.stdout
+    # seed 1 is not given seed 0's whole-run answer: a run with a folder is asked about on its own;
+    # after it, the two left are asked again and neither fits
+    assert asked == ["converged A1 bf16 A 0", "converged A1 bf16 A 1", "converged A1 bf16 A 0", "converged A0 bf16 B 1"]
+    assert "A_A1_seed0 may take 720 min" in result.stdout and "B_A0_seed1 may take 720 min" in result.stdout
+
+
+def test_a_manifest_whose_ending_cannot_be_read_is_still_committed(repo: Path) -> None:
+    (repo / "fake" / "rgbdvs" / "runs.py").write_text("def stopping_note(manifest):\n    raise KeyError('key')\n")
+    (repo / "scripts" / "queue.txt").write_text("A A1 2\n")
+    result = queue(repo)
+    assert result.returncode == 0, result.stderr
+    assert git(repo, "log", "-1", "--format=%s").strip().endswith("(bf16, converged scale): ending not read")
 
 
 def test_bf16_without_fast_hardware_is_refused_unless_allowed(repo: Path) -> None:
@@ -162,9 +180,8 @@ def test_without_fast_bf16_a_run_the_scale_trains_in_fp32_still_goes(repo: Path)
     (repo / "scripts" / "queue.txt").write_text("A A1 0\nA W-Net 0\nB A0 1\n")
     result = queue(repo, FAKE_FAST_BF16="0", FAKE_WNET_PRECISION="fp32")
     assert calls(repo) == ["A W-Net 0 bf16"]  # the plan's precision is passed; the scale gives W-Net fp32
-    assert git(repo, "log", "-1", "--format=%s").startswith("results/converged/runs/A_W-Net_seed0: W-Net on set A, "
-                                                           "seed 0 (fp32, converged scale), trained at the W-Net paper's "
-                                                           "constant learning rate up to its epoch cap")
+    assert git(repo, "log", "-1", "--format=%s").strip() == ("results/converged/runs/A_W-Net_seed0: W-Net on set A, "
+                                                    "seed 0 (fp32, converged scale): early stop at epoch 9")
     assert result.returncode == 3 and "bf16 has no fast hardware here" in result.stderr  # only bf16 runs left
 
 

@@ -63,3 +63,24 @@ def test_longest_run_minutes_takes_the_longest_committed_run_of_the_model(tmp_pa
     assert longest_run_minutes(tmp_path, "W-Net") is None
     assert longest_run_minutes(tmp_path) == 30.0  # any model's
     assert longest_run_minutes(tmp_path / "none") is None
+
+
+def manifest(epochs: int, best: int, *, plateau: bool = True, cap: int | None = 200) -> dict:
+    """The fields of a committed run's manifest.json that stopping_note reads."""
+    train = {"plateau": plateau, "plateau_patience": 5, "min_lr": 1e-5, "lr": 0.1 if plateau else 1e-3,
+             "early_stop_patience": 35, "max_epochs": cap}
+    return {"epochs": epochs, "best_epoch": best, "key": {"train": train}}
+
+
+@pytest.mark.parametrize("run, note", [
+    (manifest(73, 38), "plateau halving (patience 5) down to 1e-05; early stop at epoch 73, 35 epochs after the best (38)"),
+    (manifest(200, 175), "plateau halving (patience 5) down to 1e-05; stopped by the 200-epoch cap, "
+                         "25 epochs after the best (175), before the early stop's 35"),
+    (manifest(30, 29, plateau=False, cap=30), "constant learning rate 0.001; stopped by the 30-epoch cap, "
+                                               "1 epoch after the best (29), before the early stop's 35"),
+    (manifest(12, 10, cap=None), "plateau halving (patience 5) down to 1e-05; ended at epoch 12, best 10"),
+])
+def test_stopping_note_says_whether_the_early_stop_or_the_cap_ended_a_run(run, note):
+    from rgbdvs.runs import stopping_note
+
+    assert stopping_note(run) == note
