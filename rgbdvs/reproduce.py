@@ -250,7 +250,7 @@ def resume_dir(scale: str | Scale, tag: RunTag, *, precision: str = "fp32", devi
                      runs=runs, data_root=None, progress=False, precision=precision)
     ctx, label = Context(plan), f"data/{tag.set}"
     stamp = StageCache(plan.runs / "stages", verbose=False)._read_stamp(label)
-    if stamp is None or stamp["hash"] != _hash({"stage": "data", "key": _data_key(ctx, tag.set)}):
+    if stamp is None or stamp["hash"] != stage_digest("data", _data_key(ctx, tag.set)):
         return None
     ctx.hashes[label] = stamp["content"]  # what the data stage returns while its outputs match the stamp
     folder = train_dir(ctx, tag)
@@ -1205,6 +1205,11 @@ def with_dependents(names: Sequence[str]) -> set[str]:
     return closure
 
 
+def stage_digest(kind: str, key: dict[str, Any]) -> str:
+    """The hash a stage's stamp carries for a unit of key ``key`` (``StageCache.run``)."""
+    return _hash({"stage": kind, "key": key})
+
+
 class StageCache:
     """Skip a stage whose stamp carries the same hash and whose outputs all match the stamp.
 
@@ -1267,7 +1272,7 @@ class StageCache:
         returns the committed content hash, or a dict with "content" and optionally "produced_by",
         "seconds", "code_changed" and "message"; None: run it); return the hash later stages key on."""
         kind = name.split("/")[0]
-        digest = _hash({"stage": kind, "key": key})
+        digest = stage_digest(kind, key)
         record = self.cached_record(name, digest, outputs)
         if record is not None:
             self.records.append(record)

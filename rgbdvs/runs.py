@@ -148,15 +148,18 @@ def stopping_note(manifest: Mapping[str, Any]) -> str:
     """How a committed run ended, from its ``manifest.json`` (``reproduce.commit_run``'s): its
     learning-rate schedule, and whether the early stop or the epoch cap ended it. The queue's commit
     message says this, so a run the cap stopped is not called trained to the paper's rule."""
+    from rgbdvs.train import stop_reason
+
     train, epochs, best = manifest["key"]["train"], int(manifest["epochs"]), int(manifest["best_epoch"])
-    patience, cap = train["early_stop_patience"], train["max_epochs"]
+    patience, cap, since_best = train["early_stop_patience"], train["max_epochs"], epochs - best
     schedule = (f"plateau halving (patience {train['plateau_patience']}) down to {train['min_lr']:g}"
                 if train["plateau"] else f"constant learning rate {train['lr']:g}")
-    if patience is not None and epochs - best >= patience:
-        end = f"early stop at epoch {epochs}, {epochs - best} epochs after the best ({best})"
-    elif cap is not None and epochs >= cap:
-        end = (f"stopped by the {cap}-epoch cap, {epochs - best} epoch{'s' * (epochs - best != 1)} after the best ({best})"
-               + (f", before the early stop's {patience}" if patience is not None else ""))
+    reason = stop_reason(epochs, since_best, patience=patience, max_epochs=cap)
+    if reason == "early_stop":
+        end = f"early stop at epoch {epochs}, {since_best} epochs after the best ({best})"
+    elif reason == "max_epochs":
+        end = (f"stopped by the {cap}-epoch cap, {since_best} epoch{'s' * (since_best != 1)} after the best "
+               f"({best}), before the early stop's {patience}")
     else:
         end = f"ended at epoch {epochs}, best {best}"
     return f"{schedule}; {end}"

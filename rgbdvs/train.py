@@ -130,15 +130,22 @@ class EarlyStopping:
         self.epochs_since_best += 1
         return False
 
-    @property
-    def should_stop(self) -> bool:
-        return self.epochs_since_best >= self.patience
-
     def state_dict(self) -> dict[str, Any]:
         return dict(vars(self))
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         vars(self).update(state)
+
+
+def stop_reason(epochs_done: int, epochs_since_best: int, *, patience: int, max_epochs: int | None) -> str:
+    """"early_stop" (``patience`` epochs in a row without a new best), else "max_epochs" (the cap
+    reached), else "" to train another epoch. ``Schedule`` stops by it; ``runs.stopping_note`` reads
+    a committed run's ending back with it."""
+    if epochs_since_best >= patience:
+        return "early_stop"
+    if max_epochs is not None and epochs_done >= max_epochs:
+        return "max_epochs"
+    return ""
 
 
 def make_optimizer(params, config: TrainConfig) -> torch.optim.Optimizer:
@@ -179,12 +186,9 @@ class Schedule:
         return self.early.step(val_tm, epoch)
 
     def stop_reason(self, epochs_done: int) -> str:
-        """"early_stop", "max_epochs", or "" to train another epoch."""
-        if self.early.should_stop:
-            return "early_stop"
-        if self.max_epochs is not None and epochs_done >= self.max_epochs:
-            return "max_epochs"
-        return ""
+        """"early_stop", "max_epochs", or "" to train another epoch (``stop_reason``)."""
+        return stop_reason(epochs_done, self.early.epochs_since_best, patience=self.early.patience,
+                           max_epochs=self.max_epochs)
 
     def state_dict(self) -> dict[str, Any]:
         return {"scheduler": self.scheduler.state_dict() if self.scheduler is not None else None,
