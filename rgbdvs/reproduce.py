@@ -24,6 +24,9 @@ Training runs live in a folder named by their hash, so an interrupted run resume
 epoch; a deleted best.pt is rebuilt from the best weights kept in last.pt. A run restricted to
 some models or sets (``--only``, ``--sets``) rewrites Table 1 and the figures with just those.
 One run at a time per runs folder (``rgbdvs.locking.RunsLock``; ``wait=True`` waits).
+Inside the stages that score every run anew (``ablation`` and the sweeps), each run's scores are
+also kept under ``runs/<scale>/per_run/`` (``_per_run``: keyed by its weights, the data, the
+stage's sources and the machine), so a stage rerun because one run joined scores only that one.
 
 Committed runs: after its evaluation, each finished run is also stored small under
 ``results/<scale>/runs/<tag>/`` (log, evaluation files, ``best.compact.pt``: float16 weights, and a
@@ -46,19 +49,20 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import pickle
 import shutil
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Sequence, TypeVar
 
 import pandas as pd
 import torch
 
 from rgbdvs import provenance
 from rgbdvs.constants import ARMS, CLASSMEAN_ARM, CLASSMEAN_ARMS, PAPER_MODELS
-from rgbdvs.fileio import copy_file, write_text
+from rgbdvs.fileio import atomic_write, copy_file, write_text
 from rgbdvs.precision import PRECISIONS
 from rgbdvs.locking import RunsLock
 from rgbdvs.runs import ROOT, RunTag, collect_test_results, group_logs, load_results  # noqa: F401 (load_results: old home)
@@ -140,6 +144,7 @@ class Context:
         self.wanted: list[str] = []  # the stages of this invocation
         self.unneeded_data: set[str] = set()  # sets whose every reader is committed: not generated
         self.rerun: set[str] = set()  # the stage kinds this invocation reruns (--force and their dependents)
+        self.force: set[str] = set()  # the stage kinds named by --force: they keep no per-run scores (_per_run)
         self.say: Callable[[str], None] = print
         self._open: dict[tuple[str, str], Any] = {}
 
@@ -466,13 +471,56 @@ def _ablation_key(ctx: Context, _: None) -> dict[str, Any]:
             "modes": ABLATIONS, "n_boot": CLAIMS_BOOT, "seed": CLAIMS_SEED}
 
 
-def _ablated(ctx: Context, tag: RunTag, dataset, **options):
-    """``tag``'s best weights (a committed run's too) under ``ablation.ablate_dvs`` on ``dataset``."""
+Scores = TypeVar("Scores")
+
+
+def _machine(device: str | torch.device) -> dict[str, Any]:
+    """What one run's scores depend on besides its weights and data: the order of float sums differs
+    between CPUs, kernels and thread counts."""
+    from rgbdvs.evaluate import device_description
+    from rgbdvs.precision import bf16_kernels
+
+    return {"device": device_description(device), "torch": torch.__version__, "threads": torch.get_num_threads(),
+            "bf16_kernels": bf16_kernels(device)}
+
+
+def _per_run(ctx: Context, stage: str, tag: RunTag, what: dict[str, Any], compute: Callable[[], Scores]) -> Scores:
+    """``compute()``, one run's scores inside an aggregate stage, kept under runs/<scale>/per_run/, so
+    that a stage rerun because another run joined it scores only that run (an A1 landing rescored
+    every A1 run on the sweep set: about 20 min on two cores). Keyed by the run's trained weights,
+    ``what`` (its data and options), the stage's sources and this machine; a stage named by
+    --force computes every run afresh; an unreadable file is computed again."""
+    key = {"stage": stage, "run": str(tag), "train": ctx.hashes[_label("train", tag)], "what": what,
+           "code": code_fingerprint(stage), "machine": _machine(ctx.plan.device)}
+    folder = ctx.plan.runs / "per_run" / stage
+    path = folder / f"{tag}-{_hash(key)}.pkl"
+    if stage not in ctx.force and path.is_file():
+        try:
+            result = pickle.loads(path.read_bytes())
+            ctx.say(f"[reproduce]   {stage}: {tag}'s scores from {path.relative_to(ctx.plan.runs)}")
+            return result
+        except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError, TypeError):
+            pass
+    result = compute()
+    atomic_write(path, lambda tmp: tmp.write_bytes(pickle.dumps(result)))
+    for old in folder.glob(f"{tag}-*.pkl"):  # the run's scores under an older key: never read again
+        if old != path:
+            old.unlink(missing_ok=True)
+    return result
+
+
+def _ablated(ctx: Context, stage: str, tag: RunTag, dataset, data: Any, **options):
+    """``tag``'s best weights (a committed run's too) under ``ablation.ablate_dvs`` on ``dataset``
+    (``data``: what identifies it, for ``_per_run``)."""
     from rgbdvs.ablation import ablate_dvs
     from rgbdvs.checkpoint import model_from_checkpoint
 
-    model = model_from_checkpoint(best_checkpoint(ctx, tag), device=ctx.plan.device)
-    return ablate_dvs(model, dataset, seed=tag.seed, device=ctx.plan.device, progress=ctx.plan.progress, **options)
+    def compute():
+        model = model_from_checkpoint(best_checkpoint(ctx, tag), device=ctx.plan.device)
+        return ablate_dvs(model, dataset, seed=tag.seed, device=ctx.plan.device, progress=ctx.plan.progress,
+                          **options)
+
+    return _per_run(ctx, stage, tag, {"data": data, "options": options}, compute)
 
 
 def _ablation_outputs(ctx: Context, _: None) -> list[Path]:
@@ -492,7 +540,8 @@ def run_ablation(ctx: Context, _: None) -> None:
 
     frames, of_a1 = [], {}
     for tag in _ablation_runs(ctx):
-        result = _ablated(ctx, tag, ctx.dataset(tag.set, "test"), limit=ctx.plan.scale.eval_samples)
+        result = _ablated(ctx, "ablation", tag, ctx.dataset(tag.set, "test"), ctx.hashes.get(f"data/{tag.set}"),
+                          limit=ctx.plan.scale.eval_samples)
         frames.append(result.changes.assign(set=tag.set, model=tag.model, run_seed=tag.seed))
         if tag.model == "A1":
             of_a1.setdefault(tag.set, {})[tag.seed] = result
@@ -572,10 +621,10 @@ def _sweep_test_set(ctx: Context, set_name: str):
 def run_sweep(ctx: Context, set_name: str) -> None:
     """Write the set's sweep test set, score every A0/A1 run on it, and the gaps by RGB SNR
     (boundary contrast-to-noise; DVS model × ego) and, at night, by night light level."""
-    _score_sweep(ctx, set_name, _sweep_runs(ctx, set_name), model_a="A1", model_b="A0", tables=_sweep_tables(ctx, set_name))
+    _score_sweep(ctx, "sweep", set_name, _sweep_runs(ctx, set_name), model_a="A1", model_b="A0", tables=_sweep_tables(ctx, set_name))
 
 
-def _score_sweep(ctx: Context, set_name: str, tags: Sequence[RunTag], *, model_a: str, model_b: str,
+def _score_sweep(ctx: Context, stage: str, set_name: str, tags: Sequence[RunTag], *, model_a: str, model_b: str,
                  tables: tuple[Path, Path, Path, Path]) -> None:
     """Score ``tags`` on the set's sweep test set and write ``model_a`` − ``model_b`` by RGB SNR and,
     at night, by night light level (``tables``: the two CSVs and their figures)."""
@@ -586,10 +635,15 @@ def _score_sweep(ctx: Context, set_name: str, tags: Sequence[RunTag], *, model_a
 
     plan = ctx.plan
     test, eval_dir = _sweep_test_set(ctx, set_name), plan.out / "sweep" / "eval"
+    sweep = _sweep_key(ctx, set_name)["sweep"]
     for tag in tags:
-        model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
         precision = plan.precision_of(tag.model)  # as the model's own test (run_evaluate)
-        frame = evaluate(model, test, device=plan.device, progress=plan.progress, precision=precision).per_sample
+
+        def compute(tag=tag, precision=precision) -> pd.DataFrame:
+            model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
+            return evaluate(model, test, device=plan.device, progress=plan.progress, precision=precision).per_sample
+
+        frame = _per_run(ctx, stage, tag, {"sweep": sweep, "precision": precision}, compute)
         write_text(eval_dir / f"{tag}_per_sample.csv", frame.to_csv(index=False))
     table = _rows_of(load_per_sample(eval_dir), tags)
     snr_csv, night_csv, png, night_png = tables
@@ -627,7 +681,7 @@ def _sweep_arms_outputs(ctx: Context, set_name: str) -> list[Path]:
 def run_sweep_arms(ctx: Context, set_name: str) -> None:
     """The class-mean arms (A1 and A0 with the class-mean Dice) scored on the sweep set: their gap,
     thin classes included, by RGB SNR and at night by night light level."""
-    _score_sweep(ctx, set_name, _set_runs(ctx, set_name, SWEEP_ARMS), model_a=SWEEP_ARMS[0], model_b=SWEEP_ARMS[1],
+    _score_sweep(ctx, "sweep_arms", set_name, _set_runs(ctx, set_name, SWEEP_ARMS), model_a=SWEEP_ARMS[0], model_b=SWEEP_ARMS[1],
                  tables=_sweep_tables(ctx, set_name, "arms_"))
 
 
@@ -657,7 +711,8 @@ def run_sweep_ablation(ctx: Context, set_name: str) -> None:
     from rgbdvs.sweep_gaps import sweep_figure
 
     test = _sweep_test_set(ctx, set_name)
-    results = {tag.seed: _ablated(ctx, tag, test) for tag in _set_runs(ctx, set_name, ("A1",))}
+    sweep = _sweep_key(ctx, set_name)["sweep"]
+    results = {tag.seed: _ablated(ctx, "sweep_ablation", tag, test, sweep) for tag in _set_runs(ctx, set_name, ("A1",))}
     table = ablation_table(results, set_name=set_name)
     snr_csv, night_csv, *pngs = _sweep_ablation_outputs(ctx, set_name)
     by_snr = ablation_changes(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
@@ -689,7 +744,8 @@ def run_sweep_class_ablation(ctx: Context, set_name: str) -> None:
     from rgbdvs.sweep_class_ablation import ARM_ABLATIONS, class_ablation_figure, class_ablation_table
 
     test = _sweep_test_set(ctx, set_name)
-    results = {tag.seed: _ablated(ctx, tag, test, modes=ARM_ABLATIONS)
+    sweep = _sweep_key(ctx, set_name)["sweep"]
+    results = {tag.seed: _ablated(ctx, "sweep_class_ablation", tag, test, sweep, modes=ARM_ABLATIONS)
                for tag in _set_runs(ctx, set_name, (CLASSMEAN_ARM,))}
     table = class_ablation_table(results, set_name=set_name, model=CLASSMEAN_ARM)
     csv, png = _sweep_class_outputs(ctx, set_name)
@@ -1511,7 +1567,7 @@ def run(
                          + (f", committed {sorted(plan.only)}" if plan.only is not None else ""))
     wanted = _with_needs(stages)
     cache, ctx = StageCache(plan.runs / "stages", force=force, verbose=verbose), Context(plan)
-    ctx.rerun = cache.rerun
+    ctx.rerun, ctx.force = cache.rerun, cache.force
     ctx.say, ctx.wanted = cache.say, wanted
     with RunsLock(plan.runs, wait=wait, log=cache.say):
         _mkdir(plan.out)

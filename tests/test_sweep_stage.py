@@ -192,3 +192,59 @@ def test_dark_pair_sets_a_dark_scales_pair_against_its_baselines_scene_by_scene(
     again = _run(tmp_path, scale=DARK, sets=("A",), stages=["dark_pair"])
     assert {r.name: r.cached for r in again.stages}["dark_pair/A"]
     assert "dark_pair/A" not in {r.name for r in _run(tmp_path, scale=SWEPT, sets=("A",), stages=["dark_pair"]).stages}
+
+
+def _counting(monkeypatch, module, name: str, calls: list, which):
+    """Wrap ``module.name`` so that each call appends ``which(args, kwargs)`` to ``calls``."""
+    real = getattr(module, name)
+
+    def counted(*args, **kwargs):
+        calls.append(which(args, kwargs))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, counted)
+
+
+def test_a_seed_joining_the_sweep_ablation_is_the_only_one_ablated_again(tmp_path, stand_ins, monkeypatch):  # noqa: F811
+    """reproduce._per_run: the rerun for a new seed ablates that seed alone and writes the bytes a
+    fresh directory, ablating every seed, writes; --force ablates them all again."""
+    import rgbdvs.ablation as ablation
+
+    calls = []
+    _counting(monkeypatch, ablation, "ablate_dvs", calls, lambda args, kwargs: kwargs["seed"])
+    _fake_sweep(monkeypatch, [])
+    one = dict(scale=SWEPT, sets=("A",), models=("A0", "A1"), stages=["sweep_ablation"])
+    _run(tmp_path / "grown", seeds=(0,), **one)
+    _run(tmp_path / "grown", seeds=(0, 1), **one)
+    assert calls == [0, 1]
+    _run(tmp_path / "fresh", seeds=(0, 1), **one)
+    assert calls == [0, 1, 0, 1]
+    for name in ("A_dvs_ablation_snr.csv", "A_dvs_ablation_night_light.csv"):
+        grown, fresh = (tmp_path / d / "results" / SWEPT.name / "sweep" / name for d in ("grown", "fresh"))
+        assert grown.read_bytes() == fresh.read_bytes(), name
+    _run(tmp_path / "grown", seeds=(0, 1), force=["sweep_ablation"], **one)
+    assert calls[4:] == [0, 1]
+
+
+def test_the_sweep_rescores_only_runs_without_readable_scores(tmp_path, stand_ins, monkeypatch):  # noqa: F811
+    import rgbdvs.evaluate as evaluate
+
+    calls = []
+    _counting(monkeypatch, evaluate, "evaluate", calls, lambda args, kwargs: type(args[1]).__name__)
+    written = []
+    _fake_sweep(monkeypatch, written)
+    one = dict(scale=SWEPT, sets=("A",), models=("A0", "A1"), stages=["sweep"])
+    _run(tmp_path, **one)
+    assert calls.count("SweepSamples") == 4
+    out = tmp_path / "results" / SWEPT.name / "sweep"
+    kept = {p.name: p.read_bytes() for p in (out / "eval").glob("*.csv")}
+    (out / "eval" / "A_A1_seed1_per_sample.csv").unlink()  # the stage reruns ...
+    memo = tmp_path / "runs" / SWEPT.name / "per_run" / "sweep"
+    [broken] = memo.glob("A_A0_seed0-*.pkl")
+    broken.write_bytes(b"not a pickle")  # ... and scores A0 seed 0 again: its kept scores are unreadable
+    again = _run(tmp_path, **one)
+    assert not {r.name: r.cached for r in again.stages}["sweep/A"]
+    assert calls.count("SweepSamples") == 5
+    assert {p.name: p.read_bytes() for p in (out / "eval").glob("*.csv")} == kept
+    assert sorted(p.name.split("-")[0] for p in memo.glob("*.pkl")) == [f"A_{m}_seed{s}" for m in ("A0", "A1")
+                                                                          for s in (0, 1)]
