@@ -540,7 +540,7 @@ def run_ablation(ctx: Context, _: None) -> None:
 
     frames, of_a1 = [], {}
     for tag in _ablation_runs(ctx):
-        result = _ablated(ctx, "ablation", tag, ctx.dataset(tag.set, "test"), ctx.hashes.get(f"data/{tag.set}"),
+        result = _ablated(ctx, "ablation", tag, ctx.dataset(tag.set, "test"), ctx.hashes[f"data/{tag.set}"],
                           limit=ctx.plan.scale.eval_samples)
         frames.append(result.changes.assign(set=tag.set, model=tag.model, run_seed=tag.seed))
         if tag.model == "A1":
@@ -581,12 +581,17 @@ def _scored_precision(ctx: Context, models: Sequence[str]) -> str:
     return found[0]
 
 
-def _sweep_key(ctx: Context, set_name: str) -> dict[str, Any]:
+def _sweep_recipe(ctx: Context, set_name: str) -> dict[str, Any]:
+    """What the set's sweep test set is made from: the part of every sweep stage's key that names it."""
     from rgbdvs.sweep import DVS_MODELS, SWEEP_LEVELS, SWEEP_STREAM
 
     s = ctx.plan.scale
-    return {"sweep": {"set": set_name, "n": s.sweep_samples, "seed": s.data_seed, "image_size": s.image_size,
-                      "stream": SWEEP_STREAM, "levels": SWEEP_LEVELS, "dvs_models": DVS_MODELS},
+    return {"set": set_name, "n": s.sweep_samples, "seed": s.data_seed, "image_size": s.image_size,
+            "stream": SWEEP_STREAM, "levels": SWEEP_LEVELS, "dvs_models": DVS_MODELS}
+
+
+def _sweep_key(ctx: Context, set_name: str) -> dict[str, Any]:
+    return {"sweep": _sweep_recipe(ctx, set_name),
             "train": _hashes_of(ctx, "train", _sweep_runs(ctx, set_name)),
             "precision": _scored_precision(ctx, SWEEP_MODELS)}
 
@@ -635,7 +640,7 @@ def _score_sweep(ctx: Context, stage: str, set_name: str, tags: Sequence[RunTag]
 
     plan = ctx.plan
     test, eval_dir = _sweep_test_set(ctx, set_name), plan.out / "sweep" / "eval"
-    sweep = _sweep_key(ctx, set_name)["sweep"]
+    sweep = _sweep_recipe(ctx, set_name)
     for tag in tags:
         precision = plan.precision_of(tag.model)  # as the model's own test (run_evaluate)
 
@@ -667,7 +672,7 @@ def _sweep_arms_units(ctx: Context) -> list[str]:
 
 
 def _sweep_arms_key(ctx: Context, set_name: str) -> dict[str, Any]:
-    return {"sweep": _sweep_key(ctx, set_name)["sweep"], "pair": SWEEP_ARMS,
+    return {"sweep": _sweep_recipe(ctx, set_name), "pair": SWEEP_ARMS,
             "train": _hashes_of(ctx, "train", _set_runs(ctx, set_name, SWEEP_ARMS)),
             "precision": _scored_precision(ctx, SWEEP_ARMS)}
 
@@ -689,7 +694,7 @@ def run_sweep_arms(ctx: Context, set_name: str) -> None:
 def _sweep_ablation_key(ctx: Context, set_name: str) -> dict[str, Any]:
     from rgbdvs.ablation import ABLATIONS
 
-    return {"sweep": _sweep_key(ctx, set_name)["sweep"], "modes": ABLATIONS,
+    return {"sweep": _sweep_recipe(ctx, set_name), "modes": ABLATIONS,
             "train": _hashes_of(ctx, "train", _set_runs(ctx, set_name, ("A1",)))}
 
 
@@ -711,7 +716,7 @@ def run_sweep_ablation(ctx: Context, set_name: str) -> None:
     from rgbdvs.sweep_gaps import sweep_figure
 
     test = _sweep_test_set(ctx, set_name)
-    sweep = _sweep_key(ctx, set_name)["sweep"]
+    sweep = _sweep_recipe(ctx, set_name)
     results = {tag.seed: _ablated(ctx, "sweep_ablation", tag, test, sweep) for tag in _set_runs(ctx, set_name, ("A1",))}
     table = ablation_table(results, set_name=set_name)
     snr_csv, night_csv, *pngs = _sweep_ablation_outputs(ctx, set_name)
@@ -728,7 +733,7 @@ def run_sweep_ablation(ctx: Context, set_name: str) -> None:
 def _sweep_class_key(ctx: Context, set_name: str) -> dict[str, Any]:
     from rgbdvs.sweep_class_ablation import ARM_ABLATIONS
 
-    return {"sweep": _sweep_key(ctx, set_name)["sweep"], "modes": ARM_ABLATIONS,
+    return {"sweep": _sweep_recipe(ctx, set_name), "modes": ARM_ABLATIONS,
             "train": _hashes_of(ctx, "train", _set_runs(ctx, set_name, (CLASSMEAN_ARM,)))}
 
 
@@ -744,7 +749,7 @@ def run_sweep_class_ablation(ctx: Context, set_name: str) -> None:
     from rgbdvs.sweep_class_ablation import ARM_ABLATIONS, class_ablation_figure, class_ablation_table
 
     test = _sweep_test_set(ctx, set_name)
-    sweep = _sweep_key(ctx, set_name)["sweep"]
+    sweep = _sweep_recipe(ctx, set_name)
     results = {tag.seed: _ablated(ctx, "sweep_class_ablation", tag, test, sweep, modes=ARM_ABLATIONS)
                for tag in _set_runs(ctx, set_name, (CLASSMEAN_ARM,))}
     table = class_ablation_table(results, set_name=set_name, model=CLASSMEAN_ARM)
