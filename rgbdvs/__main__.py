@@ -48,10 +48,11 @@ def parser() -> argparse.ArgumentParser:
                    help="when another run holds the runs folder, wait for it instead of stopping")
     r.set_defaults(usage_error=r.error)  # argparse's exit with this subcommand's usage line
 
-    from rgbdvs import cli_train, predict  # issue 13: each module builds its sub-parser and runs it
+    from rgbdvs import cli_train, partial, predict  # issue 13: each module builds its sub-parser and runs it
 
     cli_train.add_parser(sub)
     predict.add_parser(sub)
+    partial.add_parser(sub)
     return p
 
 
@@ -74,10 +75,10 @@ def _reproduce_arguments(args: argparse.Namespace) -> dict:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = parser().parse_args(argv)
-    if args.command in ("train", "predict"):  # issue 13
-        from rgbdvs import cli_train, predict
+    if args.command in ("train", "predict", "save-partial"):  # issue 13
+        from rgbdvs import cli_train, partial, predict
 
-        return (cli_train if args.command == "train" else predict).run(args)
+        return {"train": cli_train, "predict": predict, "save-partial": partial}[args.command].run(args)
     if args.command == "reproduce":
         from rgbdvs import reproduce
         from rgbdvs.locking import RunsLocked

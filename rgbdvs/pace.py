@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--precision", default="fp32")
     parser.add_argument("--log", type=Path, help="log.csv of an interrupted run of this model: time only its rest")
     parser.add_argument("--set", help="with --seed: the run; if runs/ holds it half-done (the folder reproduce "
-                                      "resumes it in), time only its rest")
+                                      "resumes it in) or results/<scale>/partial/ does, time only its rest")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--verbose", action="store_true", help="say how the minutes were reached (on stderr)")
     args = parser.parse_args(argv)
@@ -186,8 +186,11 @@ def main(argv: list[str] | None = None) -> int:
         from rgbdvs.reproduce import resume_dir
         from rgbdvs.runs import RunTag
 
-        folder = resume_dir(args.scale, RunTag(args.set, args.model, args.seed), precision=args.precision)
-        log = folder / "log.csv" if folder is not None and (folder / "log.csv").is_file() else None
+        tag = RunTag(args.set, args.model, args.seed)
+        folder = resume_dir(args.scale, tag, precision=args.precision)
+        saved = RESULTS / args.scale / "partial" / str(tag) / "log.csv"  # rgbdvs.partial: resumed from there
+        log = (folder / "log.csv" if folder is not None and (folder / "log.csv").is_file()
+               else saved if saved.is_file() else None)
     progress = read_progress(log) if log else None
     pace = expected_run_minutes(get_scale(args.scale), args.model, args.precision, progress=progress)
     if args.verbose:

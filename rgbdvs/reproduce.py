@@ -37,6 +37,8 @@ A stage that reads only runs (Table 1, figures, gaps, claims, ablation, the swee
 record under ``results/<scale>/stages/`` (its key over the committed runs' manifests, its outputs' sha256), taken
 as "committed" on a fresh clone; a set that only committed stages read is then not generated.
 ``committed_only`` (``--committed-only``) restricts the plan to the runs committed so far.
+An unfinished run saved by ``rgbdvs.partial`` (``results/<scale>/partial/<tag>/``) is resumed from
+there by ``run_train`` where runs/ has no ``last.pt`` of it; ``commit_run`` deletes that state.
 
 Layout: the pipeline is ``STAGES_LIST``, one ``Stage`` record per stage (its name, the stages it
 needs, its source modules, and per unit its key, outputs, run and publish functions), and
@@ -60,7 +62,7 @@ from typing import Any, Callable, Sequence, TypeVar
 import pandas as pd
 import torch
 
-from rgbdvs import provenance
+from rgbdvs import partial, provenance
 from rgbdvs.constants import ARMS, CLASSMEAN_ARM, CLASSMEAN_ARMS, PAPER_MODELS
 from rgbdvs.fileio import atomic_write, copy_file, write_text
 from rgbdvs.precision import PRECISIONS
@@ -246,20 +248,28 @@ def train_dir(ctx: Context, tag: RunTag) -> Path:
     return ctx.plan.runs / "train" / tag.set / tag.model / f"seed{tag.seed}-{_hash(_train_key(ctx, tag))[:8]}"
 
 
-def resume_dir(scale: str | Scale, tag: RunTag, *, precision: str = "fp32", device: str | None = None,
-               runs: str | Path = ROOT / "runs", out: str | Path = ROOT / "results") -> Path | None:
-    """The folder under ``runs`` in which ``run(scale, precision=...)`` would resume ``tag``, when it
-    exists: ``train_dir`` with the data hash of the set's stamp. None where the set has no stamp of
-    this scale's configuration or the run no folder. Reads no data (for the queue's time estimate)."""
+def resume_context(scale: str | Scale, tag: RunTag, *, precision: str = "fp32", device: str | None = None,
+                   runs: str | Path = ROOT / "runs", out: str | Path = ROOT / "results") -> Context | None:
+    """A Context of ``tag`` alone whose data hash is that of the set's stamp, as ``run`` would have
+    it while the set's outputs match the stamp; None where the set has no stamp of this scale's
+    configuration. Reads no data (for the queue's time estimate and ``partial.save``)."""
     plan = make_plan(scale, seeds=(tag.seed,), models=(tag.model,), sets=(tag.set,), device=device, out=out,
                      runs=runs, data_root=None, progress=False, precision=precision)
     ctx, label = Context(plan), f"data/{tag.set}"
     stamp = StageCache(plan.runs / "stages", verbose=False)._read_stamp(label)
     if stamp is None or stamp["hash"] != stage_digest("data", _data_key(ctx, tag.set)):
         return None
-    ctx.hashes[label] = stamp["content"]  # what the data stage returns while its outputs match the stamp
-    folder = train_dir(ctx, tag)
-    return folder if folder.is_dir() else None
+    ctx.hashes[label] = stamp["content"]
+    return ctx
+
+
+def resume_dir(scale: str | Scale, tag: RunTag, *, precision: str = "fp32", device: str | None = None,
+               runs: str | Path = ROOT / "runs", out: str | Path = ROOT / "results") -> Path | None:
+    """The folder under ``runs`` in which ``run(scale, precision=...)`` would resume ``tag``, when it
+    exists (``resume_context``'s ``train_dir``); None where the set has no stamp or the run no folder."""
+    ctx = resume_context(scale, tag, precision=precision, device=device, runs=runs, out=out)
+    folder = None if ctx is None else train_dir(ctx, tag)
+    return folder if folder is not None and folder.is_dir() else None
 
 
 def _train_outputs(ctx: Context, tag: RunTag) -> list[Path]:
@@ -271,6 +281,7 @@ def fresh_train(ctx: Context, tag: RunTag) -> None:
     folder = train_dir(ctx, tag)
     for path in (folder / "last.pt", folder / "best.pt", folder / "log.csv", committed_dir(ctx, tag) / MANIFEST):
         path.unlink(missing_ok=True)
+    partial.discard(ctx, tag)  # nor of a state an earlier machine saved
 
 
 def run_train(ctx: Context, tag: RunTag) -> None:
@@ -278,6 +289,7 @@ def run_train(ctx: Context, tag: RunTag) -> None:
 
     config = ctx.plan.train_config(tag.model, tag.seed)
     config.progress = ctx.plan.progress
+    partial.adopt(ctx, tag)  # an unfinished run an earlier machine saved (rgbdvs.partial)
     train(config, ctx.dataset(tag.set, "train"), ctx.dataset(tag.set, "val"), train_dir(ctx, tag))
 
 
@@ -954,8 +966,12 @@ def commit_run(ctx: Context, tag: RunTag) -> Path:
     manifest = {"format": MANIFEST_FORMAT, "tag": str(tag), "finished": True, "epochs": len(log),
                 "best_epoch": int(best["epoch"]), "best_val_tm": float(best["val_tm"]),
                 "key_hash": _hash(key), "key": key, "files": files, "committed_on": committed_on(ctx, tag)}
+    if partial.read_record(run) is not None:  # resumed from a partial state: which machine trained which epochs
+        manifest["segments"] = partial.segments(ctx, tag, len(log))
     ctx.manifests[tag] = manifest
-    return write_text(folder / MANIFEST, json.dumps(manifest, indent=1, default=str))
+    path = write_text(folder / MANIFEST, json.dumps(manifest, indent=1, default=str))
+    partial.discard(ctx, tag)
+    return path
 
 
 # --- committed stages: Table 1, the figures, gaps, ablation and sweep of committed runs ------------

@@ -10,6 +10,8 @@
 # speed of a few steps timed on this machine, and never less than its longest committed run (for a
 # run left half-done under runs/, only the epochs it has left: `pace --set --seed`); a shorter run further down the queue
 # that does fit goes first, and the queue stops when none fits.
+# A run another machine left unfinished and saved (`python -m rgbdvs save-partial`, committed under
+# results/<scale>/partial/<tag>/) is resumed from there (rgbdvs.partial); its landing commit deletes it.
 # A run's precision is the plan's, PRECISION, except where the scale sets its own
 # (rgbdvs.scales.Scale.precision_of: the converged scale trains W-Net in fp32, the converged_night
 # scales every run).
@@ -20,9 +22,13 @@
 set -euo pipefail
 queue=$1; scale=${2:-converged}; precision=${3:-bf16}
 cd "$(dirname "$0")/.."
-slow_bf16=0
+slow_bf16=0 rc=0
 python3 -c "import sys, torch; from rgbdvs.precision import bf16_is_slow
-sys.exit(1 if bf16_is_slow('cuda' if torch.cuda.is_available() else 'cpu') else 0)" || slow_bf16=1
+sys.exit(10 if bf16_is_slow('cuda' if torch.cuda.is_available() else 'cpu') else 0)" || rc=$?
+case $rc in
+  0) ;; 10) slow_bf16=1 ;;
+  *) echo "[queue] python3 could not import torch and rgbdvs (exit $rc): install environment.txt first" >&2; exit 2 ;;
+esac
 [ -n "${ALLOW_SLOW_BF16:-}" ] && slow_bf16=0
 pause="$(dirname "$queue")/PAUSE"
 while true; do
@@ -43,7 +49,10 @@ while true; do
     if [ -n "${STOP_AT:-}" ]; then
       # a run an earlier sitting left half-done resumes from its last.pt: pace finds its folder (the one
       # reproduce resumes in) and times only its rest, so such a run is asked about on its own
-      key=$model; compgen -G "runs/$scale/train/$set/$model/seed$seed-*" >/dev/null && key=$tag
+      # (or one saved under results/<scale>/partial/ that reproduce adopts: rgbdvs.partial)
+      key=$model
+      { compgen -G "runs/$scale/train/$set/$model/seed$seed-*" || [ -f "results/$scale/partial/$tag/log.csv" ]; } \
+        >/dev/null && key=$tag
       [ -n "${need_of[$key]:-}" ] || need_of[$key]=$(( 72 * $(python3 -m rgbdvs.pace --scale "$scale" \
         --model "$model" --precision "$precision" --set "$set" --seed "$seed" --verbose) ))  # s: min × 60 × 1.2
       need=${need_of[$key]}
@@ -70,9 +79,12 @@ while true; do
   # how it ended (early stop, or the epoch cap first), from its manifest: rgbdvs.runs.stopping_note
   ended=$(python3 -c "import json, sys; from rgbdvs.runs import stopping_note
 print(stopping_note(json.load(open(sys.argv[1]))))" "results/$scale/runs/$tag/manifest.json") || ended="ending not read"
+  # with the run, the deletion of the partial state it resumed from, where one was committed
+  paths=("results/$scale/runs/$tag")
+  git ls-files --error-unmatch "results/$scale/partial/$tag" >/dev/null 2>&1 && paths+=("results/$scale/partial/$tag")
   for try in 1 2 3 4 5; do
-    git add "results/$scale/runs/$tag" && \
-      git commit -q -m "results/$scale/runs/$tag: $model on set $set, seed $seed ($run_precision, $scale scale): $ended" -- "results/$scale/runs/$tag" && break
+    git add -A -- "${paths[@]}" && \
+      git commit -q -m "results/$scale/runs/$tag: $model on set $set, seed $seed ($run_precision, $scale scale): $ended" -- "${paths[@]}" && break
     sleep 10
   done
 done

@@ -137,6 +137,7 @@ def test_cli_set_and_seed_time_the_rest_of_the_run_in_the_folder_reproduce_resum
     from rgbdvs.runs import RunTag
 
     log = training_log(tmp_path / "seed3-abcd" / "log.csv", [0, 0, 1])
+    monkeypatch.setattr(pace, "RESULTS", tmp_path / "results")  # no partial state of the real results/
     asked, seen = [], []
     monkeypatch.setattr(reproduce, "resume_dir", lambda scale, tag, **k: asked.append((scale, tag, k)) or log.parent)
     monkeypatch.setattr(pace, "expected_run_minutes",
@@ -148,6 +149,10 @@ def test_cli_set_and_seed_time_the_rest_of_the_run_in_the_folder_reproduce_resum
     monkeypatch.setattr(reproduce, "resume_dir", lambda *a, **k: None)  # not started here: a whole run
     assert pace.main(["--scale", "converged", "--model", "A1", "--set", "B", "--seed", "3"]) == 0
     assert seen[-1] is None
+    # not here, but saved by another machine (rgbdvs.partial): the rest of the saved log
+    saved = training_log(tmp_path / "results" / "converged" / "partial" / "B_A1_seed3" / "log.csv", [0, 1, 2, 3])
+    assert pace.main(["--scale", "converged", "--model", "A1", "--set", "B", "--seed", "3", "--verbose"]) == 0
+    assert seen[-1] == pace.Progress(4, 3) and f"(the rest of {saved})" in capsys.readouterr().err
     for argv in (["--set", "B"], ["--seed", "3"], ["--set", "B", "--seed", "3", "--log", str(log)]):
         with pytest.raises(SystemExit):
             pace.main(["--scale", "converged", "--model", "A1", *argv])

@@ -31,6 +31,8 @@ with open("calls.txt", "a") as calls:
 run = pathlib.Path("results", a.scale, "runs", f"{a.sets}_{a.only}_seed{a.seeds}")
 run.mkdir(parents=True, exist_ok=True)
 (run / "manifest.json").write_text(json.dumps({"ended": "early stop at epoch 9"}))  # read by the stand-in stopping_note
+import shutil
+shutil.rmtree(pathlib.Path("results", a.scale, "partial", run.name), ignore_errors=True)  # as commit_run does
 ''',
     "runs.py": '''
 def stopping_note(manifest):
@@ -45,12 +47,15 @@ a = p.parse_args()
 with open("pace_calls.txt", "a") as calls:
     calls.write(f"{a.scale} {a.model} {a.precision} {a.set} {a.seed}\\n")
 # the real pace finds the folder reproduce resumes in (reproduce.resume_dir); here: any of the run
-half_done = glob.glob(f"runs/{a.scale}/train/{a.set}/{a.model}/seed{a.seed}-*/log.csv")
+half_done = (glob.glob(f"runs/{a.scale}/train/{a.set}/{a.model}/seed{a.seed}-*/log.csv")
+             or os.path.isfile(f"results/{a.scale}/partial/{a.set}_{a.model}_seed{a.seed}/log.csv"))
 minutes = json.loads(os.environ.get("FAKE_MINUTES", "{}")).get(a.model, 60)
 print(os.environ.get("FAKE_REST_MINUTES", minutes) if half_done else minutes)
 ''',
     "precision.py": '''
 import os
+if os.environ.get("FAKE_NO_TORCH"):
+    raise ImportError("No module named 'torch'")
 def bf16_is_slow(device="cpu"):
     return os.environ.get("FAKE_FAST_BF16") != "1"
 ''',
@@ -215,3 +220,40 @@ def test_a_queue_lists_every_run_of_its_scale_once(queue, scale, sets):
                      data_root=None, progress=False)
     assert len(queued) == len(set(queued))
     assert set(queued) == {str(tag) for tag in plan.run_list()}
+
+
+def _commit_partial(repo: Path, tag: str) -> Path:
+    saved = repo / "results" / "converged" / "partial" / tag
+    saved.mkdir(parents=True)
+    (saved / "log.csv").write_text("epoch,epochs_since_best\n1,0\n")
+    (saved / "partial.json").write_text("{}")
+    git(repo, "add", "results")
+    git(repo, "commit", "-q", "-m", f"partial {tag}")
+    return saved
+
+
+def test_a_run_resumed_from_a_committed_partial_state_lands_with_its_deletion(repo: Path) -> None:
+    (repo / "scripts" / "queue.txt").write_text("A A1 0\nB A0 1\n")
+    _commit_partial(repo, "A_A1_seed0")
+    result = queue(repo)
+    assert result.returncode == 0, result.stderr
+    landed = git(repo, "log", "--format=%s", "--name-status", "-2").splitlines()
+    assert "D\tresults/converged/partial/A_A1_seed0/partial.json" in landed
+    assert "A\tresults/converged/runs/A_A1_seed0/manifest.json" in landed
+    assert "partial" not in git(repo, "status", "--porcelain")
+    assert "partial" not in git(repo, "ls-files", "results")  # B_A0_seed1 had none: its commit went as before
+
+
+def test_stop_at_times_a_run_with_a_committed_partial_state_on_its_own(repo: Path) -> None:
+    (repo / "scripts" / "queue.txt").write_text("A A1 0\nA A1 1\n")
+    _commit_partial(repo, "A_A1_seed1")
+    result = queue(repo, STOP_AT=f"@{int(time.time()) + 30 * 60}",
+                   FAKE_MINUTES=json.dumps({"A1": 600}), FAKE_REST_MINUTES="20")
+    assert result.returncode == 0, result.stderr
+    assert calls(repo) == ["A A1 1 bf16"]
+
+
+def test_a_missing_torch_is_named_not_taken_for_slow_bf16(repo: Path) -> None:
+    result = queue(repo, FAKE_NO_TORCH="1")
+    assert result.returncode == 2 and calls(repo) == []
+    assert "could not import torch and rgbdvs" in result.stderr and "bf16 has no fast hardware" not in result.stderr
