@@ -41,10 +41,11 @@ def partial_dir(ctx: Context, tag: RunTag) -> Path:
 
 
 def partial_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
-    """What a saved state must have been trained with: settings (not the device) and data content."""
-    config = ctx.plan.train_config(tag.model, tag.seed).to_dict()
-    settings = {k: v for k, v in config.items() if k not in ("progress", "num_workers", "device")}
-    return {"train": settings, "data": ctx.hashes[f"data/{tag.set}"]}
+    """What a saved state must have been trained with: the settings of a committed run's key
+    (not the device) and the data's content, which its weights and RNG state continue from."""
+    from rgbdvs.reproduce import portable_settings
+
+    return {"train": portable_settings(ctx, tag), "data": ctx.hashes[f"data/{tag.set}"]}
 
 
 def read_record(folder: Path) -> dict[str, Any] | None:

@@ -863,12 +863,18 @@ def committed_dir(ctx: Context, tag: RunTag) -> Path:
     return ctx.plan.out / "runs" / str(tag)
 
 
-def _committed_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
-    """What a committed run must have been made with: its training settings (the device aside: a run
-    continues on another machine), the data's configuration (or --data content) and the test limit."""
+def portable_settings(ctx: Context, tag: RunTag) -> dict[str, Any]:
+    """A run's training settings that bind it on every machine: not the device (a run continues on
+    another machine), nor those that do not change the result."""
     config = ctx.plan.train_config(tag.model, tag.seed).to_dict()
-    settings = {k: v for k, v in config.items() if k not in ("progress", "num_workers", "device")}
-    return {"train": settings, "data": _data_key(ctx, tag.set), "eval_samples": ctx.plan.scale.eval_samples}
+    return {k: v for k, v in config.items() if k not in ("progress", "num_workers", "device")}
+
+
+def _committed_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
+    """What a committed run must have been made with: its training settings (``portable_settings``),
+    the data's configuration (or --data content) and the test limit."""
+    return {"train": portable_settings(ctx, tag), "data": _data_key(ctx, tag.set),
+            "eval_samples": ctx.plan.scale.eval_samples}
 
 
 def _committed_files(tag_dir: Path) -> list[str]:
