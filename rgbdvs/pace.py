@@ -183,12 +183,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--set and --seed go together, and not with --log")
     log = args.log
     if args.set is not None:
+        from rgbdvs import partial
         from rgbdvs.reproduce import resume_dir
         from rgbdvs.runs import RunTag
 
         tag = RunTag(args.set, args.model, args.seed)
         folder = resume_dir(args.scale, tag, precision=args.precision)
-        saved = RESULTS / args.scale / "partial" / str(tag) / "log.csv"  # rgbdvs.partial: resumed from there
+        saved = partial.saved_dir(RESULTS / args.scale, tag) / partial.LOG  # reproduce resumes from there
         log = (folder / "log.csv" if folder is not None and (folder / "log.csv").is_file()
                else saved if saved.is_file() else None)
     progress = read_progress(log) if log else None

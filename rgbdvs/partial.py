@@ -16,6 +16,7 @@ differently is not adopted (the run trains from scratch, and says why).
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import shutil
@@ -36,8 +37,13 @@ FORMAT = "rgbdvs-partial-run-1"
 STATE, LOG, RECORD = "last.pt", "log.csv", "partial.json"
 
 
+def saved_dir(out: Path, tag: RunTag) -> Path:
+    """Where ``tag``'s saved state lives under a scale's results folder ``out`` (results/<scale>)."""
+    return out / "partial" / str(tag)
+
+
 def partial_dir(ctx: Context, tag: RunTag) -> Path:
-    return ctx.plan.out / "partial" / str(tag)
+    return saved_dir(ctx.plan.out, tag)
 
 
 def partial_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
@@ -71,13 +77,12 @@ def segments(ctx: Context, tag: RunTag, epochs: int) -> list[dict[str, Any]]:
     return [*earlier, _segment(ctx, tag, first, epochs)] if epochs >= first else list(earlier)
 
 
-def save_run(ctx: Context, tag: RunTag) -> Path:
-    """Copy ``tag``'s ``last.pt`` from runs/ to its partial folder; return its record's path.
+def save_run(ctx: Context, tag: RunTag) -> dict[str, Any]:
+    """Copy ``tag``'s ``last.pt`` from runs/ to its partial folder; return the record written beside it.
     Safe beside the training process: ``last.pt`` is replaced atomically, and the bytes read once
     are the ones hashed, parsed and written."""
     import torch
 
-    from rgbdvs.checkpoint import sha256_of
     from rgbdvs.reproduce import train_dir
 
     source = train_dir(ctx, tag) / STATE
@@ -94,12 +99,13 @@ def save_run(ctx: Context, tag: RunTag) -> Path:
     key = partial_key(ctx, tag)
     record = {"format": FORMAT, "tag": str(tag), "epochs": len(log), "best_epoch": best.get("epoch"),
               "best_val_tm": best.get("val_tm"), "key_hash": _key_hash(key), "key": key,
-              "sha256": sha256_of(folder / STATE), "size": len(data), "segments": segments(ctx, tag, len(log))}
-    return write_text(folder / RECORD, json.dumps(record, indent=1, default=str))
+              "sha256": hashlib.sha256(data).hexdigest(), "size": len(data), "segments": segments(ctx, tag, len(log))}
+    write_text(folder / RECORD, json.dumps(record, indent=1, default=str))
+    return record
 
 
 def _key_hash(key: dict[str, Any]) -> str:
-    from rgbdvs.reproduce import _hash
+    from rgbdvs.reproduce import _hash  # as the committed runs' key_hash
 
     return _hash(key)
 
@@ -108,15 +114,16 @@ def adopt(ctx: Context, tag: RunTag) -> bool:
     """Before training ``tag``: where runs/ has no ``last.pt`` of it and a partial state of the
     same key is committed, copy it (and its record) into the run's folder. True when adopted."""
     from rgbdvs.checkpoint import sha256_of
-    from rgbdvs.reproduce import train_dir
+    from rgbdvs.reproduce import _label, train_dir
 
     folder, run = partial_dir(ctx, tag), train_dir(ctx, tag)
     record = read_record(folder)
     if record is None or (run / STATE).exists():
         return False
-    if record.get("key_hash") != _key_hash(partial_key(ctx, tag)):
+    here = _key_hash(partial_key(ctx, tag))
+    if record.get("key_hash") != here:
         ctx.say(f"partial run {folder} was saved under another configuration or data "
-                f"(key {record.get('key_hash')}, here {_key_hash(partial_key(ctx, tag))}); training {tag} from scratch")
+                f"(key {record.get('key_hash')}, here {here}); training {tag} from scratch")
         return False
     if not (folder / STATE).is_file() or sha256_of(folder / STATE) != record.get("sha256"):
         ctx.say(f"partial run {folder}: {folder / STATE} is missing or does not match {folder / RECORD}; "
@@ -125,7 +132,7 @@ def adopt(ctx: Context, tag: RunTag) -> bool:
     run.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(folder / RECORD, run / RECORD)
     atomic_write(run / STATE, lambda tmp: shutil.copyfile(folder / STATE, tmp))  # last: train() resumes from it
-    ctx.say(f"train/{tag.set}/{tag.model}/seed{tag.seed}: resuming from the partial run in {folder} "
+    ctx.say(f"{_label('train', tag)}: resuming from the partial run in {folder} "
             f"(epoch {record['epochs']}, best {record.get('best_epoch')})")
     return True
 
@@ -153,11 +160,10 @@ def save(scale: str | Scale, tags: Sequence[RunTag] | None = None, *, precision:
         ctx.say = say
         if read_committed(ctx, tag) is not None:
             continue  # finished and committed: nothing to hand on
-        path = save_run(ctx, tag)
-        record = json.loads(path.read_text())
+        record, folder = save_run(ctx, tag), partial_dir(ctx, tag)
         say(f"[partial] {tag}: epoch {record['epochs']} (best {record['best_epoch']}, "
-            f"val TM {record['best_val_tm']}) saved to {path.parent} ({record['size'] / 2**20:.1f} MiB)")
-        saved.append(path.parent)
+            f"val TM {record['best_val_tm']}) saved to {folder} ({record['size'] / 2**20:.1f} MiB)")
+        saved.append(folder)
     return saved
 
 
