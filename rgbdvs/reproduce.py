@@ -27,6 +27,9 @@ One run at a time per runs folder (``rgbdvs.locking.RunsLock``; ``wait=True`` wa
 Inside the stages that score every run anew (``ablation`` and the sweeps), each run's scores are
 also kept under ``runs/<scale>/per_run/`` (``_per_run``: keyed by its weights, the data, the
 stage's sources and the machine), so a stage rerun because one run joined scores only that one.
+A sweep stage also takes a run's committed per-sample scores as they are where the stage's
+committed record vouches for them under the same weights, sweep set, precision and sources
+(``_committed_scores``), so a fresh clone to which one run is added scores only that run.
 
 Committed runs: after its evaluation, each finished run is also stored small under
 ``results/<scale>/runs/<tag>/`` (log, evaluation files, ``best.compact.pt``: float16 weights, and a
@@ -147,6 +150,7 @@ class Context:
         self.unneeded_data: set[str] = set()  # sets whose every reader is committed: not generated
         self.rerun: set[str] = set()  # the stage kinds this invocation reruns (--force and their dependents)
         self.force: set[str] = set()  # the stage kinds named by --force: they keep no per-run scores (_per_run)
+        self.superseded: dict[str, dict[str, Any] | None] = {}  # unit label → its committed record, read before a rerun removed it
         self.say: Callable[[str], None] = print
         self._open: dict[tuple[str, str], Any] = {}
 
@@ -641,6 +645,31 @@ def run_sweep(ctx: Context, set_name: str) -> None:
     _score_sweep(ctx, "sweep", set_name, _sweep_runs(ctx, set_name), model_a="A1", model_b="A0", tables=_sweep_tables(ctx, set_name))
 
 
+def _committed_scores(ctx: Context, stage: str, set_name: str, sweep: dict[str, Any]) -> Callable[[RunTag, str, Path], bool]:
+    """Whether a run's per-sample file already holds its scores as the stage's committed record
+    (``results/<scale>/stages/``, as it was before this rerun) vouches for them: the run's committed
+    weights (its manifest), the same sweep set, precision and sources, the file's recorded sha256.
+    Another machine may have scored them (float sums differ between CPUs at rounding level); a
+    stage named by --force scores every run afresh."""
+    from rgbdvs.checkpoint import sha256_of
+
+    record = ctx.superseded.get(STAGE[stage].unit_label(set_name))
+    if stage in ctx.force or record is None or record.get("format") != STAGE_RECORD_FORMAT:
+        return lambda tag, precision, path: False
+    key, outputs, weights = record.get("key", {}), record.get("outputs", {}), portable_hashes(ctx)
+    same = (_hash(key.get("sweep")) == _hash(sweep) and record.get("code") == code_fingerprint(stage))
+    out = ctx.plan.out.resolve()
+
+    def vouched(tag: RunTag, precision: str, path: Path) -> bool:
+        train = weights.get(_label("train", tag))
+        entry = outputs.get(path.resolve().relative_to(out).as_posix())
+        return bool(same and train is not None and key.get("train", {}).get(str(tag)) == train
+                    and key.get("precision") == precision and entry and path.is_file()
+                    and path.stat().st_size == entry.get("size") and sha256_of(path) == entry.get("sha256"))
+
+    return vouched
+
+
 def _score_sweep(ctx: Context, stage: str, set_name: str, tags: Sequence[RunTag], *, model_a: str, model_b: str,
                  tables: tuple[Path, Path, Path, Path]) -> None:
     """Score ``tags`` on the set's sweep test set and write ``model_a`` − ``model_b`` by RGB SNR and,
@@ -653,15 +682,20 @@ def _score_sweep(ctx: Context, stage: str, set_name: str, tags: Sequence[RunTag]
     plan = ctx.plan
     test, eval_dir = _sweep_test_set(ctx, set_name), plan.out / "sweep" / "eval"
     sweep = _sweep_recipe(ctx, set_name)
+    committed = _committed_scores(ctx, stage, set_name, sweep)
     for tag in tags:
         precision = plan.precision_of(tag.model)  # as the model's own test (run_evaluate)
+        path = eval_dir / f"{tag}_per_sample.csv"
+        if committed(tag, precision, path):
+            ctx.say(f"[reproduce]   {stage}: {tag}'s scores as committed in {path.relative_to(plan.out)}")
+            continue
 
         def compute(tag=tag, precision=precision) -> pd.DataFrame:
             model = model_from_checkpoint(best_checkpoint(ctx, tag), device=plan.device)
             return evaluate(model, test, device=plan.device, progress=plan.progress, precision=precision).per_sample
 
         frame = _per_run(ctx, stage, tag, {"sweep": sweep, "precision": precision}, compute)
-        write_text(eval_dir / f"{tag}_per_sample.csv", frame.to_csv(index=False))
+        write_text(path, frame.to_csv(index=False))
     table = _rows_of(load_per_sample(eval_dir), tags)
     snr_csv, night_csv, png, night_png = tables
     pair = dict(model_a=model_a, model_b=model_b)
@@ -1624,7 +1658,9 @@ def _run_unit(ctx: Context, cache: StageCache, stage: Stage, unit: Any) -> None:
                  (lambda: committed_stage(ctx, stage, unit)) if stage.shareable else None)
     def run_it() -> None:
         if stage.shareable:  # like the stamp: no record may outlive a failed or killed rerun
-            stage_record_path(ctx, stage, unit).unlink(missing_ok=True)
+            path = stage_record_path(ctx, stage, unit)
+            ctx.superseded[label] = _read_json(path)  # what it vouched for, until the rerun replaces it
+            path.unlink(missing_ok=True)
         stage.run(ctx, unit)
 
     ctx.hashes[label] = cache.run(label, stage.key(ctx, unit), stage.outputs(ctx, unit), run_it,

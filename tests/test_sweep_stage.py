@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import sys
 import types
 
@@ -248,3 +249,36 @@ def test_the_sweep_rescores_only_runs_without_readable_scores(tmp_path, stand_in
     assert {p.name: p.read_bytes() for p in (out / "eval").glob("*.csv")} == kept
     assert sorted(p.name.split("-")[0] for p in memo.glob("*.pkl")) == [f"A_{m}_seed{s}" for m in ("A0", "A1")
                                                                           for s in (0, 1)]
+
+
+def test_a_fresh_clone_scores_only_the_runs_that_join_the_committed_sweep(tmp_path, stand_ins, monkeypatch):  # noqa: F811
+    """reproduce._committed_scores: with runs/ gone (a fresh clone), the sweep rerun for a new seed
+    scores that seed alone, keeps the committed scores' bytes and writes the tables that scoring
+    every run writes; a committed score that no longer matches its record, or --force, is scored again."""
+    import rgbdvs.evaluate as evaluate
+
+    calls = []
+    _counting(monkeypatch, evaluate, "evaluate", calls, lambda args, kwargs: type(args[1]).__name__)
+    _fake_sweep(monkeypatch, [])
+    one = dict(scale=SWEPT, sets=("A",), models=("A0", "A1"), stages=["evaluate", "sweep"])  # committed runs
+
+    def scored() -> int:
+        return calls.count("SweepSamples")
+
+    def clone(name: str, seeds: tuple[int, ...], **kwargs) -> dict[str, bytes]:
+        shutil.rmtree(tmp_path / name / "runs", ignore_errors=True)  # no per-run scores on this machine
+        _run(tmp_path / name, seeds=seeds, **one, **kwargs)
+        out = tmp_path / name / "results" / SWEPT.name / "sweep"
+        return {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*.csv")}
+
+    first = clone("grown", (0,))
+    assert scored() == 2
+    grown = clone("grown", (0, 1))
+    assert scored() == 4  # seed 1 of A0 and of A1 only
+    assert all(grown[name] == data for name, data in first.items() if name.startswith("eval/"))
+    assert clone("fresh", (0, 1)) == grown and scored() == 8  # every run scored: the same bytes
+
+    tampered = tmp_path / "grown" / "results" / SWEPT.name / "sweep" / "eval" / "A_A0_seed0_per_sample.csv"
+    tampered.write_text(tampered.read_text().replace("night", "day", 1))
+    assert clone("grown", (0, 1)) == grown and scored() == 9  # that run alone, scored again
+    assert clone("grown", (0, 1), force=["sweep"]) == grown and scored() == 13
