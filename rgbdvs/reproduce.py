@@ -513,7 +513,7 @@ def _per_run(ctx: Context, stage: str, tag: RunTag, what: dict[str, Any], comput
     if stage not in ctx.force and path.is_file():
         try:
             result = pickle.loads(path.read_bytes())
-            ctx.say(f"[reproduce]   {stage}: {tag}'s scores from {path.relative_to(ctx.plan.runs)}")
+            ctx.say(f"  {stage}: {tag}'s scores from {path.relative_to(ctx.plan.runs)}")
             return result
         except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError, TypeError):
             pass
@@ -687,7 +687,7 @@ def _score_sweep(ctx: Context, stage: str, set_name: str, tags: Sequence[RunTag]
         precision = plan.precision_of(tag.model)  # as the model's own test (run_evaluate)
         path = eval_dir / f"{tag}_per_sample.csv"
         if committed(tag, precision, path):
-            ctx.say(f"[reproduce]   {stage}: {tag}'s scores as committed in {path.relative_to(plan.out)}")
+            ctx.say(f"  {stage}: {tag}'s scores as committed in {path.relative_to(plan.out)}")
             continue
 
         def compute(tag=tag, precision=precision) -> pd.DataFrame:
