@@ -651,8 +651,6 @@ def _committed_scores(ctx: Context, stage: str, set_name: str, sweep: dict[str, 
     weights (its manifest), the same sweep set, precision and sources, the file's recorded sha256.
     Another machine may have scored them (float sums differ between CPUs at rounding level); a
     stage named by --force scores every run afresh."""
-    from rgbdvs.checkpoint import sha256_of
-
     record = ctx.superseded.get(STAGE[stage].unit_label(set_name))
     if stage in ctx.force or record is None or record.get("format") != STAGE_RECORD_FORMAT:
         return lambda tag, precision, path: False
@@ -665,7 +663,7 @@ def _committed_scores(ctx: Context, stage: str, set_name: str, sweep: dict[str, 
         entry = outputs.get(path.resolve().relative_to(out).as_posix())
         return bool(same and train is not None and key.get("train", {}).get(str(tag)) == train
                     and key.get("precision") == precision and entry and path.is_file()
-                    and path.stat().st_size == entry.get("size") and sha256_of(path) == entry.get("sha256"))
+                    and _file_entry(path) == entry)
 
     return vouched
 
@@ -1049,15 +1047,20 @@ def stage_record_path(ctx: Context, stage: Stage, unit: Any) -> Path:
     return ctx.plan.out / "stages" / (stage.unit_label(unit).replace("/", "__") + ".json")
 
 
-def _record_outputs(ctx: Context, stage: Stage, unit: Any) -> dict[str, dict[str, Any]] | None:
+def _file_entry(path: Path) -> dict[str, Any]:
+    """One output as a committed stage record lists it."""
     from rgbdvs.checkpoint import sha256_of
 
+    return {"size": path.stat().st_size, "sha256": sha256_of(path)}
+
+
+def _record_outputs(ctx: Context, stage: Stage, unit: Any) -> dict[str, dict[str, Any]] | None:
     out, files = ctx.plan.out.resolve(), {}
     for path in stage.outputs(ctx, unit):
         path = Path(path).resolve()
         if not path.is_file() or not path.is_relative_to(out):
             return None
-        files[path.relative_to(out).as_posix()] = {"size": path.stat().st_size, "sha256": sha256_of(path)}
+        files[path.relative_to(out).as_posix()] = _file_entry(path)
     return files
 
 
