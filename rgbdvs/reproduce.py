@@ -652,16 +652,16 @@ def _committed_scores(ctx: Context, stage: str, set_name: str, sweep: dict[str, 
     Another machine may have scored them (float sums differ between CPUs at rounding level); a
     stage named by --force scores every run afresh."""
     record = ctx.superseded.get(STAGE[stage].unit_label(set_name))
-    if stage in ctx.force or record is None or record.get("format") != STAGE_RECORD_FORMAT:
-        return lambda tag, precision, path: False
-    key, outputs, weights = record.get("key", {}), record.get("outputs", {}), portable_hashes(ctx)
-    same = (_hash(key.get("sweep")) == _hash(sweep) and record.get("code") == code_fingerprint(stage))
-    out = ctx.plan.out.resolve()
+    key = record.get("key", {}) if record is not None else {}
+    if (stage in ctx.force or record is None or record.get("format") != STAGE_RECORD_FORMAT
+            or _hash(key.get("sweep")) != _hash(sweep) or record.get("code") != code_fingerprint(stage)):
+        return lambda tag, precision, path: False  # another sweep set or other sources: nothing vouched
+    outputs, weights, out = record.get("outputs", {}), portable_hashes(ctx), ctx.plan.out.resolve()
 
     def vouched(tag: RunTag, precision: str, path: Path) -> bool:
         train = weights.get(_label("train", tag))
         entry = outputs.get(path.resolve().relative_to(out).as_posix())
-        return bool(same and train is not None and key.get("train", {}).get(str(tag)) == train
+        return bool(train is not None and key.get("train", {}).get(str(tag)) == train
                     and key.get("precision") == precision and entry and path.is_file()
                     and _file_entry(path) == entry)
 
