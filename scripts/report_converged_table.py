@@ -215,10 +215,17 @@ for s in "AB":
     if not path.is_file():
         continue
     night = pd.read_csv(path)
-    for metric in ("tm", "iou_pole", "iou_pedestrian", "iou_vehicle"):
-        rows = night[(night.metric == metric) & (night.dvs_model == "carla")].sort_values("x_mid", ascending=False)
-        print(f"set {s} arms (A1-classmean − A0-classmean), {metric} at night, CARLA DVS, light 1 / ⅓ / ⅒: "
-              + ", ".join(ci(r) for r in rows.itertuples()))
+    snr = pd.read_csv(f"{base}/sweep/{s}_arms_gaps_snr.csv")
+    snr = snr[(snr.dvs_model == "carla") & (snr.ego == "moving")]
+    mids = sorted(snr.x_mid.unique())
+    print(f"\nset {s} arms (A1-classmean − A0-classmean), CARLA DVS; the night columns pool moving and still ego:")
+    print("| | " + " | ".join(f"CNR ≈ {m:.2g}" for m in mids) + " | night light 1 | ⅓ | ⅒ |")
+    print("| --- |" + " --- |" * (len(mids) + 3))
+    for metric, label in (("tm", "TM"), ("iou_pole", "IoU pole"), ("iou_pedestrian", "IoU pedestrian"),
+                          ("iou_vehicle", "IoU vehicle")):
+        by_cnr = snr[snr.metric == metric].sort_values("x_mid")
+        by_light = night[(night.metric == metric) & (night.dvs_model == "carla")].sort_values("x_mid", ascending=False)
+        print(f"| {label}, moving ego | " + " | ".join(ci(r) for r in [*by_cnr.itertuples(), *by_light.itertuples()]) + " |")
 
 # REPORT.md §8, "Trained in the dark": each darker-night scale whose dark_pair stage is committed
 for scale_dir in sorted(Path("results").glob("converged_night*")):
