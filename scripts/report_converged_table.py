@@ -107,13 +107,15 @@ for s in "AB":  # the class-mean Dice arms, where their runs are committed
                     f"[{num(cells.at[m, 'ci_low'])}, {num(cells.at[m, 'ci_high'])}])"
                     for m in ("tm", "iou_pole", "iou_pedestrian", "iou_vehicle")) + " |")
     print(f"(A1-classmean, set {s}: TM {f(mean('A1-classmean', s, 'tm'))}, joint IoU {f(mean('A1-classmean', s, 'iou'))}; "
-          f"IoU pole, pedestrian, vehicle {cls('A1-classmean', s)}; class-mean IoU {f(cm('A1-classmean', s).mean())}; "
+          f"IoU pole, pedestrian, vehicle {cls('A1-classmean', s)}, at night {night_iou('A1-classmean', s)}; "
+          f"class-mean IoU {f(cm('A1-classmean', s).mean())}; "
           f"arm − A1, TM {gap(s, 'tm', a_='A1-classmean', b_='A1')}; IoU pole {gap(s, 'iou_pole', a_='A1-classmean', b_='A1')}, "
           f"pedestrian {gap(s, 'iou_pedestrian', a_='A1-classmean', b_='A1')}, vehicle {gap(s, 'iou_vehicle', a_='A1-classmean', b_='A1')})")
     if seeds("A0-classmean", s):  # the thin-object comparison: both models trained with the class-mean Dice
         pair = dict(a_="A1-classmean", b_="A0-classmean")
         print(f"(A0-classmean, set {s}: TM {f(mean('A0-classmean', s, 'tm'))}; IoU pole, pedestrian, vehicle "
-              f"{cls('A0-classmean', s)}; class-mean IoU {f(cm('A0-classmean', s).mean())}; A1-classmean − A0-classmean, "
+              f"{cls('A0-classmean', s)}, at night {night_iou('A0-classmean', s)}; class-mean IoU "
+              f"{f(cm('A0-classmean', s).mean())}; A1-classmean − A0-classmean, "
               f"TM {gap(s, 'tm', **pair)}, at night {gap(s, 'tm', 'time_of_day', 'night', **pair)}; IoU "
               + ", ".join(f"{c} {gap(s, 'iou_' + c, **pair)}" for c in ("pole", "pedestrian", "vehicle", "class_mean")) + ")")
 
