@@ -64,6 +64,13 @@ def estimate_ci(cell, quantity):
     return f"{num(cell.at[quantity, 'estimate'])} [{num(cell.at[quantity, 'ci_low'])}, {num(cell.at[quantity, 'ci_high'])}]"
 
 
+def cnr_header(first, mids, extra=()):
+    """Print a markdown table's header: ``first``, a column a CNR quartile (its midpoint), then ``extra``."""
+    columns = [first, *(f"CNR ≈ {m:.2g}" for m in mids), *extra]
+    print("|" + "|".join(f" {c} " if c else " " for c in columns) + "|")
+    print("|" + " --- |" * len(columns))
+
+
 f = lambda x: f"{x:.3f}"
 print(f"| 200 test samples per set; seeds A0 {seeds('A0','A')} / {seeds('A0','B')}, A1 {seeds('A1','A')} / {seeds('A1','B')} | A0 (A / B) | A1 (A / B) | A1 − A0, set A [95 % CI] | A1 − A0, set B |")
 print("| --- | --- | --- | --- | --- |")
@@ -152,8 +159,7 @@ for s in "AB":
     seeds_ = snr[["seeds_a", "seeds_b"]].iloc[0]
     mids = snr[snr.dvs_model == "carla"].x_mid.tolist()
     print(f"\nset {s} sweep (A1 seeds {seeds_.seeds_a}, A0 seeds {seeds_.seeds_b}), moving ego, by CNR quartile:")
-    print("| DVS model, moving ego | " + " | ".join(f"CNR ≈ {m:.2g}" for m in mids) + " |")
-    print("| --- |" + " --- |" * len(mids))
+    cnr_header("DVS model, moving ego", mids)
     for model, rows in snr.groupby("dvs_model", sort=False):
         print(f"| {label[model]} | " + " | ".join(ci(r) for r in rows.itertuples()) + " |")
     night = pd.read_csv(f"{base}/sweep/{s}_gaps_night_light.csv")
@@ -182,8 +188,7 @@ for s in "AB":
     snr = cells[(cells.metric == "tm") & (cells.dvs_model == "carla")].sort_values("x_mid")
     mids = sorted(snr.x_mid.unique())
     print(f"\nset {s}, {int(snr.seeds.max())} A1 seeds: TM change, ablated − intact (CARLA DVS), by CNR quartile:")
-    print("| ablation, ego | " + " | ".join(f"CNR ≈ {m:.2g}" for m in mids) + " |")
-    print("| --- |" + " --- |" * len(mids))
+    cnr_header("ablation, ego", mids)
     for (mode, ego), rows in snr.groupby(["mode", "ego"], sort=False):
         print(f"| {mode}, {ego} | " + " | ".join(ci(r) for r in rows.itertuples()) + " |")
     night = pd.read_csv(f"{base}/sweep/{s}_dvs_ablation_night_light.csv")
@@ -221,8 +226,7 @@ for s in "AB":
     snr = snr[(snr.dvs_model == "carla") & (snr.ego == "moving")]
     mids = sorted(snr.x_mid.unique())
     print(f"\nset {s} arms (A1-classmean − A0-classmean), CARLA DVS; the night columns pool moving and still ego:")
-    print("| | " + " | ".join(f"CNR ≈ {m:.2g}" for m in mids) + " | night light 1 | ⅓ | ⅒ |")
-    print("| --- |" + " --- |" * (len(mids) + 3))
+    cnr_header("", mids, ("night light 1", "⅓", "⅒"))
     for metric, label in (("tm", "TM"), ("iou_pole", "IoU pole"), ("iou_pedestrian", "IoU pedestrian"),
                           ("iou_vehicle", "IoU vehicle")):
         by_cnr = snr[snr.metric == metric].sort_values("x_mid")
