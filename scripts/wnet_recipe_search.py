@@ -1,0 +1,95 @@
+"""Short trainings of W-Net under a few recipes on one set, to pick one by validation TM.
+
+The W-Net paper's recipe (Adam at a constant 1e-4, batch 2, from scratch here) leaves the
+converged scale's W-Net far from fitting its training set (training TM at its best epoch
+0.36-0.39 against A1's 0.095-0.099). Each candidate below trains W-Net at the scale's width for at
+most ``--epochs`` epochs on the set's training split and is scored on its validation split; the
+one with the lowest best validation TM is the recipe to train to the paper's stopping rule.
+
+    python scripts/wnet_recipe_search.py --data runs/converged/data/A --set A --out runs/wnet_recipes
+    python scripts/wnet_recipe_search.py ... --plan    # the candidates and the time estimate only
+
+Each candidate's folder is an ordinary run folder (``log.csv``, ``last.pt``), so an interrupted
+search resumes where it stopped; ``summary.csv`` in ``--out`` lists every candidate's best epoch,
+its validation TM and its training TM at that epoch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+from rgbdvs.data import AuthorsLayoutDataset
+from rgbdvs.scales import get_scale
+from rgbdvs.train import TrainConfig, train
+
+# name → overrides of TrainConfig.for_wnet; "plateau" halves the lr after 5 epochs without a
+# better validation TM, as the A0/A1 recipe does
+CANDIDATES: dict[str, dict] = {
+    "wnet-paper": {},
+    "sgd0.1-plateau-b16": dict(optimizer="sgd", lr=0.1, momentum=0.9, weight_decay=1e-4, plateau=True, batch_size=16),
+    "adam1e-3-plateau-b8": dict(lr=1e-3, plateau=True, batch_size=8),
+    "adam1e-3-plateau-b16": dict(lr=1e-3, plateau=True, batch_size=16),
+}
+
+
+def candidate_config(name: str, *, width: float, seed: int, epochs: int, precision: str) -> TrainConfig:
+    if name not in CANDIDATES:
+        raise KeyError(f"wnet_recipe_search: no candidate {name!r}; have {sorted(CANDIDATES)}")
+    return TrainConfig.for_wnet(model_options={"width": width}, seed=seed, max_epochs=epochs,
+                                precision=precision, **CANDIDATES[name])
+
+
+def summarise(log: pd.DataFrame) -> dict:
+    """The best epoch by validation TM, that TM and the training TM of the same epoch."""
+    best = log.loc[log["val_tm"].idxmin()]
+    return {"epochs": int(log["epoch"].max()), "best_epoch": int(best["epoch"]),
+            "best_val_tm": float(best["val_tm"]), "train_tm_at_best": float(best["train_tm"]),
+            "seconds_per_epoch": float(log["seconds"].median())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", required=True, type=Path, help="a set in the authors' layout")
+    p.add_argument("--set", default="A", choices=("A", "B"))
+    p.add_argument("--scale", default="converged", help="its W-Net width")
+    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"))
+    p.add_argument("--only", nargs="+", default=list(CANDIDATES), help="candidate names")
+    p.add_argument("--seconds-per-epoch", type=float, default=100.0,
+                   help="for the plan: a W-Net epoch's time here (the committed batch-2 run: ~100 s)")
+    p.add_argument("--plan", action="store_true", help="print the candidates and the time estimate, train nothing")
+    p.add_argument("--out", required=True, type=Path)
+    args = p.parse_args(argv)
+    if args.epochs < 1:
+        p.error(f"--epochs must be ≥ 1, got {args.epochs}")
+    width = get_scale(args.scale).wnet_width
+    configs = {name: candidate_config(name, width=width, seed=args.seed, epochs=args.epochs,
+                                      precision=args.precision) for name in args.only}
+    hours = len(configs) * args.epochs * args.seconds_per_epoch / 3600
+    print(f"[wnet-recipes] {len(configs)} candidates × {args.epochs} epochs at ~{args.seconds_per_epoch:g} s: "
+          f"about {hours:.1f} h", flush=True)
+    for name, config in configs.items():
+        print(f"  {name}: {config.optimizer} lr {config.lr:g}, batch {config.batch_size}, "
+              f"plateau {config.plateau}", flush=True)
+    if args.plan:
+        return 0
+    train_set = AuthorsLayoutDataset(args.data, (args.set, "train"))
+    val_set = AuthorsLayoutDataset(args.data, (args.set, "val"))
+    rows = []
+    for name, config in configs.items():
+        result = train(config, train_set, val_set, args.out / name)
+        rows.append({"candidate": name, **summarise(result.log)})
+        pd.DataFrame(rows).to_csv(args.out / "summary.csv", index=False)
+    summary = pd.DataFrame(rows).sort_values("best_val_tm")
+    print(summary.to_string(index=False))
+    print(f"[wnet-recipes] chosen: {summary.iloc[0]['candidate']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
