@@ -1,9 +1,8 @@
 #!/usr/bin/env python3
-"""Print the rows of REPORT.md §7's converged table from the committed results/converged CSVs,
-its ledger of the committed runs from their manifests and logs, and §8's dark-pair tables from each
+"""Print the converged scale's gaps, DVS ablations, class-mean arms and W-Net rows from the committed
+results/converged CSVs, the sweep tables of REPORT.md Section 4 and the dark-pair tables of each
 committed results/converged_night*/, so that the report's numbers are read, not typed:
-python scripts/report_converged_table.py"""
-import json
+python scripts/report_converged_table.py (the per-run ledger: python -m rgbdvs.ledger results/converged)"""
 from pathlib import Path
 
 import pandas as pd
@@ -137,21 +136,7 @@ for s in "AB":  # W-Net (capped, one seed), where its run is committed; FPS with
           f"class-mean IoU {gap(s, 'iou_class_mean', b_='W-Net')}; FPS {w.fps:.1f} on {w.fps_device} "
           f"(A1 {a1_fps.fps:.1f} on {a1_fps.fps_device}, {a1_fps.fps_runs} runs))")
 
-# REPORT.md §7: the ledger of committed runs. The machine is the one that timed its FPS (it finished and
-# evaluated the run); bf16's kernels are those its manifest records (manifests before A_A1_seed2 record none).
-print("\n| run | epochs (best) | best val TM | minutes of epochs | s / epoch (median) | finished on | precision |")
-print("| --- | --- | --- | --- | --- | --- | --- |")
-for run in sorted(Path(f"{base}/runs").glob("*/manifest.json")):
-    manifest = json.loads(run.read_text())
-    seconds = pd.read_csv(run.parent / "log.csv").seconds
-    fps = json.loads((run.parent / "eval" / "fps.json").read_text())
-    precision = manifest["key"]["train"]["precision"]
-    if precision == "bf16":
-        precision += f" ({(manifest.get('committed_on') or {}).get('bf16_kernels') or 'kernels not recorded'})"
-    print(f"| {manifest['tag']} | {manifest['epochs']} ({manifest['best_epoch']}) | {manifest['best_val_tm']:.3f} "
-          f"| {seconds.sum() / 60:.1f} | {seconds.median():.0f} | {fps['device']} | {precision} |")
-
-# REPORT.md §8: A1 − A0 TM on the sweep set by RGB CNR quartile (moving ego), and at night by light level
+# REPORT.md Section 4.1: A1 − A0 TM on the sweep set by RGB CNR quartile (moving ego), and at night by light level
 label = {"carla": "carla", "carla_sigma": "carla σ = 0.03", "linear": "linear"}
 for s in "AB":
     cells = pd.read_csv(f"{base}/sweep/{s}_gaps_snr.csv")
@@ -168,7 +153,7 @@ for s in "AB":
     thin = cells[cells.metric.isin(["iou_pole", "iou_pedestrian", "iou_vehicle"])]
     print(f"set {s}: largest |IoU gap| of a thin class in any cell: {thin.difference.abs().max():.3f}")
 
-# REPORT.md §7: how many seeds per model Welch's check needs (rgbdvs.claims.seed_plan)
+# How many seeds per model Welch's check needs (rgbdvs.claims.seed_plan)
 plan = seed_plan(per_sample, planned_seeds=5)
 count = lambda k: "> 10 000" if pd.isna(k) else f"{int(k)}"
 print("\n| set, quantity | estimate | seeds A1 / A0 | seed SD A1 / A0 | Welch ± now | Welch ± at 5 seeds "
@@ -179,7 +164,7 @@ for r in plan.itertuples():
     print(f"| {r.set}, {r.quantity} | {num(r.estimate)} | {r.seeds_a1} / {r.seeds_a0} | {r.sd_a1:.3f} / {r.sd_a0:.3f} "
           f"| {r.half_width_now:.3f} | {r.half_width_planned:.3f} | {paper} | {count(r.seeds_for_estimate)} |")
 
-# REPORT.md §8: A1's TM change with its DVS ablated on the sweep set (sweep_ablation stage), CARLA's DVS
+# REPORT.md Section 4.2: A1's TM change with its DVS ablated on the sweep set (sweep_ablation stage), CARLA's DVS
 for s in "AB":
     path = Path(f"{base}/sweep/{s}_dvs_ablation_snr.csv")
     if not path.is_file():
@@ -196,7 +181,7 @@ for s in "AB":
     for (mode, model), rows in night[night.dvs_model.isin(["carla", "linear"])].groupby(["mode", "dvs_model"], sort=False):
         print(f"set {s} at night, {mode}, {model} DVS, light 1 / ⅓ / ⅒: " + ", ".join(ci(r) for r in rows.itertuples()))
 
-# REPORT.md §8: the class-mean A1 arm's per-class IoU change on the sweep set (sweep_class_ablation stage)
+# REPORT.md Section 4.3: the class-mean A1 arm's per-class IoU change on the sweep set (sweep_class_ablation stage)
 for s in "AB":
     path = Path(f"{base}/sweep/{s}_classmean_dvs_ablation.csv")
     if not path.is_file():
@@ -216,7 +201,7 @@ for s in "AB":
                 parts.append(f"{z.intact:.3f}; {num(z.change)} / {num(m.change)} [{num(m.ci_low)}, {num(m.ci_high)}]")
             print(f"| {condition} ({int(cell.n_samples.iloc[0])}) | " + " | ".join(parts) + " |")
 
-# REPORT.md §8: the class-mean arms' A1 − A0 gap on the sweep set (sweep_arms stage), once both are committed
+# REPORT.md Section 4.3: the class-mean arms' A1 − A0 gap on the sweep set (sweep_arms stage), once both are committed
 for s in "AB":
     path = Path(f"{base}/sweep/{s}_arms_gaps_night_light.csv")
     if not path.is_file():
@@ -233,7 +218,7 @@ for s in "AB":
         by_light = night[(night.metric == metric) & (night.dvs_model == "carla")].sort_values("x_mid", ascending=False)
         print(f"| {label}, moving ego | " + " | ".join(ci(r) for r in [*by_cnr.itertuples(), *by_light.itertuples()]) + " |")
 
-# REPORT.md §8, "Trained in the dark": each darker-night scale whose dark_pair stage is committed
+# REPORT.md Section 4.4, "Trained in the dark": each darker-night scale whose dark_pair stage is committed
 for scale_dir in sorted(Path("results").glob("converged_night*")):
     prefix = scale_dir / "sweep" / "A_dark_pair"
     if not Path(f"{prefix}_time_of_day.csv").is_file():
