@@ -445,7 +445,7 @@ def run_gaps(ctx: Context, _: None) -> None:
     save_png(gap_figure(gaps), gaps_png)
 
 
-# decide_claims' bootstrap, as REPORT.md §5 states it: 2000 replicates, bootstrap seed 0
+# decide_claims' bootstrap: 2000 replicates, bootstrap seed 0
 CLAIMS_BOOT, CLAIMS_SEED = 2000, 0
 
 
@@ -977,7 +977,7 @@ def _committed_hashes(ctx: Context) -> dict[str, dict[str, Any]]:
 def committed_on(ctx: Context, tag: RunTag) -> dict[str, Any]:
     """The machine that finished the run (and, for bf16, which kernels computed it there:
     ``precision.bf16_kernels``); informative only, in no key. Runs committed before this field
-    existed were trained with torch's native bf16 kernels on an AMX Xeon (REPORT.md §7)."""
+    existed were trained with torch's native bf16 kernels on an AMX Xeon (REPORT.md Section 3.4)."""
     from rgbdvs.evaluate import device_description
     from rgbdvs.precision import bf16_kernels
 

@@ -127,7 +127,7 @@ SCALES: dict[str, Scale] = {
         seeds=(0, 1, 2, 3, 4),
         wnet_width=0.125,
         # W-Net at batch 2 costs ~2 min per epoch here (about 6x A1): to the paper's rule it would
-        # take 3-7 h per run, so it is capped and labelled so (REPORT.md §7).
+        # take 3-7 h per run, so it is capped and labelled so (REPORT.md Section 3.3).
         wnet_max_epochs=30,
         # fp32 whatever the plan's: bf16 slows W-Net (batch 2) down on both CPUs measured, AMX
         # (medium scale: 110 s per epoch against 94 s) and AVX2 (96 px: 2.6 against 4.8 samples/s).
@@ -156,10 +156,10 @@ SCALES: dict[str, Scale] = {
 
 def _trained_darker(night_light: float, label: str) -> Scale:
     """The converged scale's set A with darker nights (``Degradation.night_light``), A0 and A1 of
-    seed 0 only: the sweep's models trained on a darkness level (REPORT.md §8). Its sweep test set is
+    seed 0 only: the sweep's models trained on a darkness level (REPORT.md Section 4.4). Its sweep test set is
     the converged scale's (same seed stream), so the gaps of both pair on the same scenes.
-    fp32 whatever the plan's: bf16 is fast only with AMX / AVX512-BF16 (or a GPU), which no sitting
-    had for six in a row, and one precision for both runs keeps the pair comparable on any machine."""
+    fp32 whatever the plan's: bf16 is fast only with AMX / AVX512-BF16 (or a GPU), which not every
+    machine has, and one precision for both runs keeps the pair comparable on any machine."""
     from dataclasses import replace
 
     return replace(SCALES["converged"], name=f"converged_night{label}", seeds=(0,), wnet_seeds=(),

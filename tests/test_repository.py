@@ -33,3 +33,22 @@ def test_every_requirement_is_pinned():
         line = line.split("#")[0].strip()
         if line and not line.startswith("-e"):
             assert "==" in line, f"environment.txt: {line!r} is not pinned"
+
+
+def _report_sections() -> set[str]:
+    """The numbers of REPORT.md's numbered headings ("## 2. Results" → "2", "### 4.3 The arms" → "4.3")."""
+    headings = re.findall(r"^#{2,3} (\d+(?:\.\d+)?)\.? ", (ROOT / "REPORT.md").read_text(), flags=re.M)
+    return set(headings)
+
+
+def test_every_pointer_into_the_report_names_a_section_it_has():
+    # Code, notebooks and docs point into REPORT.md as "REPORT.md Section 4.4"; a section that moves must
+    # take its pointers along.
+    sections = _report_sections()
+    assert {"1", "2.1", "3.5", "4.4", "5"} <= sections, sorted(sections)
+    pointer = re.compile(r"REPORT(?:\.md)?,? \(?Sections? (\d+(?:\.\d+)?)")
+    files = [*ROOT.glob("*.md"), *ROOT.glob("rgbdvs/**/*.py"), *ROOT.glob("scripts/*"), *ROOT.glob("tests/*.py"),
+             *ROOT.glob("notebooks/*.ipynb"), *ROOT.glob("benchmarks/*.py")]
+    dangling = [f"{path.relative_to(ROOT)}: Section {number}" for path in files if path.is_file()
+                for number in pointer.findall(path.read_text()) if number not in sections]
+    assert not dangling, dangling

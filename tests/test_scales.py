@@ -17,7 +17,7 @@ def test_converged_scale_follows_the_issue():
     s = SCALES["converged"]
     assert s.image_size >= 96 and len(s.seeds) >= 5 and s.classmean_seeds
     assert s.max_epochs >= 200  # best epochs ~40-100 stay out of the last 20 %
-    assert s.wnet_max_epochs < s.max_epochs  # W-Net is capped for the budget (REPORT.md §7), and says so
+    assert s.wnet_max_epochs < s.max_epochs  # W-Net is capped for the budget (REPORT.md Section 3.3), and says so
 
 
 def test_plan_budget_hand_worked(capsys):
