@@ -1,12 +1,13 @@
-"""rgbdvs.welch: Student's t quantiles against printed tables, Welch's interval by hand, coverage, and
-the planning half-width and seed count."""
+"""rgbdvs.welch: Student's t quantiles against printed tables, Welch's interval by hand, coverage, the
+permutation p, Holm, TOST and pooling by hand, and the noncentral-t power against simulation."""
 
 import math
 
 import numpy as np
 import pytest
 
-from rgbdvs.welch import seeds_to_resolve, t_cdf, t_quantile, welch_half_width, welch_interval
+from rgbdvs.welch import (holm, noncentral_t_sf, permutation_p, pooled_welch, seeds_for_power, t_cdf, t_quantile,
+                          tost_margin, upper_bound, welch_half_width, welch_interval, welch_power)
 
 
 @pytest.mark.parametrize("df, expected", [(1, 12.7062), (2, 4.3027), (4, 2.7764), (10, 2.2281), (30, 2.0423),
@@ -64,16 +65,89 @@ def test_planning_half_width_equals_welch_interval_on_samples_with_those_sds(a, 
     assert welch_half_width(np.std(a, ddof=1), np.std(b, ddof=1), len(a)) == pytest.approx(half, rel=1e-9)
 
 
-@pytest.mark.parametrize("sd_a, sd_b, effect", [(0.011, 0.033, 0.008), (0.0106, 0.0113, 0.007), (0.02, 0.0, 0.05)])
-def test_seeds_to_resolve_is_the_first_count_whose_interval_is_narrow_enough(sd_a, sd_b, effect):
-    k = seeds_to_resolve(sd_a, sd_b, effect)
-    assert welch_half_width(sd_a, sd_b, k) < effect
-    assert k == 2 or welch_half_width(sd_a, sd_b, k - 1) >= effect
+def test_permutation_p_by_hand_and_against_random_relabelling():
+    # 1, 2, 3 against 4, 5, 6: only the observed split and its mirror reach |difference| 3: 2 of C(6, 3) = 20
+    assert permutation_p([1, 2, 3], [4, 5, 6]) == pytest.approx(2 / 20)
+    assert permutation_p([1.0, 1.0], [1.0, 1.0]) == 1.0  # every split ties the observed 0
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(0.0, 1.0, 5), rng.normal(0.8, 1.0, 5)
+    pooled, observed = np.concatenate([a, b]), abs(a.mean() - b.mean())
+    shuffled = np.array([rng.permutation(pooled) for _ in range(20000)])
+    relabelled = np.abs(shuffled[:, :5].mean(axis=1) - shuffled[:, 5:].mean(axis=1))
+    assert permutation_p(a, b) == pytest.approx(np.mean(relabelled >= observed - 1e-12), abs=0.01)
+    with pytest.raises(ValueError, match="finite values"):
+        permutation_p([0.1, np.nan], [0.2])
 
 
-def test_seeds_to_resolve_edge_cases():
-    assert seeds_to_resolve(0.0, 0.0, 0.01) == 2  # no spread: the fewest seeds that give an interval
-    assert seeds_to_resolve(0.01, 0.01, 0.0) is None  # no effect is ever resolved
-    assert seeds_to_resolve(1.0, 1.0, 1e-4, max_seeds=100) is None
-    # 2 seeds: df = 1, t = 12.706, se = 0.01/√2: half-width 0.090 < 0.2
-    assert seeds_to_resolve(0.01, 0.0, 0.2) == 2
+def test_holm_by_hand():
+    # sorted 0.01, 0.03, 0.04 of 3 tests: 3·0.01, max(0.03, 2·0.03), max(0.06, 1·0.04); NaN outside the family
+    np.testing.assert_allclose(holm([0.04, 0.01, np.nan, 0.03]), [0.06, 0.03, np.nan, 0.06])
+    assert holm([0.6, 0.9]).tolist() == [1.0, 1.0]  # capped at 1
+
+
+def test_welch_p_and_one_sided_bound_by_hand():
+    out = welch_interval([1, 2, 3], [2, 4])  # difference −1, se √(4/3), df 32/19 (above)
+    t = -1 / math.sqrt(4 / 3)
+    assert out["p"] == pytest.approx(2 * t_cdf(t, 32 / 19))
+    # the upper 95 % bound of b − a (sign −1): 1 + t_0.95 · se; TOST's margin is the larger end of the 90 % CI
+    bound = 1 + t_quantile(0.95, 32 / 19) * math.sqrt(4 / 3)
+    assert upper_bound(out, sign=-1.0) == pytest.approx(bound)
+    assert tost_margin(out) == pytest.approx(bound)  # |−1 − h| > |−1 + h|
+    assert np.isnan(upper_bound(welch_interval([0.2], [0.1, 0.3]), sign=1.0))
+
+
+def test_pooling_two_identical_parts_halves_the_variance_and_doubles_the_df():
+    part = welch_interval([0.10, 0.12, 0.17, 0.11], [0.20, 0.21, 0.25, 0.19])
+    both = pooled_welch([part, part])
+    assert both["difference"] == pytest.approx(part["difference"])
+    assert both["se"] == pytest.approx(part["se"] / math.sqrt(2)) and both["df"] == pytest.approx(2 * part["df"])
+    with pytest.raises(ValueError, match="positive se"):
+        pooled_welch([part, welch_interval([0.2], [0.1, 0.3])])
+
+
+def test_pooled_interval_covers_the_common_difference_at_its_level():
+    rng = np.random.default_rng(11)
+    covered = []
+    for _ in range(300):  # two sets of 5 + 5 seeds, different spreads, the same true difference 0.01
+        parts = [welch_interval(rng.normal(0.01, sd, 5), rng.normal(0.0, sd, 5)) for sd in (0.02, 0.006)]
+        out = pooled_welch(parts)
+        covered.append(out["ci_low"] <= 0.01 <= out["ci_high"])
+    assert 0.91 <= np.mean(covered) <= 0.99
+
+
+@pytest.mark.parametrize("df, delta", [(4, 0.0), (6.85, 0.53), (8, 2.0), (40, 1.0)])
+def test_noncentral_t_tail_against_simulation(df, delta):
+    rng = np.random.default_rng(int(df * 10 + delta * 100))
+    draws = (rng.standard_normal(200_000) + delta) / np.sqrt(rng.chisquare(df, 200_000) / df)
+    x = t_quantile(0.975, df)
+    assert noncentral_t_sf(x, df, delta) == pytest.approx(np.mean(draws > x), abs=0.004)
+    if delta == 0:
+        assert noncentral_t_sf(x, df, 0.0) == pytest.approx(0.025, abs=1e-6)
+
+
+@pytest.mark.parametrize("k, sd, effect", [(5, 0.01, 0.008), (5, 0.02, 0.008), (10, 0.01, 0.01)])
+def test_welch_power_against_simulated_trials(k, sd, effect):
+    # equal SDs and seeds: Welch's df is 2(k − 1), the pooled t-test's, so the power is exact there
+    rng = np.random.default_rng(k)
+    a, b = rng.normal(-effect, sd, (40_000, k)), rng.normal(0.0, sd, (40_000, k))
+    se = np.sqrt(a.var(axis=1, ddof=1) / k + b.var(axis=1, ddof=1) / k)
+    upper = a.mean(axis=1) - b.mean(axis=1) + t_quantile(0.975, 2 * (k - 1)) * se
+    assert welch_power(sd, sd, k, k, -effect) == pytest.approx(np.mean(upper < 0), abs=0.01)
+
+
+@pytest.mark.parametrize("sd_a, sd_b, effect", [(0.0282, 0.0183, 0.008), (0.0125, 0.0085, 0.007), (0.02, 0.0, 0.05)])
+def test_seeds_for_power_is_the_first_count_that_reaches_it(sd_a, sd_b, effect):
+    k = seeds_for_power(sd_a, sd_b, effect)
+    assert welch_power(sd_a, sd_b, k, k, effect) >= 0.8
+    assert k == 2 or welch_power(sd_a, sd_b, k - 1, k - 1, effect) < 0.8
+    # the normal approximation (z-quantiles for t) needs a little fewer: the t-test's own df cost a few seeds
+    normal = math.ceil((1.959964 + 0.841621) ** 2 * (sd_a ** 2 + sd_b ** 2) / effect ** 2)
+    assert normal <= k <= normal + 3 or k == 2
+
+
+def test_power_and_seed_count_edge_cases():
+    assert seeds_for_power(0.01, 0.01, 0.0) is None  # no effect is ever detected
+    assert seeds_for_power(1.0, 1.0, 1e-4, max_seeds=100) is None
+    assert welch_power(0.0, 0.0, 3, 3, 0.01) == 1.0
+    with pytest.raises(ValueError, match="at least 2 seeds"):
+        welch_power(0.01, 0.01, 1, 5, 0.01)
