@@ -3,7 +3,8 @@
 One row of panels per (comparison, test set). Left: the TM gap overall and per condition
 (time of day, ego moving or still, weather). Right: the IoU gaps on the whole test set —
 the paper's joint IoU, the class-mean IoU and each class. A point is the point estimate, its
-bar the CI; colour is the verdict (grey where the table has none). Built without pyplot,
+bar the CI; colour is the verdict where the table has one (``compare_pairs``), black where
+it has none (``exploratory_gaps``: the gaps are exploratory, the verdicts are the claims'). Built without pyplot,
 as rgbdvs.figures: the function returns a ``Figure``.
 
 Every point has gid ``gap:<set>/<model_a>-<model_b>/<condition>=<value>/<metric>`` and its
@@ -72,8 +73,9 @@ def gap_figure(table: pd.DataFrame, *, condition_metric: str = "tm", path: str |
                              "(< 0: first is better)", fontsize=8)
         axes[r, 1].set_title(f"Set {set_name}: IoU of {model_a} − {model_b} (> 0: first is better)", fontsize=8)
     level = f"{100 * table['confidence'].iloc[0]:g} %" if "confidence" in table else "the table's"
-    fig.suptitle(f"Paired gaps with {level} hierarchical-bootstrap CIs; "
-                 "green held, red refuted, grey undecided", fontsize=9)
+    legend = ("green held, red refuted, grey undecided" if "verdict" in table
+              else "exploratory: the claims' verdicts use Welch's interval over seeds")
+    fig.suptitle(f"Paired gaps with {level} hierarchical-bootstrap CIs; {legend}", fontsize=9)
     fig.tight_layout()
     save_png(fig, path)
     return fig

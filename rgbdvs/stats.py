@@ -36,7 +36,11 @@ Caveat: with few seeds the seed level has few distinct resamples and the bootstr
 underestimates the seed-to-seed variance by a factor (k − 1)/k, so the CIs are too narrow,
 not too wide. Measured on null tables where seeds dominate (seed sd 0.01, noise sd 0.02,
 50 samples, 150 repeats): a nominal 95 % CI covers 0 in 85 % of repeats with 3 seeds per
-model, 89 % with 5 and 94 % with 8. Read "held"/"refuted" from 3 seeds as provisional.
+model, 89 % with 5 and 94 % with 8. So the bootstrap is a secondary interval: the claims'
+verdicts (``rgbdvs.claims``) come from Welch's interval over the per-seed values
+(``per_seed_values``, ``rgbdvs.welch``), and ``exploratory_gaps`` puts that interval, its p and
+the exact permutation p beside every bootstrap row of ``gaps.csv``, Holm-adjusted within each
+family of subset rows, with no verdict.
 """
 
 from __future__ import annotations
@@ -52,8 +56,9 @@ import pandas as pd
 
 from rgbdvs.constants import CLASSES
 
-__all__ = ["CONDITIONS", "DIRECTIONS", "VERDICTS", "Draws", "compare_pairs", "draw", "load_per_sample",
-           "night_day_contrast", "paired_bootstrap", "run_rows", "verdict", "with_ego", "write_csv"]
+__all__ = ["CONDITIONS", "DIRECTIONS", "VERDICTS", "Draws", "compare_pairs", "draw", "exploratory_gaps",
+           "load_per_sample", "night_day_contrast", "paired_bootstrap", "per_seed_values", "run_rows",
+           "seed_level_tests", "verdict", "with_ego", "write_csv"]
 
 CONDITIONS = ("time_of_day", "ego", "weather")
 DIRECTIONS = ("negative", "positive")  # the sign of A − B that the paper claims
@@ -187,30 +192,49 @@ def _class_parts(runs: list[pd.DataFrame], cls: str) -> tuple[np.ndarray, np.nda
     return np.where(present, values, 0.0), present.astype(np.float64), "sample_mean"
 
 
-def _model_replicates(runs: list[pd.DataFrame], seeds: np.ndarray, samples: np.ndarray,
-                      classes: Sequence[str]) -> tuple[dict[str, np.ndarray], dict[str, str]]:
-    """Every quantity of one model as (R,) replicate values, and each quantity's estimator."""
+def _per_seed_replicates(runs: list[pd.DataFrame], samples: np.ndarray,
+                         classes: Sequence[str]) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """Every quantity of one model as (k, R) values, seed by seed under each row of sample
+    weights ``samples`` (R, n), and each quantity's estimator."""
     out: dict[str, np.ndarray] = {}
     estimator: dict[str, str] = {}
     ones = np.ones((len(runs), len(runs[0])))
     for metric in ("tm", "mae", "iou"):
         values = np.stack([r[metric].to_numpy(np.float64) for r in runs])
-        out[metric] = _seed_mean(_per_seed_ratio(values, ones, samples), seeds)
+        out[metric] = _per_seed_ratio(values, ones, samples)
         estimator[metric] = "sample_mean"
     per_class = []
     for cls in classes:
         num, den, name = _class_parts(runs, cls)
-        ratio = _per_seed_ratio(num, den, samples)  # (k, R)
-        per_class.append(ratio)
-        out[f"iou_{cls}"] = _seed_mean(ratio, seeds)
+        out[f"iou_{cls}"] = _per_seed_ratio(num, den, samples)  # (k, R)
+        per_class.append(out[f"iou_{cls}"])
         estimator[f"iou_{cls}"] = name
     if per_class:
         with warnings.catch_warnings():  # an all-NaN column stays NaN, as wanted
             warnings.simplefilter("ignore", RuntimeWarning)
-            class_mean = np.nanmean(np.stack(per_class), axis=0)  # (k, R)
-        out["iou_class_mean"] = _seed_mean(class_mean, seeds)
+            out["iou_class_mean"] = np.nanmean(np.stack(per_class), axis=0)  # (k, R)
         estimator["iou_class_mean"] = "mean_over_classes:" + "/".join(sorted(set(estimator[f"iou_{c}"] for c in classes)))
     return out, estimator
+
+
+def _model_replicates(runs: list[pd.DataFrame], seeds: np.ndarray, samples: np.ndarray,
+                      classes: Sequence[str]) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """Every quantity of one model as (R,) replicate values (the mean over the drawn seeds), and
+    each quantity's estimator."""
+    per_seed, estimator = _per_seed_replicates(runs, samples, classes)
+    return {metric: _seed_mean(values, seeds) for metric, values in per_seed.items()}, estimator
+
+
+def per_seed_values(table: pd.DataFrame, *, set_name: str, model: str, mask: np.ndarray | None = None,
+                    classes: Sequence[str] = CLASSES) -> dict[str, np.ndarray]:
+    """Each quantity of ``paired_bootstrap`` for every training seed of ``model`` on ``set_name`` (seed
+    order), on the test samples ``mask`` selects (sorted by sample key; default all): the values
+    Welch's interval and the permutation test treat as one observation each (``rgbdvs.welch``)."""
+    runs, _ = _runs(table, set_name, model)
+    weights = np.ones((1, len(runs[0]))) if mask is None else np.asarray(mask, np.float64)[None, :]
+    classes = [c for c in classes if f"iou_{c}" in runs[0] or f"inter_{c}" in runs[0]]
+    values, _ = _per_seed_replicates(runs, weights, classes)
+    return {metric: v[:, 0] for metric, v in values.items()}
 
 
 # --- the comparison ------------------------------------------------------------------------
@@ -321,6 +345,59 @@ def compare_pairs(table: pd.DataFrame, pairs: Sequence[tuple[str, str]] = (("A1"
     if not frames:
         raise KeyError(f"compare_pairs: none of the pairs {list(pairs)} is in the table for sets {sets}")
     return pd.concat(frames, ignore_index=True)
+
+
+GAP_KEYS = ("set", "model_a", "model_b", "condition", "value", "metric")
+
+
+def seed_level_tests(table: pd.DataFrame, *, set_name: str, model_a: str, model_b: str,
+                     conditions: Sequence[str] = CONDITIONS, classes: Sequence[str] = CLASSES) -> pd.DataFrame:
+    """For each (subset, metric) of ``paired_bootstrap``: Welch's 95 % interval of A − B over the
+    per-seed values (``per_seed_values``), its two-sided p, and the exact permutation p over the
+    seed labels; NaN where a model has one seed (no seed spread to measure)."""
+    from rgbdvs.welch import permutation_p, welch_interval
+
+    runs_a, _ = _runs(table, set_name, model_a)
+    rows = []
+    for cond, value, mask in _subsets(runs_a[0], conditions):
+        per_a, per_b = (per_seed_values(table, set_name=set_name, model=m, mask=mask, classes=classes)
+                        for m in (model_a, model_b))
+        for metric in per_a.keys() & per_b.keys():
+            a, b = per_a[metric][~np.isnan(per_a[metric])], per_b[metric][~np.isnan(per_b[metric])]
+            tested = min(a.size, b.size) >= 2
+            interval = welch_interval(a, b) if a.size and b.size else {"ci_low": np.nan, "ci_high": np.nan,
+                                                                         "df": np.nan, "p": np.nan}
+            rows.append({"set": set_name, "model_a": model_a, "model_b": model_b, "condition": cond, "value": value,
+                         "metric": metric, "welch_low": interval["ci_low"], "welch_high": interval["ci_high"],
+                         "welch_df": interval["df"], "p_welch": interval["p"],
+                         "p_perm": permutation_p(a, b) if tested else np.nan})
+    return pd.DataFrame(rows)
+
+
+def exploratory_gaps(table: pd.DataFrame, pairs: Sequence[tuple[str, str]], *, claims_a_better: Sequence[bool],
+                     **kwargs) -> pd.DataFrame:
+    """``compare_pairs`` with each row's seed-level tests (``seed_level_tests``) and no verdict.
+
+    The subset rows (time of day, ego, weather) are exploratory looks, not the paper's claims
+    (``rgbdvs.claims`` decides those): each belongs to a family, one comparison's one metric on
+    one set over all its subsets, and ``p_holm`` is Holm's adjustment of ``p_welch`` within it, so
+    that a family's many looks do not read as findings one by one. Whole-set rows carry no family."""
+    from rgbdvs.welch import holm
+
+    gaps = compare_pairs(table, pairs, claims_a_better=claims_a_better, **kwargs)
+    tests = pd.concat([seed_level_tests(table, set_name=s, model_a=a, model_b=b,
+                                        conditions=kwargs.get("conditions", CONDITIONS),
+                                        classes=kwargs.get("classes", CLASSES))
+                       for s, a, b in gaps[["set", "model_a", "model_b"]].drop_duplicates().itertuples(index=False)],
+                      ignore_index=True)
+    out = gaps.drop(columns=["direction", "verdict"]).merge(tests, on=list(GAP_KEYS), how="left", validate="1:1")
+    subset = out["condition"] != "all"
+    out["family"] = np.where(subset, out["set"].astype(str) + "/" + out["model_a"] + "−" + out["model_b"] + "/"
+                             + out["metric"], "")
+    out["p_holm"] = np.nan
+    for _, rows in out[subset].groupby("family"):
+        out.loc[rows.index, "p_holm"] = holm(rows["p_welch"].to_numpy())
+    return out
 
 
 DAY = ("morning", "noon", "evening")
