@@ -61,6 +61,22 @@ def _cpu_flags() -> frozenset[str]:
     return frozenset()
 
 
+# The CPU features that decide how fast a convolution runs here, as /proc/cpuinfo names them.
+KERNEL_FLAGS = (("avx2", "AVX2"), ("avx512f", "AVX512"), ("avx512_bf16", "AVX512-BF16"), ("amx_bf16", "AMX"))
+
+
+def cpu_kernel_flags() -> str:
+    """The CPU's kernel features from /proc/cpuinfo, e.g. "AVX2, AVX512, AVX512-BF16; no AMX", so
+    that a speed is named by the instructions it ran on, not only by the CPU's marketing name;
+    "unknown" without cpuinfo."""
+    flags = _cpu_flags()
+    if not flags:
+        return "unknown"
+    present = [name for flag, name in KERNEL_FLAGS if flag in flags]
+    absent = [name for flag, name in KERNEL_FLAGS if flag not in flags]
+    return ", ".join(present) + (f"; no {', '.join(absent)}" if absent else "")
+
+
 def has_fast_bf16(device: str | torch.device = "cpu") -> bool:
     """Whether ``device`` computes bfloat16 convolutions/matmuls in hardware.
 
