@@ -1,18 +1,29 @@
 """The paper's claims (SPEC), each checked against one scale's results.
 
-`decide_claims(results)` gives each comparative claim a verdict from a 95 % CI of the
-hierarchical paired bootstrap (rgbdvs.stats): "held" where the CI excludes 0 on the paper's
-side, "refuted" where it excludes 0 on the other side, "undecided" otherwise; "A1 and W-Net
-are comparable" is an equivalence claim and is judged against the margin ±COMPARABLE_TM
-instead of 0 (held: the CI lies inside it; refuted: outside it; undecided: across a bound).
-With ≥ 2 seeds per model the A1-versus-A0 claims must also pass Welch's t interval over the
-per-seed test values (rgbdvs.welch), which corrects the bootstrap's narrowness at few seeds:
-a verdict other than "undecided" needs both intervals to agree; with one seed of a model they
-stay "undecided" (their CI holds no seed level). Where a scale trains the class-mean Dice arms,
-the thin-object claims are also decided between A1-classmean and A0-classmean, the two models
-that segment thin classes at all. The speed claims keep their point verdicts. Scales whose runs
-stopped before converging are labelled from their logs (training_basis: medium is the
-"under-trained baseline").
+`claims_table` decides every comparative claim from the per-seed test values (one training
+run = one observation; ``rgbdvs.welch`` says why the seeds are the unit), by one set of rules:
+
+* the headline interval is Welch's 95 % t interval of A − B over the seeds, with the exact
+  permutation p over the seed labels beside it; the hierarchical bootstrap (``rgbdvs.stats``),
+  too narrow at few seeds, stays as a secondary column;
+* **held** / **refuted**: Welch's interval excludes 0 on the paper's side / the other side;
+* **smaller than claimed**: the one-sided 95 % upper bound of the claimed advantage lies below
+  the paper's own effect (Table 1's gap; a claim the paper makes only in words counts any
+  positive advantage, so the bound must lie below 0);
+* **equivalent**: TOST at 5 % puts A − B within the margin declared for its unit
+  (``EQUIVALENCE_MARGINS``, fixed here before any result is read);
+* **undecided** otherwise, with the power at today's seeds and the seeds per model for 80 %
+  power at the paper's effect, from the measured seed spread (``welch.welch_power``);
+* before any of these: a baseline that does not fit its own training set (training TM at its
+  best epoch more than ``FIT_TOLERANCE`` above the compared model's) gives "not tested:
+  baseline does not fit"; a class neither model segments gives "not tested"; a model with one
+  seed gives "undecided (one seed)" (no seed spread to measure).
+
+Every row prints its bound ("A1's advantage < 0.0074 TM, 95 %"). "A1 and W-Net are
+comparable" is itself an equivalence claim: held where TOST puts the gap within ±COMPARABLE_TM,
+refuted where Welch's interval lies wholly outside it. The speed claims keep point verdicts on
+FPS measured on one machine. The ``basis`` line says how every run's training ended (early
+stop or the epoch cap), counted per model group (``training_ledger``, ``basis_line``).
 
 `check_claims(results)` (the descriptive first version, kept for notebook 05) turns what `reproduce` wrote (Table 1 rows, per-class IoU, the
 breakdown by condition) into one row per claim: the paper's evidence, ours, and a verdict.
@@ -23,16 +34,19 @@ ordering is never sold as a finding.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from rgbdvs import stats
-from rgbdvs.welch import seeds_to_resolve, welch_half_width, welch_interval
-from rgbdvs.runs import Results
+from rgbdvs.constants import CLASSMEAN_ARMS
+from rgbdvs.welch import (permutation_p, pooled_welch, seeds_for_power, t_cdf, tost_margin, upper_bound,
+                          welch_half_width, welch_interval, welch_power)
+from rgbdvs.runs import Results, RunTag
 from rgbdvs.splits import SETS, dataset_label
-from rgbdvs.tables import most_timing_machine
+from rgbdvs.tables import most_timing_machine, one_machine_fps
 
 # The paper's largest A1-vs-W-Net TM gap (test B: 0.220 vs 0.186); "comparable" means no larger.
 COMPARABLE_TM = 0.035
@@ -133,170 +147,262 @@ def check_claims(results: Results) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-# --- verdicts from confidence intervals -----------------------------------------------------
+# --- verdicts over seeds ----------------------------------------------------------------------
 
-LATE_BEST_SHARE = 0.2  # issue 9's rule: a run whose best epoch lies in its last 20 % had not converged
-
-
-def _best_epochs(runs: list) -> list[tuple[int, int, bool]]:
-    """(1-based epoch of the lowest validation TM, epochs, best in the last LATE_BEST_SHARE) of each log."""
-    out = []
-    for log in runs:
-        epoch = int(np.argmin(log["val_tm"].to_numpy())) + 1
-        out.append((epoch, len(log), epoch > (1 - LATE_BEST_SHARE) * len(log)))
-    return out
-
-
-def training_basis(logs: dict) -> str:
-    """How far a scale's A0/A1 runs trained, from their logs: "converged" only when no run's best
-    epoch (lowest validation TM) falls in the last LATE_BEST_SHARE of its epochs."""
-    runs = [(tag, log) for tag, log in logs.items() if tag.model in ("A0", "A1") and len(log)]
-    if not runs:
-        return "no training logs"
-    best = _best_epochs([log for _, log in runs])
-    late = sum(is_late for _, _, is_late in best)
-    at_last = sum(epoch == n for epoch, n, _ in best)
-    epochs = sorted({len(log) for _, log in runs})
-    span = f"{epochs[0]}" if len(epochs) == 1 else f"{epochs[0]}–{epochs[-1]}"
-    label = "converged" if late == 0 else "under-trained baseline"
-    return (f"{label} ({span} epochs; best epoch in the last {LATE_BEST_SHARE:.0%} in {late} of {len(runs)} runs, "
-            f"the last one in {at_last})")
+CONFIDENCE = 0.95  # Welch's interval; its one-sided bounds and TOST at 1 − CONFIDENCE per side
+POWER = 0.8  # the power the seed counts are sized for
+# Declared before any result is read: a difference inside these counts as "equivalent". TM: the
+# paper's own "comparable" (COMPARABLE_TM). Class IoUs and the night contrast have none.
+EQUIVALENCE_MARGINS = {"TM": COMPARABLE_TM}
+# A baseline whose training TM at its best epoch exceeds the compared model's by more than this has
+# not fitted its own training set: beating it says nothing about the architecture.
+FIT_TOLERANCE = 0.05
+VERDICTS = ("held", "refuted", "smaller than claimed", "equivalent", "undecided", "undecided (one seed)")
+CI_VERDICTS = VERDICTS
+NOT_TESTED = "not tested"
 
 
-def wnet_basis(logs: dict, set_name: str) -> str:
-    """The same test for the set's W-Net runs, which ``training_basis`` leaves out (W-Net is capped
-    at some scales): "" without a W-Net log, else e.g. "W-Net under-trained: best epoch 29 of 30"."""
-    runs = [log for tag, log in logs.items() if tag.model == "W-Net" and tag.set == set_name and len(log)]
-    if not runs:
+@dataclass(frozen=True)
+class Claim:
+    """One comparative claim of ``model_a`` over ``model_b`` on one quantity."""
+
+    text: str  # "A1 has a lower TM than A0"
+    model_a: str
+    model_b: str
+    quantity: str  # "TM A1 − A0"
+    unit: str  # "TM" or "IoU": the key of EQUIVALENCE_MARGINS and the bound's unit
+    direction: str  # the sign of A − B the paper claims ("negative", "positive"), or "equivalent"
+    advantage: str = "A1's advantage"  # what the bound bounds
+    paper_effect: float | None = None  # the paper's advantage (> 0); None where it states none
+
+
+def _number(x: float) -> str:
+    """A number to 4 decimals with a true minus sign and no plus: how a bound prints."""
+    return f"{x:.4f}".replace("-", "−")
+
+
+def seed_verdict(interval: dict, claim: Claim) -> dict:
+    """``claim``'s verdict from Welch's result ``interval`` (``welch_interval`` or ``pooled_welch``,
+    with an interval), its bound and the bound's text; the rules of the module docstring."""
+    low, high = interval["ci_low"], interval["ci_high"]
+    margin = EQUIVALENCE_MARGINS.get(claim.unit)
+    tost = tost_margin(interval, confidence=CONFIDENCE)
+    if claim.direction == "equivalent":
+        verdict = ("held" if tost < margin else "refuted" if low > margin or high < -margin else "undecided")
+        return {"verdict": verdict, "bound": tost, "p_vs_claim": _tost_p(interval, margin),
+                "bound_text": f"|{claim.quantity}| < {_number(tost)} {claim.unit}, 95 % (margin ±{margin})"}
+    if claim.direction not in stats.DIRECTIONS:
+        raise KeyError(f"seed_verdict: unknown direction {claim.direction!r} of {claim.text!r}")
+    sign = -1.0 if claim.direction == "negative" else 1.0
+    bound = upper_bound(interval, sign=sign, confidence=CONFIDENCE)
+    if high < 0 or low > 0:
+        verdict = "held" if sign * (high if high < 0 else low) > 0 else "refuted"
+    elif bound < (claim.paper_effect or 0.0):
+        verdict = "smaller than claimed"
+    elif margin is not None and tost < margin:
+        verdict = f"equivalent (±{margin} {claim.unit})"
+    else:
+        verdict = "undecided"
+    return {"verdict": verdict, "bound": bound, "p_vs_claim": _one_sided_p(interval, sign, claim.paper_effect or 0.0),
+            "bound_text": f"{claim.advantage} < {_number(bound)} {claim.unit}, 95 %"}
+
+
+def _one_sided_p(interval: dict, sign: float, effect: float) -> float:
+    """The one-sided p of "the advantage sign·(A − B) is at least ``effect``" (small: smaller than claimed)."""
+    if interval["se"] == 0:
+        return float(sign * interval["difference"] >= effect)
+    return t_cdf((sign * interval["difference"] - effect) / interval["se"], interval["df"])
+
+
+def _tost_p(interval: dict, margin: float) -> float:
+    """TOST's p for "|A − B| < margin": the larger of the two one-sided p (small: equivalent)."""
+    return max(_one_sided_p(interval, 1.0, -margin), _one_sided_p(interval, -1.0, -margin))
+
+
+def _power_fields(a: np.ndarray, b: np.ndarray, claim: Claim) -> dict:
+    """The power at today's seeds to detect the paper's effect, and the seeds per model for POWER."""
+    if not claim.paper_effect:
+        return {"power": np.nan, "seeds_for_power": None,
+                "power_note": "no power: the paper gives no size for this effect"}
+    sd_a, sd_b = float(np.std(a, ddof=1)), float(np.std(b, ddof=1))
+    power = welch_power(sd_a, sd_b, a.size, b.size, claim.paper_effect, confidence=CONFIDENCE)
+    seeds = seeds_for_power(sd_a, sd_b, claim.paper_effect, power=POWER, confidence=CONFIDENCE)
+    need = "more than 100 000" if seeds is None else f"{seeds}"
+    return {"power": power, "seeds_for_power": seeds,
+            "power_note": f"power {100 * power:.0f} % at {a.size} + {b.size} seeds; {need} seeds per model for "
+                          f"{100 * POWER:.0f} % at the paper's {claim.paper_effect:.3f}"}
+
+
+def decide(claim: Claim, values_a, values_b, *, blocked: str = "") -> dict:
+    """One claim's row from the per-seed values of its two models: Welch's estimate and interval,
+    p, exact permutation p, verdict and bound (and power where the paper gives an effect). A
+    non-empty ``blocked`` (a "not tested: …" reason) is the verdict without any test."""
+    a, b = (np.asarray(v, np.float64) for v in (values_a, values_b))
+    a, b = a[~np.isnan(a)], b[~np.isnan(b)]
+    row = {"claim": claim.text, "quantity": claim.quantity,
+           "estimate": float(a.mean() - b.mean()) if a.size and b.size else np.nan, "ci_low": np.nan,
+           "ci_high": np.nan, "df": np.nan, "p": np.nan, "p_perm": np.nan, "p_vs_claim": np.nan, "bound": np.nan,
+           "bound_text": "—",
+           "power": np.nan, "seeds_for_power": None, "seeds_a": int(a.size), "seeds_b": int(b.size)}
+    if blocked:
+        return {**row, "verdict": blocked, "power_note": ""}
+    if min(a.size, b.size) < 2:
+        one = ", ".join(m for m, v in ((claim.model_a, a), (claim.model_b, b)) if v.size < 2)
+        return {**row, "verdict": "undecided (one seed)", "bound_text": f"no bound: one seed of {one}", "power_note": ""}
+    interval = welch_interval(a, b, confidence=CONFIDENCE)
+    row.update(ci_low=interval["ci_low"], ci_high=interval["ci_high"], df=interval["df"], p=interval["p"],
+               p_perm=permutation_p(a, b), **seed_verdict(interval, claim))
+    decided = row["verdict"] in ("held", "refuted")
+    return {**row, **(_power_fields(a, b, claim) if not decided else {"power_note": ""})}
+
+
+def _misfit(train_tm: dict | None, set_name: str, claim: Claim) -> str:
+    """"not tested: baseline does not fit (…)" where ``model_b``'s training TM at its best epoch (mean
+    over its seeds) exceeds ``model_a``'s by more than FIT_TOLERANCE, else ""."""
+    if not train_tm or (set_name, claim.model_a) not in train_tm or (set_name, claim.model_b) not in train_tm:
         return ""
-    best = _best_epochs(runs)
-    late = any(is_late for _, _, is_late in best)
-    return (f"W-Net {'under-trained' if late else 'converged'}: best epoch "
-            + ", ".join(f"{epoch} of {n}" for epoch, n, _ in best))
+    base, model = train_tm[(set_name, claim.model_b)], train_tm[(set_name, claim.model_a)]
+    if base > model + FIT_TOLERANCE:
+        return (f"{NOT_TESTED}: baseline does not fit (training TM {base:.3f} against {model:.3f})")
+    return ""
 
 
-CI_VERDICTS = stats.VERDICTS
+@dataclass(frozen=True)
+class _Inputs:
+    table: pd.DataFrame
+    n_boot: int
+    seed: int
+    train_tm: dict | None  # (set, model) → training TM at the best epoch, mean over seeds
 
 
-def equivalence_verdict(ci_low: float, ci_high: float, margin: float) -> str:
-    """"held" where the CI lies inside (−margin, margin), "refuted" where it lies wholly outside
-    it (beyond either bound), "undecided" where it crosses a bound."""
-    if margin <= 0:
-        raise ValueError(f"equivalence_verdict: margin must be > 0, got {margin}")
-    if ci_low > ci_high:
-        raise ValueError(f"equivalence_verdict: reversed CI, ci_low={ci_low} > ci_high={ci_high}")
-    if -margin < ci_low and ci_high < margin:
-        return "held"
-    if ci_low > margin or ci_high < -margin:
-        return "refuted"
-    return "undecided"
+def _values(inputs: _Inputs, set_name: str, model: str, metric: str, mask: np.ndarray | None = None) -> np.ndarray:
+    return stats.per_seed_values(inputs.table, set_name=set_name, model=model, mask=mask)[metric]
 
 
-def _ci_row(claim: str, set_name: str, quantity: str, estimate: float, low: float, high: float,
-            verdict: str, note: str = "", welch: dict | None = None, direction: str = "") -> dict:
-    """One claim row; with ``welch`` (per-seed interval) the verdict is the bootstrap's only where
-    Welch's interval, when it exists, gives the same one."""
-    row = {"claim": f"{claim} ({dataset_label(set_name)})", "set": set_name, "quantity": quantity,
-           "estimate": estimate, "ci_low": low, "ci_high": high, "verdict": verdict, "note": note,
-           "bootstrap_verdict": verdict, "t_low": np.nan, "t_high": np.nan}
-    if welch is not None and np.isfinite(welch["ci_low"]):
-        t_verdict = stats.verdict(welch["ci_low"], welch["ci_high"], direction)
-        row.update(t_low=welch["ci_low"], t_high=welch["ci_high"],
-                   verdict=verdict if t_verdict == verdict else "undecided")
-    elif welch is not None and min(welch["k_a"], welch["k_b"]) < 2:
-        # one training run of a model: its CI holds no seed-to-seed spread, so it cannot decide
-        row.update(verdict="undecided", note=f"{note}; one seed of a model: no seed level, undecided")
-    return row
+def _time_mask(inputs: _Inputs, set_name: str, model: str, times: tuple[str, ...]) -> np.ndarray:
+    """Which test samples (in ``per_seed_values``' order) were taken at one of ``times``."""
+    runs, _ = stats._runs(inputs.table, set_name, model)
+    return runs[0]["time_of_day"].astype(str).isin(times).to_numpy()
 
 
-def _seed_values(table: pd.DataFrame, set_name: str, model: str, value) -> list[float]:
-    """``value(run)`` for each training seed's per-sample table of ``model`` on ``set_name``."""
-    runs, _ = stats._runs(table, set_name, model)
-    return [float(value(run)) for run in runs]
+def _claim_row(inputs: _Inputs, set_name: str, claim: Claim, a, b, *, boot: tuple[float, float] = (np.nan, np.nan),
+         note: str = "", blocked: str = "") -> dict:
+    """``decide`` with the fit rule first, the set's label and the bootstrap's interval beside it."""
+    row = decide(claim, a, b, blocked=_misfit(inputs.train_tm, set_name, claim) or blocked)
+    notes = [n for n in (note, _p_note(row, claim), row.pop("power_note")) if n]
+    return {**row, "claim": f"{claim.text} ({dataset_label(set_name)})", "set": set_name,
+            "boot_low": boot[0], "boot_high": boot[1], "note": "; ".join(notes)}
 
 
-def _class_iou_of(run: pd.DataFrame, cls: str) -> float:
-    """A run's IoU of one class, by the bootstrap's estimator (stats._class_parts: ratio of
-    summed counts, else the mean where present); NaN where the class never occurs."""
-    num, den, _ = stats._class_parts([run], cls)
-    return float(num.sum() / den.sum()) if den.sum() > 0 else np.nan
+def _p_note(row: dict, claim: Claim) -> str:
+    """The one-sided p against the claim's size (or TOST's p), in words; "" without a test."""
+    if not np.isfinite(row.get("p_vs_claim", np.nan)):
+        return ""
+    if claim.direction == "equivalent":
+        return f"TOST p = {row['p_vs_claim']:.3f} at ±{EQUIVALENCE_MARGINS[claim.unit]}"
+    against = f"the paper's {claim.paper_effect:.3f}" if claim.paper_effect else "0 (the paper's direction)"
+    return f"one-sided p = {row['p_vs_claim']:.3f} (null: the advantage ≥ {against})"
 
 
-def _welch(table: pd.DataFrame, set_name: str, value, model_a: str = "A1", model_b: str = "A0") -> dict:
-    return welch_interval(_seed_values(table, set_name, model_a, value), _seed_values(table, set_name, model_b, value))
+def _bootstrap(inputs: _Inputs, set_name: str, model_a: str, model_b: str) -> pd.DataFrame:
+    """The pair's hierarchical bootstrap on the whole test set, indexed by metric (secondary CIs)."""
+    return stats.paired_bootstrap(inputs.table, set_name=set_name, model_a=model_a, model_b=model_b,
+                                  n_boot=inputs.n_boot, seed=inputs.seed, conditions=()).set_index("metric")
 
 
-def _night_minus_day(run: pd.DataFrame) -> float:
-    tod = run["time_of_day"].astype(str)
-    return run.loc[tod == "night", "tm"].mean() - run.loc[tod.isin(DAY), "tm"].mean()
+def _tm_claim(set_name: str, paper_gaps: dict[str, float]) -> Claim:
+    gap = paper_gaps.get(set_name)
+    return Claim("A1 has a lower TM than A0", "A1", "A0", "TM A1 − A0", "TM", "negative",
+                 paper_effect=None if gap is None else -gap)
 
 
-def _signed(x: float) -> str:
-    """A signed number to 4 decimals with a true minus sign, as the report prints it."""
-    return f"{x:+.4f}".replace("-", "−")
+NIGHT_CLAIM = Claim("A1's advantage over A0 is larger at night", "A1", "A0", "(TM A1 − A0 at night) − (by day)",
+                    "TM", "negative", advantage="A1's extra advantage at night")
 
 
-def _night_row(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> dict:
-    claim, quantity = "A1's advantage over A0 is larger at night", "(TM A1 − A0 at night) − (by day)"
+def _night_row(inputs: _Inputs, set_name: str) -> dict:
+    table = inputs.table
     tod = set(table.loc[table["set"].astype(str) == set_name, "time_of_day"].astype(str))
     if "night" not in tod or not tod & set(DAY):  # e.g. a handful of test samples: no contrast to draw
-        return _ci_row(claim, set_name, quantity, np.nan, np.nan, np.nan, "undecided",
-                       f"no night or no day test samples (times of day {sorted(tod)})")
-    night = stats.night_day_contrast(table, set_name=set_name, model_a="A1", model_b="A0", n_boot=n_boot, seed=seed)
-    return _ci_row(claim, set_name, quantity, night["contrast"], night["ci_low"], night["ci_high"],
-                   stats.verdict(night["ci_low"], night["ci_high"], "negative"),
-                   f"night gap {_signed(night['night_gap'])} ({night['n_night']} samples), "
-                   f"day gap {_signed(night['day_gap'])} ({night['n_day']})",
-                   _welch(table, set_name, _night_minus_day), "negative")
+        return _claim_row(inputs, set_name, NIGHT_CLAIM, [], [], blocked=f"{NOT_TESTED}: no night or no day test samples "
+                                                                   f"(times of day {sorted(tod)})")
+    night, day = (_time_mask(inputs, set_name, "A1", t) for t in (("night",), DAY))
+    a, b = ([x - y for x, y in zip(_values(inputs, set_name, m, "tm", night), _values(inputs, set_name, m, "tm", day))]
+            for m in ("A1", "A0"))
+    boot = stats.night_day_contrast(table, set_name=set_name, model_a="A1", model_b="A0", n_boot=inputs.n_boot,
+                                    seed=inputs.seed)
+    return _claim_row(inputs, set_name, NIGHT_CLAIM, a, b, boot=(boot["ci_low"], boot["ci_high"]),
+                note=f"night gap {_signed(boot['night_gap'])} ({boot['n_night']} samples), "
+                     f"day gap {_signed(boot['day_gap'])} ({boot['n_day']})")
 
 
-def _a1_a0_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> list[dict]:
-    comparison = stats.paired_bootstrap(table, set_name=set_name, model_a="A1", model_b="A0", n_boot=n_boot,
-                                        seed=seed, conditions=())
-    by_metric = comparison.set_index("metric")
-    tm = by_metric.loc["tm"]
-    rows = [_ci_row("A1 has a lower TM than A0", set_name, "TM A1 − A0", tm["difference"], tm["ci_low"],
-                    tm["ci_high"], tm["verdict"], f"{tm['seeds_a']} / {tm['seeds_b']} seeds, {tm['n_samples']} samples",
-                    _welch(table, set_name, lambda run: run["tm"].mean()), "negative")]
-    rows.append(_night_row(table, set_name, n_boot, seed))
-    return rows + _thin_class_rows(table, set_name, by_metric, "A1", "A0")
-
-
-def _thin_class_rows(table: pd.DataFrame, set_name: str, by_metric: pd.DataFrame, model_a: str, model_b: str,
-                     *, trained: str = "") -> list[dict]:
-    """"``model_a`` segments <class>es better than ``model_b``" for each of THIN_CLASSES, from
-    ``by_metric`` (their paired bootstrap, indexed by metric); ``trained`` says how both trained."""
-    rows = []
-    for cls in THIN_CLASSES:
-        row = by_metric.loc[f"iou_{cls}"]
-        untested = max(row["mean_a"], row["mean_b"]) < MIN_CLASS_IOU
-        rows.append(_ci_row(f"A1 segments {cls}s better than A0{trained}", set_name, f"IoU {cls} {model_a} − {model_b}",
-                            row["difference"], row["ci_low"], row["ci_high"], row["verdict"],
-                            f"IoU {model_b} {row['mean_b']:.3f}, {model_a} {row['mean_a']:.3f}"
-                            + ("; neither model segments this class" if untested else ""),
-                            _welch(table, set_name, lambda run, cls=cls: _class_iou_of(run, cls), model_a, model_b),
-                            "positive"))
+def _class_rows(inputs: _Inputs, set_name: str, model_a: str, model_b: str, *, trained: str = "",
+                classes: tuple[str, ...] = THIN_CLASSES) -> list[dict]:
+    """"A1 segments <class>es better than A0" for each class, between ``model_a`` and ``model_b``;
+    a class neither model segments (pooled IoU below MIN_CLASS_IOU) is not tested."""
+    boot, rows = _bootstrap(inputs, set_name, model_a, model_b), []
+    for cls in classes:
+        b = boot.loc[f"iou_{cls}"]
+        claim = Claim(f"A1 segments {cls}s better than A0{trained}", model_a, model_b, f"IoU {cls} {model_a} − {model_b}",
+                      "IoU", "positive", advantage=f"{model_a}'s advantage")
+        untested = max(b["mean_a"], b["mean_b"]) < MIN_CLASS_IOU
+        rows.append(_claim_row(inputs, set_name, claim, _values(inputs, set_name, model_a, f"iou_{cls}"),
+                         _values(inputs, set_name, model_b, f"iou_{cls}"), boot=(b["ci_low"], b["ci_high"]),
+                         note=f"IoU {model_b} {b['mean_b']:.3f}, {model_a} {b['mean_a']:.3f}",
+                         blocked=f"{NOT_TESTED}: neither model segments {cls}s (IoU < {MIN_CLASS_IOU})" if untested else ""))
     return rows
 
 
-def _classmean_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> list[dict]:
+def _a1_a0_rows(inputs: _Inputs, set_name: str) -> list[dict]:
+    tm = _bootstrap(inputs, set_name, "A1", "A0").loc["tm"]
+    rows = [_claim_row(inputs, set_name, _tm_claim(set_name, paper_tm_gaps()), _values(inputs, set_name, "A1", "tm"),
+                 _values(inputs, set_name, "A0", "tm"), boot=(tm["ci_low"], tm["ci_high"]),
+                 note=f"{tm['n_samples']} test samples")]
+    return rows + [_night_row(inputs, set_name)] + _class_rows(inputs, set_name, "A1", "A0")
+
+
+def _classmean_rows(inputs: _Inputs, set_name: str) -> list[dict]:
     """The paper's Fig. 4 thin-object claim on the class-mean Dice arms: with the paper's joint
     Dice neither A0 nor A1 segments thin classes here, so the claim can only show between two
-    models that do (issue 9)."""
-    arms = ("A1-classmean", "A0-classmean")
-    comparison = stats.paired_bootstrap(table, set_name=set_name, model_a=arms[0], model_b=arms[1],
-                                        n_boot=n_boot, seed=seed, conditions=())
-    return _thin_class_rows(table, set_name, comparison.set_index("metric"), *arms,
-                            trained=", both with the class-mean Dice")
+    models that do."""
+    return _class_rows(inputs, set_name, "A1-classmean", "A0-classmean", trained=", both with the class-mean Dice")
 
 
-def _a1_wnet_rows(table: pd.DataFrame, set_name: str, n_boot: int, seed: int) -> list[dict]:
-    comparison = stats.paired_bootstrap(table, set_name=set_name, model_a="A1", model_b="W-Net", n_boot=n_boot,
-                                        seed=seed, conditions=(), claim_a_better=False)
-    tm = comparison.set_index("metric").loc["tm"]
-    return [_ci_row("A1 and W-Net are comparable in TM", set_name, "TM A1 − W-Net", tm["difference"], tm["ci_low"],
-                    tm["ci_high"], equivalence_verdict(tm["ci_low"], tm["ci_high"], COMPARABLE_TM),
-                    f"equivalence margin ±{COMPARABLE_TM}; {tm['seeds_a']} / {tm['seeds_b']} seeds")]
+WNET_CLAIM = Claim("A1 and W-Net are comparable in TM", "A1", "W-Net", "TM A1 − W-Net", "TM", "equivalent")
+
+
+def _a1_wnet_rows(inputs: _Inputs, set_name: str) -> list[dict]:
+    tm = stats.paired_bootstrap(inputs.table, set_name=set_name, model_a="A1", model_b="W-Net", n_boot=inputs.n_boot,
+                                seed=inputs.seed, conditions=(), claim_a_better=False).set_index("metric").loc["tm"]
+    return [_claim_row(inputs, set_name, WNET_CLAIM, _values(inputs, set_name, "A1", "tm"),
+                 _values(inputs, set_name, "W-Net", "tm"), boot=(tm["ci_low"], tm["ci_high"]),
+                 note=f"equivalence margin ±{COMPARABLE_TM}")]
+
+
+def _pooled_tm_row(inputs: _Inputs, sets: list[str]) -> list[dict]:
+    """The TM claim over both sets: the inverse-variance mean of the sets' Welch results (the set a
+    fixed effect), judged against the paper's gaps averaged with the same weights."""
+    parts, gaps = [], paper_tm_gaps()
+    for set_name in sets:
+        claim = _tm_claim(set_name, gaps)
+        a, b = _values(inputs, set_name, "A1", "tm"), _values(inputs, set_name, "A0", "tm")
+        if _misfit(inputs.train_tm, set_name, claim) or min(a.size, b.size) < 2 or claim.paper_effect is None:
+            return []
+        parts.append((welch_interval(a, b, confidence=CONFIDENCE), claim.paper_effect))
+    if len(parts) < 2 or any(p["se"] <= 0 for p, _ in parts):
+        return []
+    pooled = pooled_welch([p for p, _ in parts], confidence=CONFIDENCE)
+    effect = float(np.dot(pooled["share"], [e for _, e in parts]))
+    claim = Claim("A1 has a lower TM than A0", "A1", "A0", "TM A1 − A0", "TM", "negative", paper_effect=effect)
+    weights = " / ".join(f"{s} {w:.2f}" for s, w in zip(sets, pooled["share"]))
+    row = {"claim": "A1 has a lower TM than A0 (both sets)", "set": "+".join(sets), "quantity": claim.quantity,
+           "estimate": pooled["difference"], "ci_low": pooled["ci_low"], "ci_high": pooled["ci_high"],
+           "df": pooled["df"], "p": pooled["p"], "p_perm": np.nan, "seeds_a": np.nan, "seeds_b": np.nan,
+           **seed_verdict(pooled, claim), "power": np.nan, "seeds_for_power": None, "boot_low": np.nan,
+           "boot_high": np.nan}
+    notes = (f"inverse-variance mean over the sets (weights {weights}); the paper's gaps so weighted: "
+             f"A1 better by {effect:.4f}", _p_note(row, claim))
+    return [{**row, "note": "; ".join(notes)}]
 
 
 # The model pairs the comparative claims compare, each with the function that writes its rows.
@@ -309,21 +415,28 @@ def has_comparative_claims(models) -> bool:
     return any(set(pair) <= set(models) for pair in CLAIM_PAIRS)
 
 
-def claim_rows(table: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
-    """The comparative claims on a per-sample table (``stats.load_per_sample``): one row per
-    claim and set with the estimate, its 95 % CI and the CI's verdict. Claims whose models
-    are missing from the table are left out."""
-    rows = []
-    for set_name in sorted(table["set"].astype(str).unique()):
+def claim_rows(table: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0,
+               train_tm: dict | None = None) -> pd.DataFrame:
+    """The comparative claims on a per-sample table (``stats.load_per_sample``): one row per claim
+    and set (and the TM claim over both sets) with Welch's estimate, interval, p, permutation p,
+    verdict, bound, power and the bootstrap's interval. ``train_tm``: (set, model) → training TM at
+    the best epoch (``training_ledger``), for the fit rule. Claims whose models are missing are left out."""
+    inputs, rows = _Inputs(table, n_boot, seed, train_tm), []
+    sets = sorted(table["set"].astype(str).unique())
+    for set_name in sets:
         have = set(table.loc[table["set"].astype(str) == set_name, "model"])
         for pair, rows_of in CLAIM_PAIRS.items():
             if set(pair) <= have:
-                rows += rows_of(table, set_name, n_boot, seed)
+                rows += rows_of(inputs, set_name)
     if not rows:
         pairs = ", ".join(" with ".join(pair) for pair in CLAIM_PAIRS)
         raise KeyError(f"claim_rows: the table has none of the model pairs {pairs}; "
                        f"models {sorted(set(table['model']))}")
-    return pd.DataFrame(rows)
+    both = [s for s in sets if {"A1", "A0"} <= set(table.loc[table["set"].astype(str) == s, "model"])]
+    rows += _pooled_tm_row(inputs, both)
+    frame = pd.DataFrame(rows)
+    frame["seeds_for_power"] = frame["seeds_for_power"].astype("Int64")
+    return frame
 
 
 def paper_tm_gaps() -> dict[str, float]:
@@ -334,14 +447,30 @@ def paper_tm_gaps() -> dict[str, float]:
     return {name: round(float(tm[(dataset_label(name), "A1")] - tm[(dataset_label(name), "A0")]), 3) for name in SETS}
 
 
-def seed_plan(table: pd.DataFrame, *, planned_seeds: int = 5, paper_gaps: dict[str, float] | None = None) -> pd.DataFrame:
-    """How many seeds Welch's check needs, for each set's A1-vs-A0 TM gap and night contrast.
+def _night_minus_day(run: pd.DataFrame) -> float:
+    tod = run["time_of_day"].astype(str)
+    return run.loc[tod == "night", "tm"].mean() - run.loc[tod.isin(DAY), "tm"].mean()
 
-    From the per-seed values the claims use (``_welch``): each model's seed-to-seed SD, Welch's
-    half-width with the seeds there are and with ``planned_seeds`` per model, and the seeds per
-    model at which an interval centred on the paper's gap (TM only; ``paper_tm_gaps``) or on the
-    measured estimate would exclude zero (``welch.seeds_to_resolve``). A planning figure: it takes
-    SDs measured on two or three seeds for the true ones."""
+
+def _seed_values(table: pd.DataFrame, set_name: str, model: str, value) -> list[float]:
+    """``value(run)`` for each training seed's per-sample table of ``model`` on ``set_name``."""
+    runs, _ = stats._runs(table, set_name, model)
+    return [float(value(run)) for run in runs]
+
+
+def _signed(x: float) -> str:
+    """A signed number to 4 decimals with a true minus sign, as the report prints it."""
+    return f"{x:+.4f}".replace("-", "−")
+
+
+def seed_plan(table: pd.DataFrame, *, planned_seeds: int = 5, paper_gaps: dict[str, float] | None = None) -> pd.DataFrame:
+    """How many seeds the A1-vs-A0 claims need, for each set's TM gap and night contrast.
+
+    From the per-seed values the claims use: each model's seed-to-seed SD, Welch's half-width
+    with the seeds there are and with ``planned_seeds`` per model, and, where the paper gives the
+    effect (TM: ``paper_tm_gaps``), the power to detect it now and at ``planned_seeds``, and the
+    seeds per model for POWER (``welch.seeds_for_power``). A planning figure: it takes SDs
+    measured on a few seeds for the true ones."""
     paper_gaps = paper_tm_gaps() if paper_gaps is None else paper_gaps
     quantities = (("TM A1 − A0", lambda run: run["tm"].mean(), True),
                   ("(TM A1 − A0 at night) − (by day)", _night_minus_day, False))
@@ -354,23 +483,86 @@ def seed_plan(table: pd.DataFrame, *, planned_seeds: int = 5, paper_gaps: dict[s
             now = welch_interval(a1, a0)
             sd_a1, sd_a0 = float(np.std(a1, ddof=1)), float(np.std(a0, ddof=1))
             paper = paper_gaps.get(set_name, np.nan) if has_paper else np.nan
+            known = bool(np.isfinite(paper) and paper != 0)
             rows.append({"set": set_name, "quantity": quantity, "estimate": now["difference"],
                          "seeds_a1": len(a1), "seeds_a0": len(a0), "sd_a1": sd_a1, "sd_a0": sd_a0,
                          "half_width_now": (now["ci_high"] - now["ci_low"]) / 2,
                          "half_width_planned": welch_half_width(sd_a1, sd_a0, planned_seeds),
                          "planned_seeds": planned_seeds, "paper_gap": paper,
-                         "seeds_for_paper_gap": seeds_to_resolve(sd_a1, sd_a0, paper) if np.isfinite(paper) else None,
-                         "seeds_for_estimate": seeds_to_resolve(sd_a1, sd_a0, now["difference"])})
+                         "power_now": welch_power(sd_a1, sd_a0, len(a1), len(a0), paper) if known else np.nan,
+                         "power_planned": welch_power(sd_a1, sd_a0, planned_seeds, planned_seeds, paper)
+                         if known else np.nan,
+                         "seeds_for_power": seeds_for_power(sd_a1, sd_a0, paper, power=POWER) if known else None})
     frame = pd.DataFrame(rows)
-    for column in ("seeds_for_paper_gap", "seeds_for_estimate"):  # None: beyond welch.seeds_to_resolve's cap
-        if column in frame:
-            frame[column] = frame[column].astype("Int64")
+    if "seeds_for_power" in frame:  # None: no paper effect, or beyond seeds_for_power's cap
+        frame["seeds_for_power"] = frame["seeds_for_power"].astype("Int64")
     return frame
 
 
+# --- how the runs trained -----------------------------------------------------------------------
+
+STOPS = {"early_stop": "early stop", "max_epochs": "epoch cap", "": "unfinished"}
+BASIS_GROUPS = (("A0/A1", ("A0", "A1")), ("W-Net", ("W-Net",)), ("class-mean arms", tuple(CLASSMEAN_ARMS)))
+
+
+def training_ledger(logs: dict, stops: dict) -> pd.DataFrame:
+    """One row per run: epochs, best epoch (lowest validation TM), how its training ended ("early
+    stop" or "epoch cap", ``train.stop_reason``), its training and validation TM at the best epoch
+    and its minutes. ``stops``: run tag → (early-stop patience, epoch cap or None), its config's."""
+    from rgbdvs.train import stop_reason
+
+    rows = []
+    for tag, log in sorted(logs.items()):
+        if not len(log):
+            continue
+        best = int(np.argmin(log["val_tm"].to_numpy()))
+        epochs, patience, cap = len(log), *stops[tag]
+        ended = stop_reason(epochs, epochs - (best + 1), patience=patience, max_epochs=cap)
+        rows.append({"run": str(tag), "set": tag.set, "model": tag.model, "seed": tag.seed, "epochs": epochs,
+                     "best_epoch": best + 1, "stop": STOPS[ended], "cap": cap, "patience": patience,
+                     "train_tm_at_best": float(log["train_tm"].iloc[best]) if "train_tm" in log else np.nan,
+                     "val_tm_at_best": float(log["val_tm"].iloc[best]),
+                     "minutes": float(log["seconds"].sum() / 60) if "seconds" in log else np.nan})
+    return pd.DataFrame(rows, columns=["run", "set", "model", "seed", "epochs", "best_epoch", "stop", "cap", "patience",
+                                       "train_tm_at_best", "val_tm_at_best", "minutes"])
+
+
+def basis_line(ledger: pd.DataFrame) -> str:
+    """How the runs' training ended, counted per model group: "A0/A1: 19 of 20 early-stopped,
+    1 at the 200-epoch cap; W-Net: 0 of 2 early-stopped, 2 at the 30-epoch cap"."""
+    parts = []
+    for label, models in BASIS_GROUPS:
+        runs = ledger[ledger["model"].isin(models)]
+        if runs.empty:
+            continue
+        text = f"{label}: {(runs['stop'] == 'early stop').sum()} of {len(runs)} early-stopped"
+        for cap, capped in runs[runs["stop"] == "epoch cap"].groupby("cap"):
+            text += f", {len(capped)} at the {int(cap)}-epoch cap"
+        if (unfinished := (runs["stop"] == "unfinished").sum()):
+            text += f", {unfinished} unfinished"
+        parts.append(text)
+    return "; ".join(parts) if parts else "no training logs"
+
+
+def scale_stops(scale: str, tags) -> dict:
+    """Each run's (early-stop patience, epoch cap) by the scale's configuration (``Scale.max_epochs``,
+    ``Scale.wnet_max_epochs``, ``TrainConfig``'s patience): for results read without a plan."""
+    from rgbdvs.scales import get_scale
+    from rgbdvs.train import TrainConfig
+
+    s, patience = get_scale(scale), TrainConfig().early_stop_patience
+    return {t: (patience, s.wnet_max_epochs if t.model == "W-Net" else s.max_epochs) for t in tags}
+
+
+def fit_table(ledger: pd.DataFrame) -> dict:
+    """(set, model) → training TM at the best epoch, mean over the model's seeds (the fit rule's input)."""
+    return {(s, m): float(v) for (s, m), v in ledger.groupby(["set", "model"])["train_tm_at_best"].mean().items()
+            if np.isfinite(v)}
+
+
+# --- speed ------------------------------------------------------------------------------------
+
 SPEED_CLAIMS = (("A0", "A1", "A0 is faster than A1"), ("A1", "W-Net", "one A1 is faster than four W-Nets"))
-
-
 def _speed_rows(fps: pd.DataFrame) -> list[dict]:
     """The speed claims (point verdicts on FPS), for the sets whose rows exist. ``fps`` has a row per
     run (test_results.csv) or per model (table1.csv): dataset, model, fps and, where known,
@@ -408,40 +600,62 @@ def _speed_rows(fps: pd.DataFrame) -> list[dict]:
     return rows
 
 
-def claims_table(table: pd.DataFrame, *, fps: pd.DataFrame | None, logs: dict,
+def claims_table(table: pd.DataFrame, *, fps: pd.DataFrame | None, logs: dict, stops: dict,
                  n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
-    """Every claim on a per-sample table (``claim_rows``), the speed claims from ``fps`` (if given:
-    test_results.csv's rows, one per run, or Table 1's) and, first, the ``basis`` column: from the
-    runs' ``logs``, whether they had converged."""
-    frame = claim_rows(table, n_boot=n_boot, seed=seed)
-    for set_name in SETS:  # an A1-vs-W-Net verdict says how far W-Net trained
-        wnet = frame["quantity"].str.contains("W-Net") & (frame["set"] == set_name)
-        if wnet.any() and (basis := wnet_basis(logs, set_name)):
-            frame.loc[wnet, "note"] = frame.loc[wnet, "note"] + f"; {basis}"
+    """Every claim on a per-sample table (``claim_rows``, with the fit rule from the runs' ``logs``),
+    the speed claims from ``fps`` (if given: one row per run, e.g. ``one_machine_fps``, or Table 1's)
+    and, first, the ``basis`` column: how every run's training ended (``basis_line``; ``stops``: run
+    tag → (patience, epoch cap))."""
+    ledger = training_ledger(logs, stops)
+    frame = claim_rows(table, n_boot=n_boot, seed=seed, train_tm=fit_table(ledger))
     if fps is not None:
-        frame = pd.concat([frame, pd.DataFrame(_speed_rows(fps))], ignore_index=True)
-    frame.insert(0, "basis", training_basis(logs))
+        speed = pd.DataFrame(_speed_rows(fps))
+        devices = sorted(set(fps["fps_device"].astype(str))) if "fps_device" in fps else []
+        if len(devices) == 1 and not speed.empty:  # one machine timed them all: say which
+            speed["note"] = speed["note"] + f" on {devices[0]}"
+        frame = pd.concat([frame, speed], ignore_index=True)
+    frame.insert(0, "basis", basis_line(ledger))
     return frame
 
 
+def _interval(row) -> str:
+    return "—" if not np.isfinite(row.estimate) else (
+        _signed(row.estimate) if not np.isfinite(row.ci_low) else
+        f"{_signed(row.estimate)} [{_signed(row.ci_low)}, {_signed(row.ci_high)}]")
+
+
 def claims_markdown(frame: pd.DataFrame) -> str:
-    """``claims_table``'s rows as a Markdown table (estimates and CIs to 4 decimals), its basis above."""
-    lines = [f"Training basis: {frame['basis'].iloc[0]}.", "",
-             "| claim | quantity | estimate [95 % CI] | verdict | note |", "| --- | --- | --- | --- | --- |"]
+    """``claims_table``'s rows as a Markdown table (estimates and CIs to 4 decimals), its basis above
+    and what each column is below."""
+    lines = [f"Training: {frame['basis'].iloc[0]}.", "",
+             "| claim | quantity | estimate [95 % CI] | permutation p | verdict | bound | bootstrap 95 % CI | note |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in frame.itertuples():
-        value = "—" if not np.isfinite(row.estimate) else (
-            f"{_signed(row.estimate)} [{_signed(row.ci_low)}, {_signed(row.ci_high)}]")
-        lines.append(f"| {row.claim} | {row.quantity} | {value} | {row.verdict} | {row.note} |")
+        boot = getattr(row, "boot_low", np.nan)
+        boot = "—" if not np.isfinite(boot) else f"[{_signed(row.boot_low)}, {_signed(row.boot_high)}]"
+        perm = getattr(row, "p_perm", np.nan)
+        perm = "—" if not np.isfinite(perm) else f"{perm:.2f}"
+        bound = getattr(row, "bound_text", "—")
+        note = row.note if isinstance(row.note, str) else ""
+        lines.append(f"| {row.claim} | {row.quantity} | {_interval(row)} | {perm} | {row.verdict} | "
+                     f"{bound if isinstance(bound, str) else '—'} | {boot} | {note} |")
+    lines += ["", "Estimate and 95 % CI: Welch's t over the per-seed test values (one training run is one "
+              "observation); permutation p: exact, two-sided, over every split of the seed labels; bound: "
+              "one-sided 95 % (Welch); bootstrap: hierarchical over seeds and test samples (secondary: too "
+              "narrow at few seeds). FPS: point verdicts."]
     return "\n".join(lines) + "\n"
 
 
 def decide_claims(results: Results, *, n_boot: int = 2000, seed: int = 0,
                   eval_dir: str | Path | None = None) -> pd.DataFrame:
-    """Every claim of the paper on one scale's results, comparative ones decided by CIs.
+    """Every claim of the paper on one scale's results (``claims_table``), read from its files.
 
-    Reads the per-sample tables under ``eval_dir`` (default ``results.path / "eval"``); the
-    ``basis`` column says, from the logs, whether the runs had converged (training_basis).
-    """
+    Reads the per-sample tables under ``eval_dir`` (default ``results.path / "eval"``); FPS from
+    the scale's one-machine measurement where it has one, else its test results; each run's
+    patience and cap from the scale's configuration (``scale_stops``)."""
     table = stats.load_per_sample(Path(eval_dir) if eval_dir is not None else Path(results.path) / "eval")
-    fps = results.test_results if results.test_results is not None else results.table1
-    return claims_table(table, fps=fps, logs=results.logs, n_boot=n_boot, seed=seed)
+    fps = one_machine_fps(results.path)
+    if fps is None:
+        fps = results.test_results if results.test_results is not None else results.table1
+    return claims_table(table, fps=fps, logs=results.logs, stops=scale_stops(results.scale, results.logs),
+                        n_boot=n_boot, seed=seed)

@@ -361,12 +361,36 @@ def _table1_outputs(ctx: Context, _: None) -> list[Path]:
     return [ctx.plan.out / name for name in ("table1.csv", "table1.md", "test_results.csv")]
 
 
+def _one_machine_fps(ctx: Context) -> pd.DataFrame | None:
+    """The scale's committed one-machine FPS measurement (benchmarks/benchmark_committed_fps.py),
+    restricted to the plan's runs; None where the scale has none."""
+    from rgbdvs.tables import one_machine_fps
+
+    fps = one_machine_fps(ctx.plan.out)
+    if fps is None:
+        return None
+    wanted = {(t.dataset, t.model, t.seed) for t in ctx.plan.run_list()}
+    return fps[[key in wanted for key in zip(fps["dataset"], fps["model"], fps["seed"])]]
+
+
+def _fps_key(ctx: Context) -> str | None:
+    """The one-machine FPS file's content hash, so that Table 1 and the claims redo when it changes."""
+    from rgbdvs.tables import FPS_ONE_MACHINE
+
+    path = ctx.plan.out / FPS_ONE_MACHINE
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else None
+
+
 def run_table1(ctx: Context, _: None) -> None:
+    from rgbdvs.tables import FPS_ONE_MACHINE
     from rgbdvs.tables import write_table1
 
     results = collect_test_results(ctx.plan.out / "eval", ctx.plan.run_list())
     write_text(ctx.plan.out / "test_results.csv", results.to_csv(index=False))
-    write_table1(results, ctx.plan.out)
+    fps = _one_machine_fps(ctx)
+    source = None if fps is None or fps.empty else (
+        f"every run timed in one process on {fps['fps_device'].iloc[0]} ({FPS_ONE_MACHINE})")
+    write_table1(results, ctx.plan.out, fps=fps, fps_source=source)
 
 
 def _figure3_runs(ctx: Context) -> list[RunTag]:
@@ -433,14 +457,15 @@ def _gaps_outputs(ctx: Context, _: None) -> list[Path]:
 
 
 def run_gaps(ctx: Context, _: None) -> None:
-    """Paired A1 − A0 and A1 − W-Net gaps with hierarchical-bootstrap CIs (rgbdvs.stats), and their figure."""
+    """Paired gaps with hierarchical-bootstrap CIs and seed-level tests, Holm-adjusted within each
+    family of subset rows and with no verdict (rgbdvs.stats.exploratory_gaps), and their figure."""
     from rgbdvs.figures import save_png
     from rgbdvs.gap_figure import gap_figure
-    from rgbdvs.stats import compare_pairs, load_per_sample, write_csv
+    from rgbdvs.stats import exploratory_gaps, load_per_sample, write_csv
 
     table = _rows_of(load_per_sample(ctx.plan.out / "eval"), _gap_runs(ctx))
     gaps_csv, gaps_png = _gaps_outputs(ctx, None)
-    gaps = compare_pairs(table, [(a, b) for a, b, _ in GAP_PAIRS], claims_a_better=[c for _, _, c in GAP_PAIRS])
+    gaps = exploratory_gaps(table, [(a, b) for a, b, _ in GAP_PAIRS], claims_a_better=[c for _, _, c in GAP_PAIRS])
     write_csv(gaps, gaps_csv)
     save_png(gap_figure(gaps), gaps_png)
 
@@ -456,22 +481,26 @@ def _claims_units(ctx: Context) -> list[None]:
 
 
 def _claims_outputs(ctx: Context, _: None) -> list[Path]:
-    return [ctx.plan.out / "claims.csv", ctx.plan.out / "claims.md"]
+    return [ctx.plan.out / "claims.csv", ctx.plan.out / "claims.md", ctx.plan.out / "training.csv"]
 
 
 def run_claims(ctx: Context, _: None) -> None:
     """Every claim of the paper with its CI verdict (rgbdvs.claims), on exactly the plan's runs."""
-    from rgbdvs.claims import claims_markdown, claims_table
+    from rgbdvs.claims import claims_markdown, claims_table, training_ledger
     from rgbdvs.stats import load_per_sample, write_csv
 
     out, runs = ctx.plan.out, ctx.plan.run_list()
     table = _rows_of(load_per_sample(out / "eval"), runs)
     logs = {tag: pd.read_csv(out / "logs" / f"{tag}.csv") for tag in runs}
-    frame = claims_table(table, fps=pd.read_csv(out / "test_results.csv"), logs=logs, n_boot=CLAIMS_BOOT,
-                         seed=CLAIMS_SEED)
-    claims_csv, claims_md = _claims_outputs(ctx, None)
+    stops = {tag: (config.early_stop_patience, config.max_epochs)
+             for tag, config in ((t, ctx.plan.train_config(t.model, t.seed)) for t in runs)}
+    fps = _one_machine_fps(ctx)
+    frame = claims_table(table, fps=pd.read_csv(out / "test_results.csv") if fps is None or fps.empty else fps,
+                         logs=logs, stops=stops, n_boot=CLAIMS_BOOT, seed=CLAIMS_SEED)
+    claims_csv, claims_md, ledger_csv = _claims_outputs(ctx, None)
     write_csv(frame, claims_csv)
     write_text(claims_md, claims_markdown(frame))
+    write_csv(training_ledger(logs, stops), ledger_csv)
 
 
 def _ablation_runs(ctx: Context) -> list[RunTag]:
@@ -1197,7 +1226,7 @@ STAGES_LIST = (
           _eval_outputs, run_evaluate, publish_evaluate, label=str,
           committed=lambda ctx, t: committed_content(ctx, t, "evaluate")),
     Stage("table1", ("evaluate",), ("runs.py", "tables.py"), _whole,
-          lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", ctx.plan.run_list())},
+          lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", ctx.plan.run_list()), "fps": _fps_key(ctx)},
           _table1_outputs, run_table1, shareable=True),
     Stage("figure3", ("train",), ("runs.py", "figures.py"), lambda ctx: [None] if _figure3_runs(ctx) else [],
           lambda ctx, _: {"train": _hashes_of(ctx, "train", _figure3_runs(ctx))},
@@ -1207,12 +1236,12 @@ STAGES_LIST = (
                           "picks": _figure4_picks(ctx)},
           lambda ctx, _: [ctx.plan.out / "figure4.png", ctx.plan.out / "figure4_samples.json"], run_figure4,
           shareable=True),
-    Stage("gaps", ("evaluate",), ("runs.py", "stats.py", "gap_figure.py"),
+    Stage("gaps", ("evaluate",), ("runs.py", "stats.py", "welch.py", "gap_figure.py"),
           lambda ctx: [None] if {"A0", "A1"} <= {t.model for t in _gap_runs(ctx)} else [],
           lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", _gap_runs(ctx))},
           _gaps_outputs, run_gaps, shareable=True),
-    Stage("claims", ("table1",), ("runs.py", "stats.py", "welch.py", "tables.py", "claims.py"), _claims_units,
-          lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", ctx.plan.run_list()),
+    Stage("claims", ("table1",), ("runs.py", "stats.py", "welch.py", "tables.py", "claims.py", "train.py"), _claims_units,
+          lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", ctx.plan.run_list()), "fps": _fps_key(ctx),
                           "n_boot": CLAIMS_BOOT, "seed": CLAIMS_SEED},
           _claims_outputs, run_claims, shareable=True),
     Stage("ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py", "stats.py", "sweep_ablation.py"),

@@ -60,6 +60,40 @@ def _fps_cell(group: pd.DataFrame, reference: str | None) -> dict:
     return cell
 
 
+FPS_ONE_MACHINE = "fps_one_machine.csv"  # benchmarks/benchmark_committed_fps.py's table, under results/<scale>/
+
+
+def one_machine_fps(directory: str | Path) -> pd.DataFrame | None:
+    """The scale's one-machine FPS measurement (every committed run timed in one process on one
+    machine), or None where the scale has none; raises if it lacks a column the claims read."""
+    path = Path(directory) / FPS_ONE_MACHINE
+    if not path.is_file():
+        return None
+    frame = pd.read_csv(path)
+    missing = {"dataset", "model", "seed", "fps", "fps_device"} - set(frame)
+    if missing:
+        raise ValueError(f"{path}: lacks column(s) {sorted(missing)}; has {list(frame.columns)}")
+    return frame
+
+
+def with_fps(results: pd.DataFrame, fps: pd.DataFrame | None) -> pd.DataFrame:
+    """``results`` (one row per run) with each run's ``fps`` and ``fps_device`` taken from ``fps``
+    (one row per run: dataset, model, seed, fps, fps_device; e.g. ``one_machine_fps``)
+    where it has the run; runs it lacks keep their own evaluation's, and Table 1 names their machine."""
+    if fps is None:
+        return results
+    keys = ["dataset", "model", "seed"]
+    timed = fps.set_index(keys)[["fps", "fps_device"]]
+    out = results.copy()
+    index = pd.MultiIndex.from_frame(out[keys])
+    found = index.isin(timed.index)
+    out.loc[found, "fps"] = timed.loc[index[found], "fps"].to_numpy()
+    if "fps_device" not in out:
+        out["fps_device"] = None
+    out.loc[found, "fps_device"] = timed.loc[index[found], "fps_device"].to_numpy()
+    return out
+
+
 def table1(results: pd.DataFrame) -> pd.DataFrame:
     """Aggregate per-seed results into Table 1 rows (paper order), our values and the paper's."""
     missing = {"dataset", "model", "seed", *COLUMNS, *(f"{m}_var" for m in COLUMNS), "fps"} - set(results)
@@ -101,8 +135,10 @@ def _paper_cell(row: pd.Series, col: str) -> str:
     return f"{row[f'paper_{col}']:.3f} ± {row[f'paper_{col}_pm']}"
 
 
-def to_markdown(table: pd.DataFrame, *, title: str = "Table 1: model performance on the test sets") -> str:
-    """The paper's layout: Dataset, Model, TM, MAE, IoU (each "mean ± variance"), FPS; ours and paper's."""
+def to_markdown(table: pd.DataFrame, *, title: str = "Table 1: model performance on the test sets",
+                fps_source: str | None = None) -> str:
+    """The paper's layout: Dataset, Model, TM, MAE, IoU (each "mean ± variance"), FPS; ours and paper's.
+    ``fps_source`` says where our FPS come from when every cell was timed in one measurement."""
     header = ["Dataset", "Model", "TM (ours)", "TM (paper)", "Depth MAE (ours)", "Depth MAE (paper)",
               "Segm. IoU (ours)", "Segm. IoU (paper)", "FPS (ours)", "FPS (paper)"]
     lines = [f"**{title}**", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -121,7 +157,11 @@ def to_markdown(table: pd.DataFrame, *, title: str = "Table 1: model performance
     lines += ["", "± is the variance over per-sample test results (mean over seeds); "
               f"sd is the standard deviation of the test mean across seeds (seeds per row: {', '.join(map(str, seeds))}). "
               "Our FPS is measured on this run's device (see provenance.json), the paper's on an RTX 3090."]
-    if "fps_runs" in table and (table["fps_device"].nunique() > 1 or table["fps_elsewhere"].notna().any()):
+    if fps_source is not None and "fps_runs" in table and table["fps_device"].nunique() == 1 \
+            and table["fps_elsewhere"].isna().all():
+        lines[-1] = lines[-1].replace("Our FPS is measured on this run's device (see provenance.json)",
+                                      f"Our FPS: {fps_source}")
+    elif "fps_runs" in table and (table["fps_device"].nunique() > 1 or table["fps_elsewhere"].notna().any()):
         lines[-1] = lines[-1].replace("Our FPS is measured on this run's device (see provenance.json), the paper's",
                                       _fps_note(table) + "; the paper's are")
     return "\n".join(lines) + "\n"
@@ -141,12 +181,15 @@ def _fps_note(table: pd.DataFrame) -> str:
     return note
 
 
-def write_table1(results: pd.DataFrame, directory: str | Path) -> dict[str, Path]:
-    """Write ``table1.csv`` and ``table1.md`` into ``directory``; return their paths."""
+def write_table1(results: pd.DataFrame, directory: str | Path, *, fps: pd.DataFrame | None = None,
+                 fps_source: str | None = None) -> dict[str, Path]:
+    """Write ``table1.csv`` and ``table1.md`` into ``directory``; return their paths. With ``fps``
+    (one measurement of the runs, ``with_fps``) its FPS replace each run's own, and ``fps_source``
+    names it in the note."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    table = table1(results)
+    table = table1(with_fps(results, fps))
     paths = {"csv": directory / "table1.csv", "md": directory / "table1.md"}
     write_text(paths["csv"], table.to_csv(index=False))
-    write_text(paths["md"], to_markdown(table))
+    write_text(paths["md"], to_markdown(table, fps_source=fps_source))
     return paths

@@ -1,4 +1,4 @@
-"""rgbdvs.claims.claim_rows / decide_claims: CI verdicts on hand-built per-sample tables."""
+"""rgbdvs.claims: verdicts over seeds on seeded null and non-null per-sample tables, the training ledger, speed."""
 
 import math
 
@@ -7,9 +7,10 @@ import pandas as pd
 import pytest
 
 from rgbdvs import stats
-from rgbdvs.claims import claim_rows, claims_markdown, decide_claims, equivalence_verdict, paper_tm_gaps, seed_plan
-from rgbdvs.welch import welch_half_width
-from rgbdvs.runs import Results
+from rgbdvs.claims import (Claim, basis_line, claim_rows, claims_markdown, claims_table, decide, fit_table,
+                           paper_tm_gaps, seed_plan, training_ledger)
+from rgbdvs.runs import RunTag
+from rgbdvs.welch import pooled_welch, seeds_for_power, welch_half_width, welch_interval, welch_power
 
 N = 40  # samples: even index at night, odd by noon; sign of the "noise" flips every 2 samples
 
@@ -38,52 +39,6 @@ def _table(*, day=0.0, night=0.0, noise=0.0, wnet=0.0, wnet_noise=0.0, pole_a1=1
     return pd.DataFrame(rows)
 
 
-def _verdicts(table):
-    frame = claim_rows(table, n_boot=400, seed=0)
-    return dict(zip(frame["claim"].str.rsplit(" (", n=1).str[0], frame["verdict"]))
-
-
-def test_held_where_the_ci_is_on_the_papers_side():
-    v = _verdicts(_table(day=-0.02, night=-0.08, pole_a1=30, wnet=0.005))
-    assert v["A1 has a lower TM than A0"] == "held"
-    assert v["A1's advantage over A0 is larger at night"] == "held"
-    assert v["A1 segments poles better than A0"] == "held"
-    assert v["A1 and W-Net are comparable in TM"] == "held"  # |Δ| = 0.005 < 0.035 with a tight CI
-
-
-def test_refuted_where_the_ci_is_on_the_other_side():
-    v = _verdicts(_table(day=0.02, night=0.08, pole_a1=2, wnet=-0.2))
-    assert v["A1 has a lower TM than A0"] == "refuted"
-    assert v["A1's advantage over A0 is larger at night"] == "refuted"
-    assert v["A1 segments poles better than A0"] == "refuted"
-    assert v["A1 and W-Net are comparable in TM"] == "refuted"  # W-Net 0.2 better
-
-
-def test_undecided_where_the_ci_holds_zero():
-    v = _verdicts(_table(noise=0.05, wnet=-0.035, wnet_noise=0.1))
-    assert v["A1 has a lower TM than A0"] == "undecided"
-    assert v["A1's advantage over A0 is larger at night"] == "undecided"
-    assert v["A1 segments poles better than A0"] == "undecided"  # identical counts: CI [0, 0]
-    assert v["A1 and W-Net are comparable in TM"] == "undecided"  # CI across the margin
-
-
-def test_a_bootstrap_verdict_needs_welchs_interval_too_at_few_seeds():
-    # A1 better by 0.02 everywhere, but its three seeds spread ±0.015 (A0's do not). The bootstrap
-    # sees the seed level through 3 values and excludes 0; Welch's t with 2 df does not.
-    table = _table(day=-0.02, night=-0.02)
-    a1 = table["model"] == "A1"
-    table.loc[a1, "tm"] += table.loc[a1, "run_seed"].map({0: -0.015, 1: 0.0, 2: 0.015})
-    tm = claim_rows(table, n_boot=400, seed=0).iloc[0]
-    assert tm["quantity"] == "TM A1 − A0" and tm["ci_high"] < 0 and tm["bootstrap_verdict"] == "held"
-    assert tm["t_low"] < 0 < tm["t_high"] and tm["verdict"] == "undecided"
-    # per-seed means: A1 spread ±0.016 (its ±0.015 plus the ±0.001 offsets both models share), A0 ±0.001
-    from rgbdvs.welch import t_quantile
-
-    va, vb = 0.016 ** 2 / 3, 0.001 ** 2 / 3
-    df = (va + vb) ** 2 / ((va ** 2 + vb ** 2) / 2)
-    assert tm["t_high"] - tm["t_low"] == pytest.approx(2 * t_quantile(0.975, df) * np.sqrt(va + vb), rel=1e-6)
-
-
 def test_night_contrast_equals_the_difference_of_the_two_gaps():
     table = _table(day=-0.01, night=-0.05)
     c = stats.night_day_contrast(table, set_name="A", model_a="A1", model_b="A0", n_boot=200)
@@ -93,61 +48,6 @@ def test_night_contrast_equals_the_difference_of_the_two_gaps():
     assert c["ci_low"] == pytest.approx(-0.04) and c["ci_high"] == pytest.approx(-0.04)
     with pytest.raises(ValueError, match="no night test samples"):
         stats.night_day_contrast(table, set_name="A", model_a="A1", model_b="A0", night=("dusk",))
-
-
-def test_equivalence_verdict_bounds():
-    assert equivalence_verdict(-0.01, 0.02, 0.035) == "held"
-    assert equivalence_verdict(0.04, 0.1, 0.035) == "refuted"
-    assert equivalence_verdict(-0.2, -0.05, 0.035) == "refuted"
-    assert equivalence_verdict(0.0, 0.05, 0.035) == "undecided"
-
-
-def _log(val_tm):
-    return pd.DataFrame({"epoch": range(1, len(val_tm) + 1), "val_tm": val_tm})
-
-
-def test_training_basis_counts_runs_whose_best_epoch_is_late():
-    from rgbdvs.claims import training_basis
-    from rgbdvs.runs import RunTag
-
-    early = _log([0.5, 0.3, 0.2, 0.25, 0.26, 0.27, 0.28, 0.29, 0.3, 0.31])  # best at epoch 3 of 10
-    late = _log([0.5, 0.4, 0.3, 0.2, 0.19, 0.18, 0.17, 0.16, 0.15, 0.14])  # best at the last epoch
-    ninth = _log([0.5, 0.4, 0.3, 0.2, 0.19, 0.18, 0.17, 0.16, 0.10, 0.14])  # best at epoch 9: in the last 20 %
-    assert training_basis({RunTag("A", "A0", 0): early}).startswith("converged (10 epochs; ")
-    text = training_basis({RunTag("A", "A0", 0): early, RunTag("A", "A1", 0): late, RunTag("B", "A1", 0): ninth,
-                           RunTag("A", "W-Net", 0): late})  # W-Net is not counted
-    assert text == "under-trained baseline (10 epochs; best epoch in the last 20% in 2 of 3 runs, the last one in 1)"
-    # few epochs: the last 20 % of 4 epochs is epoch 4, of 5 epochs epoch 5 (not 4)
-    assert training_basis({RunTag("A", "A0", 0): _log([0.5, 0.4, 0.3, 0.2])}).startswith("under-trained baseline")
-    assert training_basis({RunTag("A", "A0", 0): _log([0.5, 0.4, 0.3, 0.2, 0.25])}).startswith("converged")
-
-
-def test_wnet_basis_is_per_set_and_uses_the_same_late_best_rule():
-    from rgbdvs.claims import wnet_basis
-    from rgbdvs.runs import RunTag
-
-    early = _log([0.5, 0.3, 0.2, 0.25, 0.26, 0.27, 0.28, 0.29, 0.3, 0.31])  # best at epoch 3 of 10
-    ninth = _log([0.5, 0.4, 0.3, 0.2, 0.19, 0.18, 0.17, 0.16, 0.10, 0.14])  # best at epoch 9: in the last 20 %
-    logs = {RunTag("A", "W-Net", 0): ninth, RunTag("B", "W-Net", 0): early, RunTag("A", "A1", 0): early}
-    assert wnet_basis(logs, "A") == "W-Net under-trained: best epoch 9 of 10"
-    assert wnet_basis(logs, "B") == "W-Net converged: best epoch 3 of 10"
-    assert wnet_basis({RunTag("A", "A1", 0): early}, "A") == ""  # no W-Net run: nothing to say
-
-
-def test_decide_claims_labels_the_medium_baseline(tmp_path):
-    from rgbdvs.runs import load_results
-
-    medium = load_results("medium")  # the committed under-trained runs: 12 epochs, best mostly at the last
-    table = _table(day=-0.02, night=-0.08)
-    for (s, m, seed), rows in table.groupby(["set", "model", "run_seed"]):
-        rows.drop(columns=["set", "model", "run_seed"]).to_csv(tmp_path / f"{s}_{m}_seed{seed}_per_sample.csv",
-                                                              index=False)
-    results = Results(scale="medium", path=tmp_path, table1=None, test_results=None, logs=medium.logs, eval={},
-                      provenance=None)
-    frame = decide_claims(results, n_boot=200, eval_dir=tmp_path)
-    (basis,) = set(frame["basis"])
-    assert basis.startswith("under-trained baseline (12 epochs; best epoch in the last 20% in ")
-    assert set(frame["verdict"]) <= set(stats.VERDICTS)
 
 
 def test_speed_claims_only_for_the_models_table1_has():
@@ -230,88 +130,174 @@ def test_table1_keeps_each_fps_cell_to_one_machine_and_names_the_rest():
                                                       "the paper's on an RTX 3090.")
 
 
-def test_one_seed_per_model_is_never_decided():
-    frame = claim_rows(_table(day=-0.05, night=-0.05, seeds=(0,)), n_boot=200, seed=0)
-    tm = frame.iloc[0]
-    assert tm["bootstrap_verdict"] == "held" and tm["verdict"] == "undecided" and "no seed level" in tm["note"]
-    wnet = frame[frame["quantity"] == "TM A1 − W-Net"].iloc[0]
-    assert wnet["verdict"] in stats.VERDICTS  # the equivalence row keeps its own rule
-
-
-def test_night_claim_is_undecided_without_night_or_day_samples():
-    table = _table(day=-0.02, night=-0.05)
-    days_only = table[table["time_of_day"] == "noon"]
-    row = claim_rows(days_only, n_boot=50, seed=0).set_index("quantity").loc["(TM A1 − A0 at night) − (by day)"]
-    assert row["verdict"] == "undecided" and np.isnan(row["estimate"]) and "no night or no day" in row["note"]
-    assert _verdicts(table)["A1's advantage over A0 is larger at night"] == "held"  # both present: decided
-
-
 def test_paper_tm_gaps_are_table_1s():
     assert paper_tm_gaps() == {"A": -0.008, "B": -0.007}  # 0.188 − 0.196, 0.186 − 0.193
 
 
-def test_seed_plan_reads_the_seed_spread_the_claims_use():
-    # seeds 0-4: both models' seed means spread by 0.001·(s − 1), SD 0.001·√2.5; A1 = A0 − 0.05
-    plan = seed_plan(_table(day=-0.02, night=-0.08, seeds=(0, 1, 2, 3, 4)), planned_seeds=8,
-                     paper_gaps={"A": -0.0015}).set_index("quantity")
-    tm, sd = plan.loc["TM A1 − A0"], 0.001 * math.sqrt(2.5)
-    assert (tm["seeds_a1"], tm["seeds_a0"]) == (5, 5)
-    assert tm["estimate"] == pytest.approx(-0.05) and tm["sd_a1"] == pytest.approx(sd) == tm["sd_a0"]
-    # Welch with 5 seeds each: se = sd·√(2/5), df = 8, t = 2.3060
-    assert tm["half_width_now"] == pytest.approx(2.3060 * sd * math.sqrt(0.4), rel=1e-4)
-    assert tm["half_width_planned"] == pytest.approx(welch_half_width(sd, sd, 8))
-    # the paper's gap of 0.0015: k = 3 gives 2.7764·sd·√(2/3) = 0.0036, k = 6 gives 2.2281·sd·√(1/3) = 0.0020,
-    # k = 8 gives 2.1448·sd·√(1/4) = 0.0017, k = 9 gives 2.1199·sd·√(2/9) = 0.00158, k = 10: 0.00149
-    assert tm["seeds_for_paper_gap"] == 10 and tm["seeds_for_estimate"] == 2
-    night = plan.loc["(TM A1 − A0 at night) − (by day)"]
-    assert night["estimate"] == pytest.approx(-0.06) and night["sd_a1"] == pytest.approx(0.0, abs=1e-12)
-    assert pd.isna(night["paper_gap"]) and pd.isna(night["seeds_for_paper_gap"])
 
 
-def test_seed_plan_leaves_out_a_set_with_one_seed_of_a_model():
-    assert seed_plan(_table(seeds=(0,))).empty
+def _seeded(*, gap=0.0, seed_sd=0.01, seeds=5, rng=0, set_name="A", pole=(10, 10), wnet=True):
+    """A0/A1 (and one W-Net seed) per-sample rows of one set: each seed's TM is the model's level
+    (A1: A0's + ``gap``) plus a seed offset drawn with SD ``seed_sd`` and a little sample noise."""
+    rng = np.random.default_rng(rng)
+    i = np.arange(N)
+    tod = np.where(i % 2 == 0, "night", "noon")
+    base = 0.3 + 0.01 * (i % 7)
+    rows = []
+    models = [("A0", 0.0, seeds, pole[1]), ("A1", gap, seeds, pole[0])] + ([("W-Net", 0.0, 1, 10)] if wnet else [])
+    for model, level, k, inter in models:
+        for s in range(k):
+            tm = base + level + rng.normal(0, seed_sd) + rng.normal(0, 0.002, N)
+            rows += [{"set": set_name, "model": model, "run_seed": s, "index": n, "time_of_day": tod[n], "tm": tm[n],
+                      "mae": 0.05, "iou": 0.8, "inter_pole": inter, "union_pole": 100, "inter_vehicle": 20,
+                      "union_vehicle": 100, "iou_pole": inter / 100, "iou_vehicle": 0.2} for n in range(N)]
+    return pd.DataFrame(rows)
 
 
-def test_claim_notes_and_markdown_print_a_true_minus_sign():
-    frame = claim_rows(_table(day=-0.02, night=-0.08), n_boot=200, seed=0)
-    note = frame.loc[frame["claim"].str.startswith("A1's advantage over A0 is larger at night"), "note"].iloc[0]
-    assert "night gap −0.0800" in note and "day gap −0.0200" in note
-    frame.insert(0, "basis", "converged (73–152 epochs)")
+def _tm_row(table, **kwargs):
+    frame = claim_rows(table, n_boot=100, seed=0, **kwargs)
+    return frame[frame["quantity"] == "TM A1 − A0"].iloc[0]
+
+
+def _seed_tm(table, model):
+    return table[table["model"] == model].groupby("run_seed")["tm"].mean().to_numpy()
+
+
+def test_held_and_refuted_where_welchs_interval_excludes_zero():
+    held = _tm_row(_seeded(gap=-0.05, seed_sd=0.005))
+    assert held["verdict"] == "held" and held["ci_high"] < 0
+    refuted = _tm_row(_seeded(gap=0.05, seed_sd=0.005))
+    assert refuted["verdict"] == "refuted" and refuted["ci_low"] > 0
+    assert refuted["bound_text"].startswith("A1's advantage < −0.0")  # the advantage bound lies below 0
+
+
+def test_headline_interval_is_welchs_over_the_seed_means_and_the_bootstrap_is_secondary():
+    table = _seeded(gap=-0.01, seed_sd=0.01, rng=4)
+    row = _tm_row(table)
+    a1, a0 = _seed_tm(table, "A1"), _seed_tm(table, "A0")
+    direct = welch_interval(a1, a0)
+    assert (row["estimate"], row["ci_low"], row["ci_high"]) == pytest.approx(
+        (a1.mean() - a0.mean(), direct["ci_low"], direct["ci_high"]))
+    assert np.isfinite(row["boot_low"]) and row["boot_low"] < row["estimate"] < row["boot_high"]
+    assert 0 < row["p_perm"] <= 1 and row["p_perm"] * 252 == pytest.approx(round(row["p_perm"] * 252))  # k/252
+
+
+def test_smaller_than_claimed_where_the_bound_lies_below_the_papers_effect():
+    # no true gap, tight seeds: the advantage is bounded well below the paper's 0.008 on set A
+    row = _tm_row(_seeded(gap=0.0, seed_sd=0.001, rng=1))
+    assert row["verdict"] == "smaller than claimed" and row["bound"] < -paper_tm_gaps()["A"]
+    assert row["bound_text"] == f"A1's advantage < {row['bound']:.4f} TM, 95 %".replace("-", "−")
+    assert row["p_vs_claim"] < 0.05 and "power" in row["note"]
+
+
+def test_equivalent_within_the_declared_margin_where_the_papers_effect_is_not_excluded():
+    row = _tm_row(_seeded(gap=0.0, seed_sd=0.01, rng=0))
+    assert row["bound"] > -paper_tm_gaps()["A"]  # 0.008 not excluded ...
+    assert row["verdict"] == "equivalent (±0.035 TM)"  # ... but the gap lies inside ±0.035 (TOST)
+    assert max(abs(row["estimate"] - 0), abs(row["ci_low"]), abs(row["ci_high"])) < 0.035
+
+
+def test_undecided_rows_state_the_power_and_the_seeds_for_80_percent():
+    table = _seeded(gap=0.0, seed_sd=0.04, rng=3)
+    row = _tm_row(table)
+    assert row["verdict"] == "undecided"
+    sd1, sd0 = np.std(_seed_tm(table, "A1"), ddof=1), np.std(_seed_tm(table, "A0"), ddof=1)
+    assert row["power"] == pytest.approx(welch_power(sd1, sd0, 5, 5, 0.008))
+    assert row["seeds_for_power"] == seeds_for_power(sd1, sd0, 0.008)
+    assert f"power {100 * row['power']:.0f} % at 5 + 5 seeds; {row['seeds_for_power']} seeds per model" in row["note"]
+
+
+def test_on_seeded_null_tables_welchs_verdicts_err_at_their_level():
+    claim = Claim("A1 has a lower TM than A0", "A1", "A0", "TM A1 − A0", "TM", "negative", paper_effect=0.01)
+    rng = np.random.default_rng(7)
+    decided, short = [], []
+    for _ in range(300):
+        null = decide(claim, rng.normal(0, 0.01, 5), rng.normal(0, 0.01, 5))
+        decided.append(null["verdict"] in ("held", "refuted"))
+        # a true advantage exactly the paper's: "smaller than claimed" is then a one-sided 5 % error
+        at_paper = decide(claim, rng.normal(-0.01, 0.01, 5), rng.normal(0, 0.01, 5))
+        short.append(at_paper["verdict"] in ("smaller than claimed", "refuted"))
+    assert 0.02 <= np.mean(decided) <= 0.09 and np.mean(short) <= 0.09
+
+
+def test_one_seed_is_undecided_and_a_baseline_that_does_not_fit_is_not_tested():
+    one = _tm_row(_seeded(gap=-0.05, seed_sd=0.005, seeds=1))
+    assert one["verdict"] == "undecided (one seed)" and one["bound_text"] == "no bound: one seed of A1, A0"
+    assert one["boot_high"] < 0  # the bootstrap alone would have "held" it
+    table = _seeded(gap=-0.01, seed_sd=0.005)
+    fits = {("A", "A1"): 0.10, ("A", "A0"): 0.11, ("A", "W-Net"): 0.14}
+    frame = claim_rows(table, n_boot=100, seed=0, train_tm=fits).set_index("quantity")
+    assert frame.loc["TM A1 − W-Net", "verdict"] == "undecided (one seed)"  # within 0.05: tested, one seed
+    misfit = claim_rows(table, n_boot=100, seed=0, train_tm={**fits, ("A", "W-Net"): 0.40}).set_index("quantity")
+    assert misfit.loc["TM A1 − W-Net", "verdict"] == "not tested: baseline does not fit (training TM 0.400 against 0.100)"
+    assert misfit.loc["TM A1 − A0", "verdict"] == frame.loc["TM A1 − A0", "verdict"]  # A0 fits: the rule leaves it
+
+
+def test_a_class_neither_model_segments_is_not_tested():
+    frame = claim_rows(_seeded(pole=(0, 0)), n_boot=100, seed=0).set_index("quantity")
+    assert frame.loc["IoU pole A1 − A0", "verdict"] == "not tested: neither model segments poles (IoU < 0.01)"
+    held = claim_rows(_seeded(pole=(30, 10)), n_boot=100, seed=0).set_index("quantity")
+    assert held.loc["IoU pole A1 − A0", "verdict"] == "held"
+
+
+def test_both_sets_pool_by_inverse_variance():
+    table = pd.concat([_seeded(gap=-0.01, seed_sd=0.02, rng=5), _seeded(gap=0.004, seed_sd=0.005, rng=6, set_name="B")])
+    frame = claim_rows(table, n_boot=100, seed=0)
+    row = frame[frame["claim"] == "A1 has a lower TM than A0 (both sets)"].iloc[0]
+    parts = [welch_interval(_seed_tm(table[table["set"] == s], "A1"), _seed_tm(table[table["set"] == s], "A0"))
+             for s in "AB"]
+    pooled = pooled_welch(parts)
+    assert (row["estimate"], row["ci_low"], row["ci_high"]) == pytest.approx(
+        (pooled["difference"], pooled["ci_low"], pooled["ci_high"]))
+    assert pooled["share"][1] > 0.8  # set B's tighter seeds weigh more
+
+
+def _log(val_tm, *, train_tm=None):
+    n = len(val_tm)
+    return pd.DataFrame({"epoch": range(1, n + 1), "val_tm": val_tm, "train_tm": train_tm or [0.1] * n,
+                         "seconds": [60.0] * n})
+
+
+def test_training_ledger_says_how_each_run_ended_and_the_basis_counts_them():
+    stopped = _log([0.5, 0.3, 0.2, 0.25, 0.26, 0.27], train_tm=[0.6, 0.4, 0.15, 0.1, 0.1, 0.1])  # best 3, 3 after
+    capped = _log([0.5, 0.4, 0.3, 0.2, 0.19, 0.18])  # still improving at the cap
+    logs = {RunTag("A", "A0", 0): stopped, RunTag("A", "A1", 0): capped, RunTag("A", "W-Net", 0): capped}
+    stops = {RunTag("A", "A0", 0): (3, 6), RunTag("A", "A1", 0): (3, 6), RunTag("A", "W-Net", 0): (3, 6)}
+    ledger = training_ledger(logs, stops).set_index("run")
+    assert ledger.loc["A_A0_seed0", ["epochs", "best_epoch", "stop"]].tolist() == [6, 3, "early stop"]
+    assert ledger.loc["A_A0_seed0", "train_tm_at_best"] == 0.15 and ledger.loc["A_A0_seed0", "minutes"] == 6.0
+    assert ledger.loc["A_A1_seed0", "stop"] == "epoch cap"
+    assert basis_line(ledger.reset_index()) == ("A0/A1: 1 of 2 early-stopped, 1 at the 6-epoch cap; "
+                                                "W-Net: 0 of 1 early-stopped, 1 at the 6-epoch cap")
+    assert fit_table(ledger.reset_index())[("A", "A0")] == 0.15
+
+
+def test_claims_table_markdown_prints_every_column_with_true_minus_signs():
+    table = _seeded(gap=-0.02, seed_sd=0.005)
+    tags = [RunTag("A", m, s) for m, k in (("A0", 5), ("A1", 5), ("W-Net", 1)) for s in range(k)]
+    logs = {t: _log([0.5, 0.3, 0.2, 0.25, 0.26, 0.27]) for t in tags}
+    fps = pd.DataFrame([("test_A", "A0", 40.0, "m"), ("test_A", "A1", 30.0, "m"), ("test_A", "W-Net", 10.0, "m")],
+                       columns=["dataset", "model", "fps", "fps_device"])
+    frame = claims_table(table, fps=fps, logs=logs, stops={t: (3, 200) for t in tags}, n_boot=100)
+    assert frame["basis"].iloc[0] == "A0/A1: 10 of 10 early-stopped; W-Net: 1 of 1 early-stopped"
+    speed = frame[frame["quantity"] == "FPS"]
+    assert (speed["note"].str.endswith(" FPS on m")).all()  # one machine timed them all: named
     markdown = claims_markdown(frame)
-    assert "−0.0500 [" in markdown and not any(f"-{d}" in markdown for d in "0123456789")
+    lines = markdown.splitlines()
+    assert lines[0] == f"Training: {frame['basis'].iloc[0]}." and len(lines) == 4 + len(frame) + 2
+    assert all(line.count(" | ") == 7 for line in lines[2:-2])
+    assert "A1's advantage < 0.0" in markdown and not any(f"-{d}" in markdown for d in "0123456789")
 
 
-def _arms(table, *, pole_a1=30, pole_a0=2, seeds=(0,)):
-    """``table`` plus class-mean arms: the A1 arm's pole intersections ``pole_a1`` (of 100), the A0 arm's ``pole_a0``."""
-    arms = []
-    for model, pole in (("A1-classmean", pole_a1), ("A0-classmean", pole_a0)):
-        for s in seeds:
-            rows = table[(table["model"] == "A0") & (table["run_seed"] == 0)].copy()
-            rows["model"], rows["run_seed"] = model, s
-            rows["inter_pole"], rows["iou_pole"] = pole + s, (pole + s) / 100
-            arms.append(rows)
-    return pd.concat([table, *arms], ignore_index=True)
-
-
-def test_the_class_mean_arms_get_their_own_thin_object_rows():
-    frame = claim_rows(_arms(_table()), n_boot=400, seed=0)
-    arms = frame[frame["claim"].str.contains("both with the class-mean Dice")]
-    assert list(arms["quantity"]) == ["IoU pole A1-classmean − A0-classmean", "IoU vehicle A1-classmean − A0-classmean"]
-    pole = arms.iloc[0]
-    assert pole["claim"] == "A1 segments poles better than A0, both with the class-mean Dice (test_A)"
-    assert pole["estimate"] == pytest.approx(0.28) and pole["ci_low"] == pytest.approx(0.28)
-    # one seed an arm: the bootstrap excludes 0, but no CI across trainings can, so it stays undecided
-    assert pole["bootstrap_verdict"] == "held" and pole["verdict"] == "undecided"
-    assert pole["note"] == "IoU A0-classmean 0.020, A1-classmean 0.300; one seed of a model: no seed level, undecided"
-    # the paper's-loss rows are those of the table without the arms
-    plain = claim_rows(_table(), n_boot=400, seed=0)
-    pd.testing.assert_frame_equal(frame.iloc[:len(plain)], plain)
-
-
-def test_the_class_mean_arms_decide_with_seeds_on_both_sides():
-    # three seeds an arm, pole IoU 0.30–0.32 against 0.02–0.04: Welch's interval excludes 0 as well
-    pole = claim_rows(_arms(_table(), seeds=(0, 1, 2)), n_boot=400, seed=0).set_index("quantity").loc[
-        "IoU pole A1-classmean − A0-classmean"]
-    assert pole["verdict"] == "held" and 0 < pole["t_low"] < pole["estimate"] < pole["t_high"]
-    refuted = claim_rows(_arms(_table(), pole_a1=2, pole_a0=30, seeds=(0, 1, 2)), n_boot=400, seed=0)
-    assert refuted.set_index("quantity").loc["IoU pole A1-classmean − A0-classmean", "verdict"] == "refuted"
+def test_seed_plan_sizes_for_power_from_the_seed_spread_the_claims_use():
+    table = _seeded(gap=-0.004, seed_sd=0.01, rng=8)
+    plan = seed_plan(table, planned_seeds=8).set_index("quantity")
+    tm = plan.loc["TM A1 − A0"]
+    sd1, sd0 = np.std(_seed_tm(table, "A1"), ddof=1), np.std(_seed_tm(table, "A0"), ddof=1)
+    assert (tm["sd_a1"], tm["sd_a0"]) == pytest.approx((sd1, sd0))
+    assert tm["half_width_planned"] == pytest.approx(welch_half_width(sd1, sd0, 8))
+    assert tm["power_now"] == pytest.approx(welch_power(sd1, sd0, 5, 5, -0.008))
+    assert tm["power_planned"] > tm["power_now"] and tm["seeds_for_power"] == seeds_for_power(sd1, sd0, 0.008)
+    night = plan.loc["(TM A1 − A0 at night) − (by day)"]
+    assert pd.isna(night["paper_gap"]) and pd.isna(night["seeds_for_power"]) and pd.isna(night["power_now"])
+    assert seed_plan(_seeded(seeds=1)).empty  # one seed: nothing to plan from

@@ -57,8 +57,7 @@ def test_the_arms_are_trained_evaluated_compared_and_kept_out_of_figure4(tmp_pat
     gaps = pd.read_csv(out / "gaps.csv")
     arm = gaps[gaps["model_a"] == CLASSMEAN_ARM]
     assert set(arm["model_b"]) == {"A1", "A0-classmean"}
-    assert arm.loc[arm["model_b"] == "A1", "verdict"].isna().all()  # no claim, no verdict
-    assert arm.loc[arm["model_b"] == "A0-classmean", "verdict"].notna().all()  # the paper's claim, learnt classes
+    assert "verdict" not in gaps  # the gaps are exploratory; the claims decide
     assert {"iou_pole", "iou_class_mean"} <= set(arm["metric"])
     assert not any(CLASSMEAN_ARM in label for label in reproduce._figure4_runs(reproduce.Context(_plan(
         ARMED, out=tmp_path / "results", runs=tmp_path / "runs"))))

@@ -8,7 +8,6 @@ import pytest
 from test_reproduce import TINY, _run, stand_ins  # noqa: F401 (fixture)
 
 from rgbdvs import reproduce
-from rgbdvs.stats import VERDICTS
 
 
 def test_gaps_and_ablation_stages_write_their_tables(tmp_path, stand_ins):  # noqa: F811
@@ -19,7 +18,10 @@ def test_gaps_and_ablation_stages_write_their_tables(tmp_path, stand_ins):  # no
     assert set(zip(gaps["model_a"], gaps["model_b"])) == {("A1", "A0"), ("A1", "W-Net")}
     assert set(gaps["set"].astype(str)) == {"A", "B"}
     a1_a0 = gaps[(gaps["model_b"] == "A0") & (gaps["metric"] == "tm") & (gaps["condition"] == "all")]
-    assert set(a1_a0["verdict"]) <= set(VERDICTS) and (a1_a0["ci_low"] <= a1_a0["ci_high"]).all()
+    assert "verdict" not in gaps and (a1_a0["ci_low"] <= a1_a0["ci_high"]).all()  # exploratory: no verdicts
+    assert (a1_a0["family"].isna() | (a1_a0["family"] == "")).all() and a1_a0["p_holm"].isna().all()
+    subsets = gaps[gaps["condition"] != "all"]  # each family's Holm p is at least its rows' own p
+    assert (subsets["p_holm"].dropna() >= subsets.loc[subsets["p_holm"].notna(), "p_welch"] - 1e-12).all()
     ablation = pd.read_csv(out / "ablation.csv")
     assert set(ablation["mode"]) == {"zero", "swap", "swap_matched"} and set(ablation["set"]) == {"A", "B"}
     assert set(ablation["model"]) == {"A1"}
@@ -77,13 +79,16 @@ def test_the_ablation_ci_averages_a1s_seeds_and_covers_their_mean(tmp_path, stan
 
 
 def test_claims_stage_decides_the_claims_of_exactly_the_plans_runs(tmp_path, stand_ins):  # noqa: F811
-    from rgbdvs.claims import claim_rows
+    from rgbdvs.claims import claim_rows, fit_table
     from rgbdvs.stats import load_per_sample
 
     _run(tmp_path, stages=["claims"])
     out = tmp_path / "results" / "tiny"
     eval_dir = out / "eval"
-    expected = claim_rows(load_per_sample(eval_dir), n_boot=reproduce.CLAIMS_BOOT, seed=reproduce.CLAIMS_SEED)
+    ledger = pd.read_csv(out / "training.csv")  # one row per run of the plan: how its training ended
+    assert len(ledger) == len(list((out / "logs").glob("*.csv"))) and set(ledger["stop"]) <= {"early stop", "epoch cap"}
+    expected = claim_rows(load_per_sample(eval_dir), n_boot=reproduce.CLAIMS_BOOT, seed=reproduce.CLAIMS_SEED,
+                          train_tm=fit_table(ledger))
     # a stale per-sample table of a run outside the plan (another seed) must not enter the verdicts
     stale = pd.read_csv(eval_dir / "A_A0_seed0_per_sample.csv").assign(tm=9.0)
     stale.to_csv(eval_dir / "A_A0_seed7_per_sample.csv", index=False)
@@ -96,10 +101,11 @@ def test_claims_stage_decides_the_claims_of_exactly_the_plans_runs(tmp_path, sta
                                   expected[["claim", "estimate", "ci_low", "ci_high", "verdict"]], check_dtype=False)
     speed = claims[claims["quantity"] == "FPS"]
     assert set(speed["set"]) == {"A", "B"} and set(speed["verdict"]) <= {"held", "did not hold"}
-    assert claims["basis"].nunique() == 1 and "2 epochs" in claims["basis"].iloc[0]
+    assert claims["basis"].nunique() == 1 and claims["basis"].iloc[0].startswith("A0/A1: ")
+    assert "early-stopped" in claims["basis"].iloc[0]
     table = (out / "claims.md").read_text().splitlines()
-    assert table[0].startswith("Training basis: ") and len(table) == 4 + len(claims)
-    assert all(line.count(" | ") == 4 for line in table[2:])
+    assert table[0].startswith("Training: ") and len(table) == 4 + len(claims) + 2
+    assert all(line.count(" | ") == 7 for line in table[2:-2])
 
 def test_data_stage_key_and_writer_get_the_dvs_source(tmp_path, monkeypatch, stand_ins):  # noqa: F811
     seen = []
