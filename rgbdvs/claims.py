@@ -405,6 +405,43 @@ def _pooled_tm_row(inputs: _Inputs, sets: list[str]) -> list[dict]:
     return [{**row, "note": "; ".join(notes)}]
 
 
+def _thin_object_rows(inputs: _Inputs, sets: list[str]) -> list[dict]:
+    """The pre-registered thin-object endpoints (``rgbdvs.thin_objects``: both sets pooled with the set
+    a fixed effect) under this module's rules: one run of an arm on a set gives "undecided (one
+    seed)"; the primary endpoint is decided by its interval, a secondary one needs its Holm-adjusted
+    p below the level as well."""
+    from rgbdvs import thin_objects
+
+    fused, plain = thin_objects.ARMS
+    if not sets or any(_misfit(inputs.train_tm, s, Claim("", fused, plain, "", "IoU", "positive")) for s in sets):
+        return []
+    rows, endpoints = [], {e.name: e for e in thin_objects.ENDPOINTS}
+    for end in thin_objects.analyse(inputs.table[inputs.table["set"].astype(str).isin(sets)]).itertuples():
+        spec = endpoints[end.endpoint]
+        when = f" at {spec.time_of_day}" if spec.time_of_day else ""
+        claim = Claim(f"A1 segments {spec.cls}s better than A0{when}, both with the class-mean Dice", fused, plain,
+                      f"IoU {spec.cls}{when} {fused} − {plain}", "IoU", "positive", advantage=f"{fused}'s advantage")
+        enough = end.min_seeds >= thin_objects.MIN_SEEDS
+        kind = "primary" if end.primary else "secondary" + (f", Holm-adjusted p = {end.p_adjusted:.3f}" if enough else "")
+        row = {"claim": f"{claim.text} (both sets, pre-registered {'primary' if end.primary else 'secondary'})",
+               "set": "+".join(sets), "quantity": claim.quantity, "estimate": end.estimate, "ci_low": np.nan,
+               "ci_high": np.nan, "df": end.df, "p": end.p, "p_perm": np.nan, "p_vs_claim": np.nan, "bound": np.nan,
+               "bound_text": "—", "power": np.nan, "seeds_for_power": None, "seeds_a": end.min_seeds,
+               "seeds_b": end.min_seeds, "boot_low": np.nan, "boot_high": np.nan}
+        note = f"iou ~ set + arm over {end.n_runs} runs ({kind}); fewest runs of an arm on a set: {end.min_seeds}"
+        if not enough:
+            rows.append({**row, "verdict": "undecided (one seed)", "bound_text": "no bound: one seed of an arm on a set",
+                         "note": note})
+            continue
+        interval = {"difference": end.estimate, "ci_low": end.ci_low, "ci_high": end.ci_high, "se": end.se,
+                    "df": end.df}
+        decided = seed_verdict(interval, claim)
+        if not end.primary and decided["verdict"] in ("held", "refuted") and not end.p_adjusted < thin_objects.ALPHA:
+            decided["verdict"] = "undecided"
+        rows.append({**row, "ci_low": end.ci_low, "ci_high": end.ci_high, **decided, "note": note})
+    return rows
+
+
 # The model pairs the comparative claims compare, each with the function that writes its rows.
 CLAIM_PAIRS = {("A1", "A0"): _a1_a0_rows, ("A1", "W-Net"): _a1_wnet_rows,
                ("A1-classmean", "A0-classmean"): _classmean_rows}
@@ -434,6 +471,8 @@ def claim_rows(table: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0,
                        f"models {sorted(set(table['model']))}")
     both = [s for s in sets if {"A1", "A0"} <= set(table.loc[table["set"].astype(str) == s, "model"])]
     rows += _pooled_tm_row(inputs, both)
+    rows += _thin_object_rows(inputs, [s for s in sets if set(CLASSMEAN_ARMS) <= set(
+        table.loc[table["set"].astype(str) == s, "model"])])
     frame = pd.DataFrame(rows)
     frame["seeds_for_power"] = frame["seeds_for_power"].astype("Int64")
     return frame

@@ -481,12 +481,12 @@ def _claims_units(ctx: Context) -> list[None]:
 
 
 def _claims_outputs(ctx: Context, _: None) -> list[Path]:
-    return [ctx.plan.out / "claims.csv", ctx.plan.out / "claims.md", ctx.plan.out / "training.csv"]
+    return [ctx.plan.out / "claims.csv", ctx.plan.out / "claims.md"]
 
 
 def run_claims(ctx: Context, _: None) -> None:
     """Every claim of the paper with its CI verdict (rgbdvs.claims), on exactly the plan's runs."""
-    from rgbdvs.claims import claims_markdown, claims_table, training_ledger
+    from rgbdvs.claims import claims_markdown, claims_table
     from rgbdvs.stats import load_per_sample, write_csv
 
     out, runs = ctx.plan.out, ctx.plan.run_list()
@@ -497,10 +497,9 @@ def run_claims(ctx: Context, _: None) -> None:
     fps = _one_machine_fps(ctx)
     frame = claims_table(table, fps=pd.read_csv(out / "test_results.csv") if fps is None or fps.empty else fps,
                          logs=logs, stops=stops, n_boot=CLAIMS_BOOT, seed=CLAIMS_SEED)
-    claims_csv, claims_md, ledger_csv = _claims_outputs(ctx, None)
+    claims_csv, claims_md = _claims_outputs(ctx, None)
     write_csv(frame, claims_csv)
     write_text(claims_md, claims_markdown(frame))
-    write_csv(training_ledger(logs, stops), ledger_csv)
 
 
 def _ablation_runs(ctx: Context) -> list[RunTag]:

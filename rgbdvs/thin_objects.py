@@ -29,7 +29,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from rgbdvs.welch import t_cdf, t_quantile
+from rgbdvs.welch import holm, t_cdf, t_quantile  # noqa: F401 (holm: part of this module's API)
 
 __all__ = ["ARMS", "ALPHA", "ENDPOINTS", "MIN_SEEDS", "Endpoint", "analyse", "holm", "pooled_gap",
            "power", "read_committed_arms", "run_values"]
@@ -107,18 +107,6 @@ def pooled_gap(values: pd.DataFrame) -> dict:
     out.update(se=se, t=float(t), p=float(2 * (1 - t_cdf(abs(t), df))), ci_low=float(coef[1] - half),
                ci_high=float(coef[1] + half), lower_bound=float(coef[1] - t_quantile(1 - ALPHA, df) * se))
     return out
-
-
-def holm(p_values: Sequence[float]) -> list[float]:
-    """Holm's step-down adjusted p-values, in the order given; NaN stays NaN and is not counted."""
-    p = np.asarray(p_values, np.float64)
-    finite = np.flatnonzero(~np.isnan(p))
-    adjusted = np.full(p.shape, np.nan)
-    running = 0.0
-    for rank, i in enumerate(finite[np.argsort(p[finite], kind="stable")]):
-        running = max(running, min(1.0, (finite.size - rank) * p[i]))
-        adjusted[i] = running
-    return adjusted.tolist()
 
 
 def _seeds_per_cell(values: pd.DataFrame) -> int:

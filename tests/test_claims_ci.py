@@ -301,3 +301,31 @@ def test_seed_plan_sizes_for_power_from_the_seed_spread_the_claims_use():
     night = plan.loc["(TM A1 − A0 at night) − (by day)"]
     assert pd.isna(night["paper_gap"]) and pd.isna(night["seeds_for_power"]) and pd.isna(night["power_now"])
     assert seed_plan(_seeded(seeds=1)).empty  # one seed: nothing to plan from
+
+
+def _with_arms(table, *, seeds, pole_gap, rng=0):
+    """``table`` plus both class-mean arms on each of its sets: pole intersections (of 100) near 30 for
+    the A1 arm and 30 − ``pole_gap`` for the A0 arm, a seed-to-seed spread of about 1."""
+    rng, arms = np.random.default_rng(rng), []
+    for set_name in table["set"].unique():
+        rows = table[(table["set"] == set_name) & (table["model"] == "A0") & (table["run_seed"] == 0)]
+        for model, level in (("A1-classmean", 30), ("A0-classmean", 30 - pole_gap)):
+            for s in range(seeds):
+                arm = rows.assign(model=model, run_seed=s, inter_pole=level + rng.integers(-1, 2), inter_pedestrian=15,
+                                  union_pedestrian=100)
+                arms.append(arm.assign(iou_pole=arm["inter_pole"] / 100, iou_pedestrian=0.15))
+    return pd.concat([table.assign(inter_pedestrian=15, union_pedestrian=100, iou_pedestrian=0.15), *arms],
+                     ignore_index=True)
+
+
+def test_the_pre_registered_thin_object_rows_follow_the_one_seed_rule_and_decide_with_seeds():
+    both = pd.concat([_seeded(rng=1), _seeded(rng=2, set_name="B")])
+    one = claim_rows(_with_arms(both, seeds=1, pole_gap=20), n_boot=50, seed=0)
+    thin = one[one["claim"].str.contains("pre-registered")]
+    assert len(thin) == 4 and (thin["verdict"] == "undecided (one seed)").all()
+    primary = thin[thin["claim"].str.contains("primary")].iloc[0]
+    assert primary["claim"] == "A1 segments poles better than A0, both with the class-mean Dice (both sets, pre-registered primary)"
+    three = claim_rows(_with_arms(both, seeds=3, pole_gap=20), n_boot=50, seed=0)
+    primary = three[three["claim"].str.contains("pre-registered primary")].iloc[0]
+    assert primary["verdict"] == "held" and primary["ci_low"] > 0 and primary["estimate"] == pytest.approx(0.2, abs=0.02)
+    assert primary["bound_text"].startswith("A1-classmean's advantage < 0.2")

@@ -79,16 +79,19 @@ def test_the_ablation_ci_averages_a1s_seeds_and_covers_their_mean(tmp_path, stan
 
 
 def test_claims_stage_decides_the_claims_of_exactly_the_plans_runs(tmp_path, stand_ins):  # noqa: F811
-    from rgbdvs.claims import claim_rows, fit_table
+    from rgbdvs.claims import claim_rows, fit_table, training_ledger
     from rgbdvs.stats import load_per_sample
 
     _run(tmp_path, stages=["claims"])
     out = tmp_path / "results" / "tiny"
     eval_dir = out / "eval"
-    ledger = pd.read_csv(out / "training.csv")  # one row per run of the plan: how its training ended
-    assert len(ledger) == len(list((out / "logs").glob("*.csv"))) and set(ledger["stop"]) <= {"early stop", "epoch cap"}
+    plan = reproduce.make_plan(TINY, seeds=None, models=None, sets=("A", "B"), device="cpu", out=tmp_path / "results",
+                               runs=tmp_path / "runs", data_root=None, progress=False)
+    stops = {t: (c.early_stop_patience, c.max_epochs) for t, c in ((t, plan.train_config(t.model, t.seed))
+                                                                   for t in plan.run_list())}
+    logs = {t: pd.read_csv(out / "logs" / f"{t}.csv") for t in plan.run_list()}
     expected = claim_rows(load_per_sample(eval_dir), n_boot=reproduce.CLAIMS_BOOT, seed=reproduce.CLAIMS_SEED,
-                          train_tm=fit_table(ledger))
+                          train_tm=fit_table(training_ledger(logs, stops)))
     # a stale per-sample table of a run outside the plan (another seed) must not enter the verdicts
     stale = pd.read_csv(eval_dir / "A_A0_seed0_per_sample.csv").assign(tm=9.0)
     stale.to_csv(eval_dir / "A_A0_seed7_per_sample.csv", index=False)

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rgbdvs.welch import (holm, noncentral_t_sf, permutation_p, pooled_welch, seeds_for_power, t_cdf, t_quantile,
+from rgbdvs.welch import (noncentral_t_sf, permutation_p, pooled_welch, seeds_for_power, t_cdf, t_quantile,
                           tost_margin, upper_bound, welch_half_width, welch_interval, welch_power)
 
 
@@ -77,12 +77,6 @@ def test_permutation_p_by_hand_and_against_random_relabelling():
     assert permutation_p(a, b) == pytest.approx(np.mean(relabelled >= observed - 1e-12), abs=0.01)
     with pytest.raises(ValueError, match="finite values"):
         permutation_p([0.1, np.nan], [0.2])
-
-
-def test_holm_by_hand():
-    # sorted 0.01, 0.03, 0.04 of 3 tests: 3·0.01, max(0.03, 2·0.03), max(0.06, 1·0.04); NaN outside the family
-    np.testing.assert_allclose(holm([0.04, 0.01, np.nan, 0.03]), [0.06, 0.03, np.nan, 0.06])
-    assert holm([0.6, 0.9]).tolist() == [1.0, 1.0]  # capped at 1
 
 
 def test_welch_p_and_one_sided_bound_by_hand():
