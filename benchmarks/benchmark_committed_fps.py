@@ -57,7 +57,7 @@ def random_sample(size: int, *, seed: int = 0) -> dict[str, torch.Tensor]:
 
 def machine_label(threads: int) -> str:
     """The CPU's model, its kernel features and the threads used: e.g. "AMD EPYC [AVX2, AVX512,
-    AVX512-BF16; no AMX], 2 threads"."""
+    AVX512-BF16, no AMX], 2 threads"."""
     return f"{cpu_description()} [{cpu_kernel_flags()}], {threads} threads"
 
 

@@ -157,9 +157,16 @@ EQUIVALENCE_MARGINS = {"TM": COMPARABLE_TM}
 # A baseline whose training TM at its best epoch exceeds the compared model's by more than this has
 # not fitted its own training set: beating it says nothing about the architecture.
 FIT_TOLERANCE = 0.05
-VERDICTS = ("held", "refuted", "smaller than claimed", "equivalent", "undecided", "undecided (one seed)")
-CI_VERDICTS = VERDICTS
 NOT_TESTED = "not tested"
+VERDICTS = ("held", "refuted", "smaller than claimed",
+            *(f"equivalent (±{margin} {unit})" for unit, margin in EQUIVALENCE_MARGINS.items()),
+            "undecided", "undecided (one seed)")
+CI_VERDICTS = VERDICTS  # "not tested: <why>" besides these (``is_verdict``)
+
+
+def is_verdict(text: str) -> bool:
+    """Whether ``text`` is one of the comparative claims' verdicts (VERDICTS, or "not tested: <why>")."""
+    return text in VERDICTS or text.startswith(f"{NOT_TESTED}: ")
 
 
 @dataclass(frozen=True)

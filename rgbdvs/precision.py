@@ -66,15 +66,13 @@ KERNEL_FLAGS = (("avx2", "AVX2"), ("avx512f", "AVX512"), ("avx512_bf16", "AVX512
 
 
 def cpu_kernel_flags() -> str:
-    """The CPU's kernel features from /proc/cpuinfo, e.g. "AVX2, AVX512, AVX512-BF16; no AMX", so
+    """The CPU's kernel features from /proc/cpuinfo, e.g. "AVX2, AVX512, AVX512-BF16, no AMX", so
     that a speed is named by the instructions it ran on, not only by the CPU's marketing name;
-    "unknown" without cpuinfo."""
+    "unknown" without cpuinfo. No ";" in it: tables join several machines' names with "; "."""
     flags = _cpu_flags()
     if not flags:
         return "unknown"
-    present = [name for flag, name in KERNEL_FLAGS if flag in flags]
-    absent = [name for flag, name in KERNEL_FLAGS if flag not in flags]
-    return ", ".join(present) + (f"; no {', '.join(absent)}" if absent else "")
+    return ", ".join(name if flag in flags else f"no {name}" for flag, name in KERNEL_FLAGS)
 
 
 def has_fast_bf16(device: str | torch.device = "cpu") -> bool:

@@ -153,16 +153,17 @@ for s in "AB":
     thin = cells[cells.metric.isin(["iou_pole", "iou_pedestrian", "iou_vehicle"])]
     print(f"set {s}: largest |IoU gap| of a thin class in any cell: {thin.difference.abs().max():.3f}")
 
-# How many seeds per model Welch's check needs (rgbdvs.claims.seed_plan)
+# The power of the A1-vs-A0 claims now and the seeds per model they need (rgbdvs.claims.seed_plan)
 plan = seed_plan(per_sample, planned_seeds=5)
-count = lambda k: "> 10 000" if pd.isna(k) else f"{int(k)}"
+count = lambda k: "> 100 000" if pd.isna(k) else f"{int(k)}"
+pct = lambda x: "—" if pd.isna(x) else f"{100 * x:.0f} %"
 print("\n| set, quantity | estimate | seeds A1 / A0 | seed SD A1 / A0 | Welch ± now | Welch ± at 5 seeds "
-      "| seeds for the paper's gap | seeds for the estimate |")
+      "| power now | seeds for 80 % at the paper's gap |")
 print("| --- | --- | --- | --- | --- | --- | --- | --- |")
 for r in plan.itertuples():
-    paper = "—" if pd.isna(r.paper_gap) else f"{count(r.seeds_for_paper_gap)} ({num(r.paper_gap)})"
+    paper = "—" if pd.isna(r.paper_gap) else f"{count(r.seeds_for_power)} ({num(r.paper_gap)})"
     print(f"| {r.set}, {r.quantity} | {num(r.estimate)} | {r.seeds_a1} / {r.seeds_a0} | {r.sd_a1:.3f} / {r.sd_a0:.3f} "
-          f"| {r.half_width_now:.3f} | {r.half_width_planned:.3f} | {paper} | {count(r.seeds_for_estimate)} |")
+          f"| {r.half_width_now:.3f} | {r.half_width_planned:.3f} | {pct(r.power_now)} | {paper} |")
 
 # REPORT.md Section 4.2: A1's TM change with its DVS ablated on the sweep set (sweep_ablation stage), CARLA's DVS
 for s in "AB":

@@ -276,12 +276,13 @@ def test_claims_table_markdown_prints_every_column_with_true_minus_signs():
     table = _seeded(gap=-0.02, seed_sd=0.005)
     tags = [RunTag("A", m, s) for m, k in (("A0", 5), ("A1", 5), ("W-Net", 1)) for s in range(k)]
     logs = {t: _log([0.5, 0.3, 0.2, 0.25, 0.26, 0.27]) for t in tags}
-    fps = pd.DataFrame([("test_A", "A0", 40.0, "m"), ("test_A", "A1", 30.0, "m"), ("test_A", "W-Net", 10.0, "m")],
+    machine = "AMD EPYC [AVX2, AVX512, AVX512-BF16, no AMX], 2 threads"  # commas, no ";": one machine
+    fps = pd.DataFrame([("test_A", "A0", 40.0, machine), ("test_A", "A1", 30.0, machine), ("test_A", "W-Net", 10.0, machine)],
                        columns=["dataset", "model", "fps", "fps_device"])
     frame = claims_table(table, fps=fps, logs=logs, stops={t: (3, 200) for t in tags}, n_boot=100)
     assert frame["basis"].iloc[0] == "A0/A1: 10 of 10 early-stopped; W-Net: 1 of 1 early-stopped"
     speed = frame[frame["quantity"] == "FPS"]
-    assert (speed["note"].str.endswith(" FPS on m")).all()  # one machine timed them all: named
+    assert (speed["verdict"] == "held").all() and speed["note"].str.endswith(f" FPS on {machine}").all()
     markdown = claims_markdown(frame)
     lines = markdown.splitlines()
     assert lines[0] == f"Training: {frame['basis'].iloc[0]}." and len(lines) == 4 + len(frame) + 2
