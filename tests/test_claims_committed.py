@@ -47,6 +47,8 @@ def _incomplete_beta(a: float, b: float, x: float) -> float:
 
 
 def _t_cdf(t: float, df: float) -> float:
+    if t == 0:
+        return 0.5
     tail = 0.5 * _incomplete_beta(df / 2, 0.5, df / (df + t * t))
     return 1 - tail if t > 0 else tail
 
