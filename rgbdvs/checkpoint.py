@@ -11,14 +11,21 @@ A checkpoint is a dict that holds what is needed to rebuild its model:
   four keys only.
 - The compact form (``save_compact``/``load_compact``): a finished run's best weights as
   float16 with config and metadata, a few MB, committed under ``results/<scale>/runs/``.
+
+Every file is read with ``torch.load(weights_only=True)`` (``safe_torch_load``): a checkpoint
+holds tensors, numbers, strings and plain containers only, so reading one never runs code that a
+crafted file carries; anything else is refused, naming the file.
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
+import pickle
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -52,16 +59,43 @@ def _torch_save(obj: Any, path: Path) -> None:
         torch.save(obj, f)
 
 
+# Resume states written before ``rng.rng_state`` stored numpy's generator as plain numbers hold its
+# MT19937 key as a uint32 array (runs still training resume from them). These four build an
+# array from a dtype and bytes and call nothing else, so they are allowed while reading; no
+# other global is.
+_LEGACY_NUMPY_ARRAY = (np._core.multiarray._reconstruct, np.ndarray, np.dtype, np.dtypes.UInt32DType)
+
+
+class UnsafeCheckpoint(ValueError):
+    """A file that holds something other than tensors, numbers, strings and plain containers."""
+
+
+def safe_torch_load(source: str | Path | bytes, name: str | Path, what: str = "checkpoint", *,
+                    map_location: str | torch.device = "cpu") -> Any:
+    """``torch.load(weights_only=True)`` of a path or of bytes read from ``name``: no code in the
+    file runs. A file that needs anything else (a pickled object, a function) raises
+    ``UnsafeCheckpoint``, a damaged one ``ValueError``, both naming ``name``."""
+    stream = io.BytesIO(source) if isinstance(source, bytes) else source
+    try:
+        with torch.serialization.safe_globals(list(_LEGACY_NUMPY_ARRAY)):
+            return torch.load(stream, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:  # what weights_only raises for a global it does not allow
+        detail = next((line.strip() for line in str(exc).splitlines() if "GLOBAL" in line or "Unsupported" in line),
+                      str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        raise UnsafeCheckpoint(f"refused {what} {name}: it holds more than tensors, numbers, strings and "
+                               f"containers ({detail[:200]}); nothing in it was run") from None
+    except Exception as exc:  # torch raises several types for a damaged file
+        raise ValueError(f"could not read {what} {name} (truncated or corrupt): {str(exc)[:500]}") from exc
+
+
 def read_torch_file(path: str | Path, what: str = "checkpoint", *,
                     map_location: str | torch.device = "cpu") -> Any:
-    """``torch.load`` of a file we or the authors wrote; a missing or damaged file raises an error naming it."""
+    """``safe_torch_load`` of a file we or the authors wrote; a missing, damaged or unsafe file raises
+    an error naming it."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"missing {what}: {path}")
-    try:
-        return torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as exc:  # torch raises several types for a damaged file
-        raise ValueError(f"could not read {what} {path} (truncated or corrupt): {exc}") from exc
+    return safe_torch_load(path, path, what, map_location=map_location)
 
 
 def load_checkpoint(path: str | Path, *, map_location: str | torch.device = "cpu") -> dict[str, Any]:

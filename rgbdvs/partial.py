@@ -17,7 +17,6 @@ differently is not adopted (the run trains from scratch, and says why).
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import shutil
 import time
@@ -55,10 +54,17 @@ def partial_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
 
 
 def read_record(folder: Path) -> dict[str, Any] | None:
-    try:
-        return json.loads((folder / RECORD).read_text())
-    except (OSError, ValueError):
+    """``folder``'s partial.json, None where it has none; one that cannot be read raises, naming it."""
+    path = folder / RECORD
+    if not path.exists():
         return None
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path} is unreadable ({exc})") from exc
+    if not isinstance(record, dict):
+        raise ValueError(f"{path} is not a partial-run record (a JSON {type(record).__name__})")
+    return record
 
 
 def _segment(ctx: Context, tag: RunTag, first: int, last: int) -> dict[str, Any]:
@@ -81,14 +87,13 @@ def save_run(ctx: Context, tag: RunTag) -> dict[str, Any]:
     """Copy ``tag``'s ``last.pt`` from runs/ to its partial folder; return the record written beside it.
     Safe beside the training process: ``last.pt`` is replaced atomically, and the bytes read once
     are the ones hashed, parsed and written."""
-    import torch
-
+    from rgbdvs.checkpoint import safe_torch_load
     from rgbdvs.reproduce import train_dir
 
     source = train_dir(ctx, tag) / STATE
     data = source.read_bytes()
     try:
-        state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=False)
+        state = safe_torch_load(data, source, "resume state")
         log = state["log"]
     except Exception as exc:  # noqa: BLE001 - any unreadable state is named, not saved
         raise ValueError(f"partial.save: {source} is unreadable ({exc}); not saved") from exc
@@ -113,12 +118,18 @@ def _key_hash(key: dict[str, Any]) -> str:
 def adopt(ctx: Context, tag: RunTag) -> bool:
     """Before training ``tag``: where runs/ has no ``last.pt`` of it and a partial state of the
     same key is committed, copy it (and its record) into the run's folder. True when adopted."""
-    from rgbdvs.checkpoint import sha256_of
+    from rgbdvs.checkpoint import safe_torch_load, sha256_of
     from rgbdvs.reproduce import _label, train_dir
 
     folder, run = partial_dir(ctx, tag), train_dir(ctx, tag)
-    record = read_record(folder)
-    if record is None or (run / STATE).exists():
+    if (run / STATE).exists():
+        return False
+    try:
+        record = read_record(folder)
+    except ValueError as exc:
+        ctx.say(f"partial run {folder}: {exc}; training {tag} from scratch")
+        return False
+    if record is None:
         return False
     here = _key_hash(partial_key(ctx, tag))
     if record.get("key_hash") != here:
@@ -128,6 +139,11 @@ def adopt(ctx: Context, tag: RunTag) -> bool:
     if not (folder / STATE).is_file() or sha256_of(folder / STATE) != record.get("sha256"):
         ctx.say(f"partial run {folder}: {folder / STATE} is missing or does not match {folder / RECORD}; "
                 f"training {tag} from scratch")
+        return False
+    try:  # a sha256 guards against damage, not against a crafted file: read it as train() will
+        safe_torch_load(folder / STATE, folder / STATE, "partial state")
+    except ValueError as exc:
+        ctx.say(f"partial run {folder}: {exc}; training {tag} from scratch")
         return False
     run.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(folder / RECORD, run / RECORD)

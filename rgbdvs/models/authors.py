@@ -26,6 +26,7 @@ from typing import Mapping
 
 import torch
 
+from rgbdvs.checkpoint import read_torch_file
 from rgbdvs.constants import TASK_CHANNELS, VIEW_SUFFIX, VIEWS
 from rgbdvs.models.multiview import MultiViewNet
 
@@ -140,6 +141,30 @@ def _check_keys(sd: Mapping[str, torch.Tensor], arch: str, source: str) -> None:
         )
 
 
+def _expected_rank(key: str) -> int:
+    """4 for a conv weight (``….conv<k>.weight``, ``final_….weight``), 0 for a batch counter, else 1
+    (biases and BatchNorm vectors)."""
+    layer, tensor = key.rsplit(".", 1)
+    if tensor == "num_batches_tracked":
+        return 0
+    is_conv = layer.rsplit(".", 1)[-1].startswith("conv") or layer.startswith("final_")
+    return 4 if tensor == "weight" and is_conv else 1
+
+
+def _check_tensors(sd: Mapping[str, torch.Tensor], arch: str, source: str) -> None:
+    """Every entry a finite tensor of its layer's rank, before any is sliced or stacked."""
+    for key in authors_keys(arch):
+        value, expected = sd[key], _expected_rank(key)
+        if not isinstance(value, torch.Tensor):
+            raise ValueError(f"{source}: {key} is a {type(value).__name__}, expected a tensor")
+        if value.dim() != expected:
+            raise ValueError(f"{source}: {key} has shape {tuple(value.shape)} ({value.dim()}-D), expected a "
+                             f"{expected}-D tensor")
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            bad = int((~torch.isfinite(value)).sum())
+            raise ValueError(f"{source}: {key} holds {bad} non-finite value(s) (NaN or inf) of {value.numel()}")
+
+
 @torch.no_grad()
 def from_authors_state_dict(
     state_dict: Mapping[str, torch.Tensor],
@@ -158,6 +183,7 @@ def from_authors_state_dict(
     """
     _check_keys(state_dict, arch, source)
     modalities = ARCH_MODALITIES[arch]
+    _check_tensors(state_dict, arch, source)
     widths = _widths(state_dict)
     model = MultiViewNet(modalities=modalities, widths=widths, **options)
     ours = model.state_dict()
@@ -198,7 +224,7 @@ def load_authors_checkpoint(path: str | Path, arch: str | None = None, **options
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"authors' checkpoint not found: {path}")
-    state_dict = torch.load(path, map_location="cpu", weights_only=True)
+    state_dict = read_torch_file(path, "authors' checkpoint")  # weights_only: no code in the file runs
     if not is_authors_state_dict(state_dict):
         keys = list(state_dict)[:5] if isinstance(state_dict, Mapping) else type(state_dict).__name__
         raise KeyError(f"{path}: not a state dict of the authors' A0/A1 (no conv0_0_bgr_f / conv_neck keys; "
