@@ -15,6 +15,8 @@ Layout written by `write_dataset` (one root holds both sets, as the authors' rel
 (town01 sample 12 → `1000012.png`), so ids never collide across towns in one split folder.
 The authors name masks `<stem>_128.npy`; we write `_<image size>` (the same at 128) and
 record `image_size` in the YAML so that a reader finds them at other sizes too.
+Beside the root (not in it), `<root's parent>/.<root name>.samples.jsonl` journals the blake2b of
+every file of every sample written; a resumed `write_dataset` keeps only samples that match it.
 """
 
 from __future__ import annotations
@@ -138,6 +140,65 @@ def write_split_index(root: Path, set_name: str, split: str, ids: list[str], rec
     atomic_write(folder / "metadata.csv", write_csv)
 
 
+# ---- the journal of written samples: what write_dataset checks before it keeps a stored one ----
+def journal_path(root: str | Path) -> Path:
+    """``<root's parent>/.<root name>.samples.jsonl``: beside the set, not in it, so that the set's
+    files (and every hash of them) are those of a set written without it."""
+    root = Path(root)
+    return root.parent / f".{root.name}.samples.jsonl"
+
+
+def _sample_paths(root: Path, split: str, fid: str, image_size: int) -> list[Path]:
+    """Every file ``write_sample`` writes for one sample, its meta JSON last."""
+    base, stem = root / SPLIT_DIR[split], fid[:-4]
+    files = []
+    for view in VIEWS:
+        s = VIEW_SUFFIX[view]
+        files += [base / f"rgb_{s}" / fid, base / f"dvs_{s}" / fid, base / f"depth_{s}" / fid,
+                  base / f"segmentation_{s}_min" / f"{stem}_{image_size}.npy", base / f"events_{s}" / f"{stem}.npy"]
+    return files + [base / "meta" / f"{stem}.json"]
+
+
+def _sample_digests(root: Path, split: str, fid: str, image_size: int) -> dict[str, str] | None:
+    """blake2b of each of a sample's files as they are on disk; None when one is missing or unreadable."""
+    import hashlib
+
+    digests = {}
+    for path in _sample_paths(root, split, fid, image_size):
+        try:
+            digests[path.relative_to(root).as_posix()] = hashlib.blake2b(path.read_bytes(), digest_size=16).hexdigest()
+        except OSError:
+            return None
+    return digests
+
+
+def _journal_sample(log, root: Path, split: str, fid: str, image_size: int) -> None:
+    """Append one written sample's digests, read back from disk (a short write shows as a mismatch)."""
+    digests = _sample_digests(root, split, fid, image_size)
+    if digests is None:
+        raise OSError(f"write_dataset: sample {fid} of {root} ({split}) is incomplete on disk right after writing")
+    log.write(json.dumps({"sample": f"{split}/{fid}", "files": digests}) + "\n")
+    log.flush()
+    os.fsync(log.fileno())
+
+
+def read_journal(root: str | Path) -> dict[str, dict[str, str]]:
+    """The digests the journal records per "<split>/<file id>", the last line of each sample winning;
+    a line cut short by a kill is skipped (its sample is generated again)."""
+    entries: dict[str, dict[str, str]] = {}
+    try:
+        lines = journal_path(root).read_text().splitlines()
+    except (OSError, UnicodeDecodeError):
+        return entries
+    for line in lines:
+        try:
+            entry = json.loads(line)
+            entries[entry["sample"]] = dict(entry["files"])
+        except (ValueError, KeyError, TypeError):
+            continue
+    return entries
+
+
 def _stored_record(path: Path, seed: int, image_size: int, degradation: Degradation) -> dict:
     """A stored sample's meta record, refused if it was generated with other settings."""
     rec = json.loads(path.read_text())
@@ -153,7 +214,9 @@ def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None,
                   image_size: int = 128, workers: int | None = None, splits=SPLITS,
                   progress: bool = True, dvs_source: str | None = None,
                   degradation: Degradation | None = None) -> dict[str, int]:
-    """Generate and store set `set_name`; resumable: samples already stored are skipped.
+    """Generate and store set `set_name`; resumable: samples already stored, whose every file is
+    what the journal (``journal_path``) recorded when it was written, are skipped; the others are
+    generated again, so that the set this returns has been verified file by file.
     ``dvs_source``: the generator's DVS model ("linear" or "carla", rgbdvs.synthetic.carla_dvs;
     None: the degradation's, default "linear"). ``degradation``: the generator's settings
     (rgbdvs.degradation; None: today's), recorded in each sample's metadata where not default.
@@ -166,16 +229,25 @@ def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None,
     degradation = resolve_degradation(degradation, dvs_source, where="write_dataset")
     root = Path(root)
     sizes = dict(DEFAULT_SIZES if sizes is None else sizes)
+    if not root.exists():  # a new set: a journal left from one removed is of no use
+        journal_path(root).unlink(missing_ok=True)
+    root.mkdir(parents=True, exist_ok=True)
+    journal = read_journal(root)
     made = {}
     for split in splits:
         n = int(sizes[split])
         spec = split_spec(set_name, split)
         meta_dir = root / SPLIT_DIR[split] / "meta"
         ids = [file_id(spec.town, i) for i in range(n)]
-        todo = [i for i, fid in enumerate(ids) if not (meta_dir / f"{fid[:-4]}.json").exists()]
-        for sample in generate_split(set_name, split, todo, seed=seed, image_size=image_size,
-                                     workers=workers, progress=progress, degradation=degradation):
-            write_sample(root, sample)
+        # A stored sample is kept only when every file is what the journal says was written; any
+        # other (damaged, or of an older writer that kept no journal) is generated again.
+        todo = [i for i, fid in enumerate(ids) if journal.get(f"{split}/{fid}") is None
+                or journal[f"{split}/{fid}"] != _sample_digests(root, split, fid, image_size)]
+        with open(journal_path(root), "a") as log:
+            for sample in generate_split(set_name, split, todo, seed=seed, image_size=image_size,
+                                         workers=workers, progress=progress, degradation=degradation):
+                fid = write_sample(root, sample)
+                _journal_sample(log, root, split, fid, image_size)
         made[split] = len(todo)
         records = [_stored_record(meta_dir / f"{fid[:-4]}.json", seed, image_size, degradation) for fid in ids]
         write_split_index(root, set_name, split, ids, records, image_size=image_size, seed=seed)
@@ -258,6 +330,8 @@ def read_png_header(path: Path, kind: str, size: tuple[int, int]) -> PngHeader:
             tail = f.read()
     except FileNotFoundError:
         raise MissingDataFile(path, "missing image file") from None
+    except OSError as exc:  # a symlink loop, a folder, no permission
+        raise DataFileError(path, f"could not read image file: {exc.strerror or exc}") from None
     header = parse_png_header(head, tail, path)
     check_png_header(header, path, kind, size)
     return header
@@ -269,6 +343,8 @@ def read_png(path: Path, kind: str, size: tuple[int, int]) -> np.ndarray:
         data = path.read_bytes()
     except FileNotFoundError:
         raise MissingDataFile(path, "missing image file") from None
+    except OSError as exc:  # a symlink loop, a folder, no permission
+        raise DataFileError(path, f"could not read image file: {exc.strerror or exc}") from None
     check_png_header(parse_png_header(data[:33], data[-len(PNG_IEND):], path), path, kind, size)
     try:
         image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
@@ -285,6 +361,8 @@ def read_png(path: Path, kind: str, size: tuple[int, int]) -> np.ndarray:
 
 def _npload(path: Path, *, what: str = "array") -> np.ndarray:
     if not path.is_file():
+        if path.is_symlink():  # is_file() is False for a link that loops or dangles
+            raise DataFileError(path, f"{what} file is a symbolic link that cannot be followed (a loop, or to nothing)")
         raise MissingDataFile(path, f"missing {what} file")
     try:
         return np.load(path, allow_pickle=False)
@@ -348,6 +426,27 @@ class SplitIndex:
 _YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # safe_load's rules, in C where built
 
 
+def shown(value: object, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters: a message quotes a bad value, never floods."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}… ({len(text)} characters)"
+
+
+def _refuse_aliases(text: str, ypath: Path) -> None:
+    """A YAML anchor or alias (``&a`` / ``*a``): an index needs none, and nested aliases expand a few
+    hundred bytes into gigabytes. Found by the parser's events, before anything is built."""
+    try:
+        for event in yaml.parse(text, Loader=_YAML_LOADER):
+            if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None):
+                mark = getattr(event, "start_mark", None)
+                where = f" at line {mark.line + 1}" if mark is not None else ""
+                raise DataFileError(ypath, f"uses a YAML {'alias' if isinstance(event, yaml.AliasEvent) else 'anchor'} "
+                                           f"{shown(event.anchor, 40)}{where}; a dataset index lists its values "
+                                           f"plainly (aliases are refused)")
+    except yaml.YAMLError:
+        pass  # the load below reports it
+
+
 def read_index(root: str | Path, folder: str) -> SplitIndex:
     """Parse and check `<root>/<folder>/data_infon.yml`; every error names the YAML."""
     root = Path(root)
@@ -358,26 +457,28 @@ def read_index(root: str | Path, folder: str) -> SplitIndex:
     if not ypath.is_file():
         raise MissingDataFile(ypath, "missing dataset YAML")
     try:
-        info = yaml.load(ypath.read_text(), Loader=_YAML_LOADER)
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise DataFileError(ypath, f"could not parse dataset YAML: {exc}") from exc
+        text = ypath.read_text()
+        _refuse_aliases(text, ypath)
+        info = yaml.load(text, Loader=_YAML_LOADER)
+    except (yaml.YAMLError, UnicodeDecodeError, OSError) as exc:
+        raise DataFileError(ypath, f"could not parse dataset YAML: {str(exc)[:300]}") from exc
     if not isinstance(info, dict) or key not in info:
         raise DataFileError(ypath, f"dataset YAML lacks the key {key!r}")
     ids = info[key]
     if not isinstance(ids, list) or not ids:
-        raise DataFileError(ypath, f"{key} lists no samples (got {ids!r}), expected a list of PNG names")
+        raise DataFileError(ypath, f"{key} lists no samples (got {shown(ids)}), expected a list of PNG names")
     for k, fid in enumerate(ids):
         if not isinstance(fid, str) or not fid.endswith(".png") or "/" in fid:
-            raise DataFileError(ypath, f"{key}[{k}] = {fid!r} is not a PNG file name such as '1000000.png'")
+            raise DataFileError(ypath, f"{key}[{k}] = {shown(fid)} is not a PNG file name such as '1000000.png'")
     twice = sorted({fid for fid in ids if ids.count(fid) > 1}) if len(set(ids)) < len(ids) else []
     if twice:
-        raise DataFileError(ypath, f"{key} lists samples more than once: {', '.join(twice[:5])}")
+        raise DataFileError(ypath, f"{key} lists samples more than once: {', '.join(shown(t) for t in twice[:5])}")
     n_class = info.get("n_seg_class", len(CLASSES))
     if n_class != len(CLASSES):
-        raise DataFileError(ypath, f"n_seg_class is {n_class!r}, expected {len(CLASSES)} ({', '.join(CLASSES)})")
+        raise DataFileError(ypath, f"n_seg_class is {shown(n_class)}, expected {len(CLASSES)} ({', '.join(CLASSES)})")
     image_size = info.get("image_size", 128)  # the authors' masks are _128
     if isinstance(image_size, bool) or not isinstance(image_size, int) or image_size <= 0:
-        raise DataFileError(ypath, f"image_size is {image_size!r}, expected a positive integer")
+        raise DataFileError(ypath, f"image_size is {shown(image_size)}, expected a positive integer")
     return SplitIndex(root, folder, split, ypath, info, tuple(ids), image_size)
 
 

@@ -200,12 +200,17 @@ def _digest(path: str, rel: str, cache: dict, now: float) -> tuple[int, str]:
         st = os.stat(path)
     except FileNotFoundError:
         return -1, "missing"
+    except OSError as exc:  # a symlink loop: fingerprinted as unreadable; validate_dataset names it
+        return -1, f"unreadable ({exc.strerror})"
     # ctime cannot be set back by tools (cp -p, touch -d restore mtime only), so a rewrite shows.
     key = [st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino]
     entry = cache.get(rel)
     if entry is not None and entry[:4] == key:
         return st.st_size, entry[4]
-    digest = file_digest(Path(path))
+    try:
+        digest = file_digest(Path(path))
+    except OSError as exc:  # a folder, no permission
+        return -1, f"unreadable ({exc.strerror})"
     if now - max(st.st_mtime_ns, st.st_ctime_ns) / 1e9 > _RACY_S:
         cache[rel] = key + [digest]
     else:
