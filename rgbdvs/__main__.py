@@ -48,7 +48,7 @@ def parser() -> argparse.ArgumentParser:
                    help="when another run holds the runs folder, wait for it instead of stopping")
     r.set_defaults(usage_error=r.error)  # argparse's exit with this subcommand's usage line
 
-    from rgbdvs import cli_train, partial, predict  # issue 13: each module builds its sub-parser and runs it
+    from rgbdvs import cli_train, partial, predict  # each module builds its sub-parser and runs it
 
     cli_train.add_parser(sub)
     predict.add_parser(sub)
@@ -72,13 +72,26 @@ def _reproduce_arguments(args: argparse.Namespace) -> dict:
                 force=force, progress=not args.quiet, wait=args.wait, committed_only=args.committed_only, **paths)
 
 
+def _reported(command: str, run, args: argparse.Namespace) -> int:
+    """``run(args)``, with the expected failures as one message and an exit code, not a traceback:
+    3 another run holds the folder, 2 bad input (a file, a value, a device), 1 a write that failed."""
+    from rgbdvs.locking import RunsLocked
+
+    try:
+        return run(args)
+    except (RunsLocked, ValueError, OSError) as exc:
+        print(f"python -m rgbdvs {command}: {exc}", file=sys.stderr)
+        return 3 if isinstance(exc, RunsLocked) else 2 if isinstance(exc, ValueError) else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = parser().parse_args(argv)
-    if args.command in ("train", "predict", "save-partial"):  # issue 13
+    if args.command in ("train", "predict", "save-partial"):
         from rgbdvs import cli_train, partial, predict
 
-        return {"train": cli_train, "predict": predict, "save-partial": partial}[args.command].run(args)
+        return _reported(args.command, {"train": cli_train, "predict": predict, "save-partial": partial}[args.command].run,
+                         args)
     if args.command == "reproduce":
         from rgbdvs import reproduce
         from rgbdvs.locking import RunsLocked
@@ -89,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             reproduce.run(args.scale, command=["python", "-m", "rgbdvs", *argv], **kwargs)
         except reproduce.PlanError as exc:
             args.usage_error(str(exc))
-        except (RunsLocked, DatasetProblems) as exc:  # expected conditions: the message, not a traceback
+        except (RunsLocked, DatasetProblems, reproduce.CommittedRunError) as exc:  # expected: the message, no traceback
             print(f"python -m rgbdvs reproduce: {exc}", file=sys.stderr)
             return 3 if isinstance(exc, RunsLocked) else 2
     return 0

@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import io
 import json
 import pickle
 import shutil
@@ -146,6 +147,7 @@ class Context:
         self.committed: dict[RunTag, dict[str, Any]] = {}  # runs taken from results/<scale>/runs/ (manifests)
         self.fingerprints: dict[str, str] = {}  # set → fingerprint_dataset of --data ROOT
         self.manifests: dict[RunTag, dict[str, Any] | None] = {}  # read_committed, read once per tag
+        self.not_committed: dict[RunTag, str] = {}  # why a committed run folder is not taken as done
         self.wanted: list[str] = []  # the stages of this invocation
         self.unneeded_data: set[str] = set()  # sets whose every reader is committed: not generated
         self.rerun: set[str] = set()  # the stage kinds this invocation reruns (--force and their dependents)
@@ -213,10 +215,18 @@ def _data_outputs(ctx: Context, set_name: str) -> list[Path]:
     return [] if ctx.plan.data_root else [ctx.data_root(set_name)]  # --data ROOT is the user's, keyed by content
 
 
+def _remove_set(root: Path) -> None:
+    """A generated set and the journal write_dataset keeps beside it."""
+    from rgbdvs.data import journal_path
+
+    shutil.rmtree(root, ignore_errors=True)
+    journal_path(root).unlink(missing_ok=True)
+
+
 def fresh_data(ctx: Context, set_name: str) -> None:
-    """--force data: regenerate every sample (write_dataset skips samples on disk); never touches --data ROOT."""
+    """--force data: regenerate every sample (write_dataset skips verified samples on disk); never touches --data ROOT."""
     if not ctx.plan.data_root and ctx.data_root(set_name).exists():
-        shutil.rmtree(ctx.data_root(set_name))
+        _remove_set(ctx.data_root(set_name))
 
 
 def run_data(ctx: Context, set_name: str) -> None:
@@ -225,16 +235,22 @@ def run_data(ctx: Context, set_name: str) -> None:
         for split in ("train", "val", "test"):
             ctx.dataset(set_name, split)
         return
+    if ctx.plan.only is not None:
+        readers = ", ".join(_uncommitted_readers(ctx, _data_readers(ctx, set_name)))
+        raise PlanError(f"--committed-only generates no data, but set {set_name} would be read by {readers}, "
+                        f"not committed for this plan; leave those stages out (--stages) or run without "
+                        f"--committed-only")
     from rgbdvs.data import write_dataset
 
     root, key, scale = ctx.data_root(set_name), _data_key(ctx, set_name), ctx.plan.scale
     marker = root / "reproduce_key.json"
     if root.exists() and (not marker.is_file() or json.loads(marker.read_text()) != key):
-        shutil.rmtree(root)  # a set of another configuration
+        _remove_set(root)  # a set of another configuration
     root.mkdir(parents=True, exist_ok=True)
     write_text(marker, json.dumps(key, sort_keys=True))
-    # write_dataset skips samples already on disk, so an interrupted set resumes; the stamp is
-    # written only after it returns, so a half-written set reruns.
+    # write_dataset keeps only the stored samples whose files match its journal and generates the
+    # rest (an interrupted set resumes, a damaged sample is rewritten); the stamp is written after it
+    # returns, so it vouches only for files checked or written now.
     write_dataset(root, set_name, sizes=dict(scale.sizes), seed=scale.data_seed, image_size=scale.image_size,
                   workers=scale.data_workers, progress=ctx.plan.progress, **_dvs_source(scale),
                   **({"degradation": scale.generator_settings()} if _degradation(scale) else {}))
@@ -528,6 +544,29 @@ def _machine(device: str | torch.device) -> dict[str, Any]:
             "bf16_kernels": bf16_kernels(device)}
 
 
+# What a per-run scores file may name: pandas tables (numpy arrays inside) and the evaluations that
+# group them. Loading allows these constructors only (pickle's "restricting globals"), so a crafted
+# file runs no code; a table of other dtypes is simply computed again.
+_SCORES_GLOBALS = frozenset({
+    ("builtins", "slice"), ("numpy", "dtype"), ("numpy", "ndarray"), ("numpy._core.multiarray", "_reconstruct"),
+    ("pandas", "DataFrame"), ("pandas", "Index"), ("pandas", "RangeIndex"), ("pandas", "StringDtype"),
+    ("pandas.arrays", "StringArray"), ("pandas._libs.arrays", "__pyx_unpickle_NDArrayBacked"),
+    ("pandas._libs.internals", "_unpickle_block"), ("pandas.core.indexes.base", "_new_Index"),
+    ("pandas.core.internals.managers", "BlockManager"),
+    ("rgbdvs.evaluate", "Evaluation"), ("rgbdvs.ablation", "AblationResult")})
+
+
+class _UnsafeScores(pickle.UnpicklingError):
+    pass
+
+
+class _ScoresUnpickler(pickle.Unpickler):
+    def find_class(self, module: str, name: str) -> Any:
+        if (module, name) not in _SCORES_GLOBALS:
+            raise _UnsafeScores(f"names {module}.{name}, which per-run scores never hold")
+        return super().find_class(module, name)
+
+
 def _per_run(ctx: Context, stage: str, tag: RunTag, what: dict[str, Any], compute: Callable[[], Scores]) -> Scores:
     """``compute()``, one run's scores inside an aggregate stage, kept under runs/<scale>/per_run/, so
     that a stage rerun because another run joined it scores only that run (an A1 landing rescored
@@ -540,9 +579,11 @@ def _per_run(ctx: Context, stage: str, tag: RunTag, what: dict[str, Any], comput
     path = folder / f"{tag}-{_hash(key)}.pkl"
     if stage not in ctx.force and path.is_file():
         try:
-            result = pickle.loads(path.read_bytes())
+            result = _ScoresUnpickler(io.BytesIO(path.read_bytes())).load()
             ctx.say(f"  {stage}: {tag}'s scores from {path.relative_to(ctx.plan.runs)}")
             return result
+        except _UnsafeScores as exc:
+            ctx.say(f"  {stage}: {path} {exc}; not loaded (nothing in it was run), computing {tag}'s scores again")
         except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError, TypeError):
             pass
     result = compute()
@@ -949,28 +990,69 @@ def read_committed(ctx: Context, tag: RunTag) -> dict[str, Any] | None:
     return ctx.manifests[tag]
 
 
+class CommittedRunError(ValueError):
+    """A committed run folder whose manifest is missing or cannot be read: the run cannot be taken as
+    done, nor silently left out of what reads the committed runs."""
+
+
+def _read_manifest(folder: Path) -> dict[str, Any] | None:
+    """``folder``'s manifest; None where the run has no folder. A folder without a readable one raises."""
+    path = folder / MANIFEST
+    if not folder.exists():
+        return None
+    how = "restore it from git (git checkout -- FOLDER) or remove the folder to train the run again"
+    if not path.is_file():
+        raise CommittedRunError(f"committed run folder {folder} has no {MANIFEST} (deleted, or its commit "
+                                f"was interrupted); {how.replace('FOLDER', str(folder))}")
+    try:
+        manifest = json.loads(path.read_text())
+        if not isinstance(manifest["files"], dict) or not isinstance(manifest["key_hash"], str):
+            raise TypeError("files or key_hash of the wrong type")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CommittedRunError(f"committed run folder {folder}: {path} is unreadable ({str(exc)[:200]}); "
+                                f"{how.replace('FOLDER', str(folder))}") from None
+    return manifest
+
+
+def _key_differences(then: Any, now: Any, prefix: str = "") -> list[str]:
+    """The fields (dotted paths) in which a recorded key differs from this plan's, as JSON has them."""
+    if isinstance(then, dict) and isinstance(now, dict):
+        return [d for k in sorted(set(then) | set(now))
+                for d in _key_differences(then.get(k, "(absent)"), now.get(k, "(absent)"), f"{prefix}{k}.")]
+    return [] if then == now else [f"{prefix[:-1]}: committed {then!r:.60}, here {now!r:.60}"]
+
+
 def _check_committed(ctx: Context, tag: RunTag) -> dict[str, Any] | None:
     from rgbdvs.checkpoint import sha256_of
 
     folder = committed_dir(ctx, tag)
-    path = folder / MANIFEST
-    if not path.exists():
+    manifest = _read_manifest(folder)
+    if manifest is None:
         return None
-    try:
-        manifest = json.loads(path.read_text())
-        files, key_hash = manifest["files"], manifest["key_hash"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        ctx.say(f"committed run {path} is unreadable ({exc}); not used")
-        return None
-    if key_hash != _hash(_committed_key(ctx, tag)):
-        ctx.say(f"committed run {folder} is of another configuration; not used")
+    files, path, key = manifest["files"], folder / MANIFEST, _committed_key(ctx, tag)
+    if manifest["key_hash"] != _hash(key):
+        fields = _key_differences(manifest.get("key"), json.loads(json.dumps(key, default=str)))
+        ctx.not_committed[tag] = (f"{folder} is of another configuration: "
+                                  + ("; ".join(fields[:4]) or f"key {manifest['key_hash']}, here {_hash(key)}"))
+        ctx.say(f"committed run {ctx.not_committed[tag]}; not used")
         return None
     for name in _committed_files(folder):
         f = folder / name
-        if name not in files or not f.is_file() or sha256_of(f) != files[name]["sha256"]:
-            ctx.say(f"committed run {folder}: {f} is missing or does not match {path}; not used")
+        if name not in files or not f.is_file() or sha256_of(f) != files[name].get("sha256"):
+            ctx.not_committed[tag] = f"{f} is missing or does not match {path}"
+            ctx.say(f"committed run {folder}: {ctx.not_committed[tag]}; not used")
             return None
     return manifest
+
+
+def refuse_uncommitted(ctx: Context) -> None:
+    """--committed-only trains nothing: every run of the plan must be taken as committed, else the
+    plan is refused naming each run that is not and why (the key field that differs, the file)."""
+    problems = [f"{tag}: {ctx.not_committed.get(tag, 'not committed')}" for tag in ctx.plan.run_list()
+                if read_committed(ctx, tag) is None]
+    if problems:
+        raise PlanError("--committed-only trains nothing, but these runs are not committed as this plan needs "
+                        "them:\n  " + "\n  ".join(problems))
 
 
 def committed_content(ctx: Context, tag: RunTag, stage: str) -> str | None:
@@ -1148,16 +1230,21 @@ def _data_readers(ctx: Context, set_name: str) -> list[tuple[Stage, Any]]:
     return readers
 
 
+def _uncommitted_readers(ctx: Context, readers: list[tuple[Stage, Any]]) -> list[str]:
+    """The units among ``readers`` that will read the set: forced ones, and those not committed."""
+    return [stage.unit_label(unit) for stage, unit in readers if stage.name in ctx.rerun or (
+        read_committed(ctx, unit) is None if stage.name in ("train", "evaluate") else
+        committed_stage(ctx, stage, unit) is None)]
+
+
 def committed_data(ctx: Context, set_name: str) -> dict[str, Any] | None:
     """A set is not generated when it has readers and every one is committed (a fresh clone of a
     finished scale); its hash is then its configuration (``portable_hashes``)."""
     if ctx.plan.data_root:
         return None  # --data ROOT is opened and checked, never generated
     readers = _data_readers(ctx, set_name)
-    done = bool(readers) and all(stage.name not in ctx.rerun and (  # a forced reader reads the set
-        read_committed(ctx, unit) is not None if stage.name in ("train", "evaluate") else
-        committed_stage(ctx, stage, unit) is not None) for stage, unit in readers)
-    if not done:
+    # --committed-only: a set no committed run reads is not generated either
+    if not (readers or ctx.plan.only is not None) or _uncommitted_readers(ctx, readers):
         return None
     ctx.unneeded_data.add(set_name)
     return {"content": portable_hashes(ctx)[f"data/{set_name}"],
@@ -1505,8 +1592,8 @@ def check_device(device: str | None) -> None:
     except (RuntimeError, TypeError) as exc:
         raise ValueError(f"unknown device {device!r} ({exc}); allowed: cpu, cuda, cuda:N, mps") from exc
     if kind == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {device!r}: this torch build has no usable CUDA (torch.cuda.is_available() is "
-                         "False); use --device cpu")
+        raise ValueError(f"device {device!r}: no CUDA device (torch.cuda.is_available() is False in this torch "
+                         "build); use --device cpu")
     if kind == "mps" and not (hasattr(torch.backends, "mps") and torch.backends.mps.is_available()):
         raise ValueError(f"device {device!r}: MPS is not available here; use --device cpu")
     if kind not in ("cpu", "cuda", "mps"):
@@ -1552,16 +1639,18 @@ def make_plan(scale: str | Scale | None, *, seeds: Sequence[int] | None, models:
     if precision not in PRECISIONS:
         raise ValueError(f"reproduce: precision must be one of {PRECISIONS}, got {precision!r}")
     if data_root is not None and not Path(data_root).is_dir():
-        raise ValueError(f"--data {data_root}: no such folder")
+        raise PlanError(f"--data {data_root}: no such folder")
     if models is None:  # the paper's models, and the class-mean arms where the scale trains them
         models = PAPER_MODELS + (tuple(CLASSMEAN_ARMS) if scale.classmean_seeds else ())
     elif not (seeds or scale.classmean_seeds) and (arms := [m for m in models if m in CLASSMEAN_ARMS]):
-        raise ValueError(f"scale {scale.name} trains no {', '.join(arms)} arm (classmean_seeds is empty); "
+        raise PlanError(f"scale {scale.name} trains no {', '.join(arms)} arm (classmean_seeds is empty); "
                          f"give --seeds to train it anyway")
     first = tuple(seeds)[:1] if seeds else None  # W-Net and the arms: the first of the given seeds
     only = None
     if committed_only:
         folder = Path(out) / scale.name / "runs"
+        for tag_dir in sorted(p for p in folder.glob("*") if p.is_dir()):
+            _read_manifest(tag_dir)  # a folder without a readable manifest is named, not left out
         only = frozenset(p.parent.name for p in folder.glob(f"*/{MANIFEST}"))
         if not only:
             raise PlanError(f"--committed-only: no committed run under {folder}")
@@ -1662,6 +1751,8 @@ def run(
     ctx.rerun, ctx.force = cache.rerun, cache.force
     ctx.say, ctx.wanted = cache.say, wanted
     with RunsLock(plan.runs, wait=wait, log=cache.say):
+        if plan.only is not None:
+            refuse_uncommitted(ctx)
         _mkdir(plan.out)
         cache.say(scale_line(plan, wanted))
         if plan.data_root:
