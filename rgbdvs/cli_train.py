@@ -8,6 +8,7 @@ Data: ``--data ROOT`` (authors' layout, set A or B) or synthetic samples sized b
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 
 import torch
@@ -56,51 +57,78 @@ def add_parser(sub) -> argparse.ArgumentParser:
     return p
 
 
-def _datasets(args, scale, *, is_main: bool):
-    """The train and val splits: ``--data ROOT``, else the scale's synthetic set from reproduce's data stage
-    (generated once under runs/, shared with ``reproduce``; rank 0 generates, the others wait)."""
-    from rgbdvs.data import AuthorsLayoutDataset
+def _data_root(args, scale, *, is_main: bool) -> Path:
+    """``--data ROOT``, else the scale's synthetic set from reproduce's data stage (generated once
+    under runs/, shared with ``reproduce``; rank 0 generates, the others wait)."""
+    if args.data is not None:
+        return Path(args.data)
+    from rgbdvs import reproduce
 
-    root = args.data
-    if root is None:
-        from rgbdvs import reproduce
-
-        if is_main:
-            reproduce.run(scale, sets=(args.set,), stages=("data",), out=Path(args.out) / "data_provenance",
-                          progress=not args.quiet, verbose=not args.quiet)
-        if torch.distributed.is_initialized():
-            torch.distributed.barrier()
-        root = reproduce.ROOT / "runs" / scale.name / "data" / args.set
-    return [AuthorsLayoutDataset(root, (args.set, split)) for split in ("train", "val")]
+    if is_main:
+        reproduce.run(scale, sets=(args.set,), stages=("data",), out=Path(args.out) / "data_provenance",
+                      progress=not args.quiet, verbose=not args.quiet)
+    if torch.distributed.is_initialized():
+        torch.distributed.barrier()
+    return reproduce.ROOT / "runs" / scale.name / "data" / args.set
 
 
-def run(args: argparse.Namespace) -> int:
-    from rgbdvs.distributed import init_from_env, train_distributed
-    from rgbdvs.scales import get_scale
-    from rgbdvs.train import TrainConfig, train
+def _checked_data(args, root: Path) -> dict[str, str]:
+    """Every train and val file of ``--set`` checked up front (all problems at once, before any
+    epoch), and what the run's config records of the data: the set and its content fingerprint."""
+    from rgbdvs.validate import fingerprint_dataset, raise_if_problems, validate_dataset
 
-    scale = get_scale(args.scale)
-    joined, device = init_from_env(args.device)
+    splits = ("train", "val")
+    if args.data is not None:  # a generated set is vouched for by its stage stamp
+        raise_if_problems(validate_dataset(root, sets=(args.set,), splits=splits), root=root)
+    return {"set": args.set, "fingerprint": fingerprint_dataset(root, sets=(args.set,), splits=splits,
+                                                                cache_dir=Path(args.out))}
+
+
+def _config(args, scale, device: str):
+    """The run's TrainConfig; a bad number (batch 0, a NaN learning rate) is refused here, before any data."""
+    from rgbdvs.train import TrainConfig
+
     dtype = DTYPES[args.dtype]
     options = {} if dtype is torch.float32 else {"dtype": dtype}
     epochs = scale.wnet_max_epochs if args.model == "W-Net" else scale.max_epochs
     epochs = (None if args.epochs == 0 else args.epochs) if args.epochs is not None else epochs
     common = dict(seed=args.seed, device=device, max_epochs=epochs, progress=not args.quiet, precision=args.precision,
-                  num_workers=scale.workers if args.workers is None else args.workers)
+                  num_workers=scale.workers if args.workers is None else args.workers,
+                  **({} if args.lr is None else {"lr": args.lr}))
     if args.model == "W-Net":
-        config = TrainConfig.for_wnet(model_options={"width": scale.wnet_width, **options},
-                                      batch_size=args.batch_size or scale.wnet_batch_size, **common)
-    else:
-        config = TrainConfig(model=args.model, model_options=options, batch_size=args.batch_size or scale.batch_size,
-                             loss=args.loss, **common)
-    if args.lr is not None:
-        config.lr = args.lr
-    train_set, val_set = (CastDataset(d, dtype) if dtype is not torch.float32 else d for d in _datasets(args, scale, is_main=not joined or torch.distributed.get_rank() == 0))
-    if joined:
-        result = train_distributed(config, train_set, val_set, Path(args.out), sync_batchnorm=args.sync_bn)
-    else:
-        result = train(config, train_set, val_set, Path(args.out))
-    if not joined or torch.distributed.get_rank() == 0:
+        batch = scale.wnet_batch_size if args.batch_size is None else args.batch_size
+        return TrainConfig.for_wnet(model_options={"width": scale.wnet_width, **options}, batch_size=batch, **common)
+    batch = scale.batch_size if args.batch_size is None else args.batch_size
+    return TrainConfig(model=args.model, model_options=options, batch_size=batch, loss=args.loss, **common)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rgbdvs.data import AuthorsLayoutDataset
+    from rgbdvs.distributed import init_from_env, train_distributed
+    from rgbdvs.locking import RunsLock
+    from rgbdvs.reproduce import check_device
+    from rgbdvs.scales import get_scale
+    from rgbdvs.train import train
+
+    check_device(args.device)  # "no CUDA device", before any work
+    if args.epochs is not None and args.epochs < 0:
+        raise ValueError(f"--epochs must be ≥ 0 (0: early stopping only), got {args.epochs}")
+    scale = get_scale(args.scale)
+    joined, device = init_from_env(args.device)
+    is_main = not joined or torch.distributed.get_rank() == 0
+    config = _config(args, scale, device)
+    lock = RunsLock(args.out) if is_main else contextlib.nullcontext()  # one run per --out folder
+    with lock:
+        root = _data_root(args, scale, is_main=is_main)
+        config.data = _checked_data(args, root)
+        dtype = DTYPES[args.dtype]
+        train_set, val_set = (CastDataset(d, dtype) if dtype is not torch.float32 else d
+                              for d in (AuthorsLayoutDataset(root, (args.set, split)) for split in ("train", "val")))
+        if joined:
+            result = train_distributed(config, train_set, val_set, Path(args.out), sync_batchnorm=args.sync_bn)
+        else:
+            result = train(config, train_set, val_set, Path(args.out))
+    if is_main:
         print(f"{result.epochs} epochs ({result.stop_reason}); best epoch {result.best_epoch}, "
               f"val TM {result.best_val_tm:.4f} -> {result.best_checkpoint}")
     if joined:

@@ -40,6 +40,19 @@ def atomic_write(path: str | Path, write_fn: Callable[[Path], object]) -> Path:
     return path
 
 
+def write_checked(path: str | Path, data: bytes) -> Path:
+    """``data`` into ``path`` atomically, its size on disk checked before the rename (a writer
+    that reports success on a short write, as cv2.imwrite on a full disk, leaves nothing)."""
+    def write(tmp: Path) -> None:
+        try:
+            tmp.write_bytes(data)
+        except OSError as exc:  # ENOSPC, EFBIG: the error names the file, not only the errno
+            raise OSError(exc.errno, f"could not write {path}: {exc.strerror}") from None
+        if tmp.stat().st_size != len(data):
+            raise OSError(f"short write of {path}: {tmp.stat().st_size} of {len(data)} bytes on disk")
+    return atomic_write(path, write)
+
+
 def write_text(path: str | Path, text: str) -> Path:
     """``Path.write_text``, atomically."""
     return atomic_write(path, lambda tmp: tmp.write_text(text))

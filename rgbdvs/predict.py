@@ -30,9 +30,10 @@ from tqdm.auto import tqdm
 from rgbdvs.constants import VIEW_SUFFIX, VIEWS
 from rgbdvs.constants import SEG_THRESHOLD
 from rgbdvs.encoding import mask_to_palette, unit_to_uint8
+from rgbdvs.fileio import write_checked
 from rgbdvs.metrics import per_sample_metrics
 
-__all__ = ["FrameFolder", "add_parser", "load_any_checkpoint", "predict", "run"]
+__all__ = ["FrameFolder", "add_parser", "load_any_checkpoint", "predict", "run", "warn_if_not_committed_bytes"]
 
 
 def load_any_checkpoint(path: str | Path, *, device: str = "cpu") -> torch.nn.Module:
@@ -103,9 +104,11 @@ class FrameFolder:
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), image):
-        raise OSError(f"could not write {path}")
+    """Encode in memory, then write atomically and check the size (``fileio.write_checked``)."""
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise OSError(f"could not encode PNG for {path} (shape {image.shape})")
+    write_checked(path, buf.tobytes())
 
 
 @torch.no_grad()
@@ -133,7 +136,7 @@ def predict(model: torch.nn.Module, dataset, out: str | Path, *, device: str = "
             row.update({k: float(v[0]) for k, v in per_sample_metrics(outputs, target).items()})
         rows.append(row)
     table = pd.DataFrame(rows)
-    table.to_csv(folder / "metrics.csv", index=False)
+    write_checked(folder / "metrics.csv", table.to_csv(index=False).encode())
     return table
 
 
@@ -151,11 +154,51 @@ def add_parser(sub) -> argparse.ArgumentParser:
     return p
 
 
-def run(args: argparse.Namespace) -> int:
-    from rgbdvs.data import AuthorsLayoutDataset
+def warn_if_not_committed_bytes(path: str | Path) -> str | None:
+    """A checkpoint that lies in a committed run folder (beside a manifest.json that lists it) but
+    whose sha256 differs from the manifest's: the warning, else None."""
+    import json
 
+    from rgbdvs.checkpoint import sha256_of
+
+    path = Path(path)
+    manifest = path.parent / "manifest.json"
+    try:
+        recorded = json.loads(manifest.read_text())["files"][path.name]["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # not a committed run's file (a damaged manifest is reproduce's to report)
+    found = sha256_of(path)
+    if found == recorded:
+        return None
+    return (f"warning: {path} is not the file its run committed: sha256 {found[:16]}…, "
+            f"{manifest} records {recorded[:16]}…")
+
+
+def _dataset(args: argparse.Namespace):
+    from rgbdvs.data import AuthorsLayoutDataset, MissingDataFile
+
+    if args.images:
+        return FrameFolder(args.images)
+    try:
+        return AuthorsLayoutDataset(args.data, (args.set, args.split))
+    except MissingDataFile as exc:
+        frames = Path(args.data) / f"rgb_{VIEW_SUFFIX[VIEWS[0]]}"
+        if frames.is_dir():  # a folder of frames, not a dataset root
+            raise MissingDataFile(exc.path, f"{exc.problem}; {args.data} holds frame folders (rgb_<s>/, dvs_<s>/): "
+                                            f"predict them with --images {args.data}") from None
+        raise
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from rgbdvs.reproduce import check_device
+
+    check_device(args.device)  # "no CUDA device", not a checkpoint error
     model = load_any_checkpoint(args.checkpoint, device=args.device)
-    dataset = FrameFolder(args.images) if args.images else AuthorsLayoutDataset(args.data, (args.set, args.split))
+    if (warning := warn_if_not_committed_bytes(args.checkpoint)) is not None:
+        print(warning, file=sys.stderr)
+    dataset = _dataset(args)
     table = predict(model, dataset, args.out, device=args.device, progress=not args.quiet)
     if "tm" in table:
         print(f"{len(table)} samples: TM {table['tm'].mean():.4f}, MAE {table['mae'].mean():.4f}, "

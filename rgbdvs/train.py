@@ -72,8 +72,12 @@ class TrainConfig:
     deterministic: bool = True
     progress: bool = True  # tqdm bars and one line per epoch
     precision: str = "fp32"  # "fp32" | "bf16" (autocast; float32 weights, losses, metrics: rgbdvs.precision)
+    # The data trained on, {"set": ..., "fingerprint": ...} (``train --data``/``--set``): a resumption on
+    # other data is refused. None: not recorded (reproduce names each run folder by its data's content).
+    data: dict[str, str] | None = None
 
     def __post_init__(self) -> None:
+        self._check_numbers()
         if self.optimizer not in ("sgd", "adam"):
             raise ValueError(f"TrainConfig.optimizer must be 'sgd' or 'adam', got {self.optimizer!r}")
         if self.loss not in LOSSES:
@@ -85,6 +89,27 @@ class TrainConfig:
         if self.max_epochs is not None and self.max_epochs < 1:
             raise ValueError(f"TrainConfig.max_epochs must be ≥ 1 or None, got {self.max_epochs}")
 
+    def _check_numbers(self) -> None:
+        """Refuse what would train nonsense (batch 0, a NaN learning rate) before any epoch runs."""
+        for name in ("batch_size", "plateau_patience", "early_stop_patience"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"TrainConfig.{name} must be an integer ≥ 1, got {value!r}")
+        if self.val_batch_size is not None and (not isinstance(self.val_batch_size, int) or self.val_batch_size < 1):
+            raise ValueError(f"TrainConfig.val_batch_size must be an integer ≥ 1 or None, got {self.val_batch_size!r}")
+        if isinstance(self.num_workers, bool) or not isinstance(self.num_workers, int) or self.num_workers < 0:
+            raise ValueError(f"TrainConfig.num_workers must be an integer ≥ 0, got {self.num_workers!r}")
+        positive = ("plateau_factor",)  # lr 0 is allowed: a run's initial weights (tests use it)
+        for name in ("lr", "min_lr", *positive, "momentum", "weight_decay", "plateau_threshold"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"TrainConfig.{name} must be a finite number, got {value!r}")
+            if value < 0 or (name in positive and value == 0):
+                raise ValueError(f"TrainConfig.{name} must be {'> 0' if name in positive else '≥ 0'}, got {value!r}")
+        if not self.momentum < 1 or not self.plateau_factor < 1:
+            raise ValueError(f"TrainConfig.momentum and plateau_factor must be < 1, got {self.momentum!r}, "
+                             f"{self.plateau_factor!r}")
+
     @classmethod
     def for_wnet(cls, **overrides: Any) -> "TrainConfig":
         """The W-Net paper's configuration (see the module docstring)."""
@@ -94,7 +119,10 @@ class TrainConfig:
         return cls(**settings)
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        config = asdict(self)
+        if config["data"] is None:  # absent, so that the keys of runs that record none stay as they were
+            del config["data"]
+        return config
 
 
 @dataclass
@@ -228,10 +256,10 @@ def _check_finite_losses(losses: dict[str, torch.Tensor], *, epoch: int, batch_i
 
 
 def _config_mismatch(saved: dict[str, Any], config: TrainConfig) -> list[str]:
-    now, defaults = config.to_dict(), TrainConfig().to_dict()
+    now, defaults = config.to_dict(), {**TrainConfig().to_dict(), "data": None}
     # a field added after the checkpoint was written (e.g. precision) counts as its default
-    return [f"{k}: saved {saved.get(k, defaults[k])!r}, now {now[k]!r}" for k in now
-            if k not in RESUMABLE_CHANGES and saved.get(k, defaults[k]) != now[k]]
+    return [f"{k}: saved {saved.get(k, defaults[k])!r}, now {now.get(k, defaults[k])!r}" for k in defaults
+            if k not in RESUMABLE_CHANGES and saved.get(k, defaults[k]) != now.get(k, defaults[k])]
 
 
 # --- the loop -------------------------------------------------------------------------------
@@ -403,7 +431,7 @@ def train(
         if parallel is not None:
             parallel.wrap(run.model)
         loader_kwargs = dict(collate_fn=collate, num_workers=config.num_workers, pin_memory=device.type == "cuda")
-        val_batch = config.val_batch_size or config.batch_size
+        val_batch = config.batch_size if config.val_batch_size is None else config.val_batch_size
         val_loader = (DataLoader(val_set, batch_size=val_batch, shuffle=False, **loader_kwargs) if parallel is None
                       else parallel.loader(val_set, batch_size=val_batch, shuffle=False, **loader_kwargs))
         epoch = len(run.rows)
