@@ -109,12 +109,12 @@ def test_two_processes_with_global_batchnorm_match_one_process(tmp_path):
     spawn(tmp_path / "two")
     log_two = pd.read_csv(tmp_path / "two" / "log.csv")
     pd.testing.assert_frame_equal(log_two[LOG_COLUMNS], one.log[LOG_COLUMNS], rtol=1e-9, atol=1e-12)
-    w_one = torch.load(one.last_checkpoint, weights_only=False)["model"]
-    w_two = torch.load(tmp_path / "two" / "last.pt", weights_only=False)["model"]
+    w_one = torch.load(one.last_checkpoint, weights_only=True)["model"]
+    w_two = torch.load(tmp_path / "two" / "last.pt", weights_only=True)["model"]
     assert w_one.keys() == w_two.keys()
     moved = 0.0
     init = train(config(max_epochs=1, lr=0.0), train_set, val_set, tmp_path / "init").last_checkpoint
-    w_init = torch.load(init, weights_only=False)["model"]
+    w_init = torch.load(init, weights_only=True)["model"]
     for k in w_one:
         torch.testing.assert_close(w_two[k], w_one[k], rtol=1e-9, atol=1e-12, msg=k)
         if w_one[k].is_floating_point():
@@ -139,7 +139,7 @@ def test_interrupted_two_process_run_resumes_to_the_same_weights(tmp_path):
     spawn(tmp_path / "cut", settings=settings)
     full, cut = pd.read_csv(tmp_path / "full" / "log.csv"), pd.read_csv(tmp_path / "cut" / "log.csv")
     pd.testing.assert_frame_equal(cut.drop(columns="seconds"), full.drop(columns="seconds"))
-    w_full = torch.load(tmp_path / "full" / "last.pt", weights_only=False)["model"]
-    w_cut = torch.load(tmp_path / "cut" / "last.pt", weights_only=False)["model"]
+    w_full = torch.load(tmp_path / "full" / "last.pt", weights_only=True)["model"]
+    w_cut = torch.load(tmp_path / "cut" / "last.pt", weights_only=True)["model"]
     for k in w_full:
         assert torch.equal(w_full[k], w_cut[k]), k

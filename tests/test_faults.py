@@ -25,6 +25,7 @@ from standins import RandomSamples, TinyNet, tiny_config
 from torch import nn
 
 import rgbdvs.train
+from rgbdvs import data as real_data
 from rgbdvs import reproduce
 from rgbdvs.checkpoint import load_checkpoint
 from rgbdvs.locking import RunsLock, RunsLocked
@@ -55,6 +56,7 @@ def install_stand_ins(setitem) -> list[str]:
 
     fake = types.ModuleType("rgbdvs.data")
     fake.write_dataset, fake.AuthorsLayoutDataset = write_dataset, AuthorsLayoutDataset
+    fake.journal_path = real_data.journal_path
     setitem(sys.modules, "rgbdvs.data", fake)
     setitem(MODEL_REGISTRY, "A0", lambda: TinyNet(use_dvs=False))
     return written

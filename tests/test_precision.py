@@ -119,7 +119,7 @@ def test_bf16_training_run_records_precision_and_keeps_float32_checkpoints(tmp_p
     config = tiny_config(precision="bf16", max_epochs=2)
     result = train(config, RandomSamples(8, seed=0), RandomSamples(4, seed=1), tmp_path)
     for path in (result.best_checkpoint, result.last_checkpoint):
-        ckpt = torch.load(path, weights_only=False)
+        ckpt = torch.load(path, weights_only=True)
         assert ckpt["config"]["precision"] == "bf16"
         assert all(t.dtype == torch.float32 for t in ckpt["model"].values() if t.is_floating_point())
     assert result.log["train_total"].notna().all() and result.log["val_tm"].notna().all()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import cv2
@@ -59,16 +60,16 @@ def test_predict_takes_the_authors_weights(tmp_path):
     assert len(pd.read_csv(tmp_path / "pred" / "Te1" / "metrics.csv")) == 2
 
 
-def test_wrong_checkpoint_is_a_clear_error(tmp_path):
+def test_wrong_checkpoint_is_a_clear_error(tmp_path, capsys):
     torch.save({"fc.weight": torch.zeros(2)}, tmp_path / "other.pth")
-    with pytest.raises(ValueError, match=r"other\.pth: neither an rgbdvs checkpoint"):
-        main(["predict", "--checkpoint", str(tmp_path / "other.pth"), "--data", str(STUB), "--out", str(tmp_path)])
+    assert main(["predict", "--checkpoint", str(tmp_path / "other.pth"), "--data", str(STUB), "--out", str(tmp_path)]) == 2
+    assert re.search(r"other\.pth: neither an rgbdvs checkpoint", capsys.readouterr().err)
     rgbdvs_checkpoint(tmp_path / "best.pt")
-    ckpt = torch.load(tmp_path / "best.pt", weights_only=False)
+    ckpt = torch.load(tmp_path / "best.pt", weights_only=True)
     ckpt["config"]["model"] = "A0"  # A1 weights labelled A0
     torch.save(ckpt, tmp_path / "wrong.pt")
-    with pytest.raises(ValueError, match=r"wrong\.pt: checkpoint does not fit its model 'A0'"):
-        main(["predict", "--checkpoint", str(tmp_path / "wrong.pt"), "--data", str(STUB), "--out", str(tmp_path)])
+    assert main(["predict", "--checkpoint", str(tmp_path / "wrong.pt"), "--data", str(STUB), "--out", str(tmp_path)]) == 2
+    assert re.search(r"wrong\.pt: checkpoint does not fit its model 'A0'", capsys.readouterr().err)
 
 
 def test_predict_takes_a_committed_runs_compact_checkpoint(tmp_path):

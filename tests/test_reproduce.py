@@ -44,6 +44,7 @@ def stand_ins(monkeypatch):
 
     fake = types.ModuleType("rgbdvs.data")
     fake.write_dataset, fake.AuthorsLayoutDataset = write_dataset, AuthorsLayoutDataset
+    fake.journal_path = real_data.journal_path
     fake.dataset_meta = real_data.dataset_meta  # reads the stand-ins' metadata alike
     monkeypatch.setitem(sys.modules, "rgbdvs.data", fake)
     monkeypatch.setitem(MODEL_REGISTRY, "A0", lambda: TinyNet(use_dvs=False))
@@ -309,8 +310,9 @@ def test_a_committed_stage_record_is_not_used_for_other_runs(tmp_path, stand_ins
 def test_committed_only_aggregates_the_committed_runs_and_trains_nothing(tmp_path, stand_ins):
     _run(tmp_path, models=("A0", "A1"), sets=("A",), stages=("evaluate",))
     shutil.rmtree(tmp_path / "runs")
-    # the plan names seeds 0-1 of A0, A1 and W-Net on both sets; only set A's seed 0 of A0 and A1 is committed
-    result = _run(tmp_path, seeds=(0, 1), committed_only=True)
+    # the plan names seeds 0-1 of A0, A1 and W-Net on both sets; only set A's seed 0 of A0 and A1 is committed;
+    # the stages that read only runs (figure 4 and the ablation would read a set, which is never generated)
+    result = _run(tmp_path, seeds=(0, 1), committed_only=True, stages=("table1", "figure3", "gaps", "claims"))
     assert {r.name for r in result.stages if r.name.startswith("train/")} == {"train/A/A0/seed0", "train/A/A1/seed0"}
     assert {r.source for r in result.stages if r.name.startswith(("train/", "evaluate/"))} == {"committed"}
     table = pd.read_csv(tmp_path / "results" / "tiny" / "test_results.csv")

@@ -10,6 +10,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -98,9 +99,22 @@ def git(repo: Path, *args: str) -> str:
                           capture_output=True, text=True).stdout
 
 
+def python_first(repo: Path) -> str:
+    """A PATH whose ``python3`` is the interpreter running the tests (the script calls ``python3``;
+    the one first on PATH may lack torch, e.g. beside a venv that is not activated)."""
+    bin_dir = repo.parent / f"{repo.name}-bin"  # outside the repository the script commits in
+    bin_dir.mkdir(exist_ok=True)
+    wrapper = bin_dir / "python3"  # a wrapper, not a link: a venv's python finds its venv by its own path
+    wrapper.write_text(f'#!/bin/sh\nexec "{sys.executable}" "$@"\n')
+    wrapper.chmod(0o755)
+    return f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}"
+
+
 def queue_env(repo: Path, **extra: str) -> dict[str, str]:
-    """The stand-in first on the path, fast bf16 unless told otherwise, and no STOP_AT unless given."""
-    env = {**os.environ, **GIT_IDENTITY, "PYTHONPATH": str(repo / "fake"), "FAKE_FAST_BF16": "1"}
+    """The stand-in first on the path, this interpreter as python3, fast bf16 unless told otherwise,
+    and no STOP_AT unless given."""
+    env = {**os.environ, **GIT_IDENTITY, "PYTHONPATH": str(repo / "fake"), "FAKE_FAST_BF16": "1",
+           "PATH": python_first(repo)}
     env.pop("STOP_AT", None)
     return {**env, **extra}
 

@@ -66,7 +66,7 @@ def test_max_epochs_caps_training():
 
 
 def _weights(path):
-    return torch.load(path, weights_only=False)["model"]
+    return torch.load(path, weights_only=True)["model"]
 
 
 def test_interrupted_run_resumes_to_bitwise_identical_weights_and_log(tmp_path):
@@ -105,7 +105,7 @@ def test_log_has_every_column_and_best_flags_follow_val_tm(tmp_path):
     assert {"epoch", "lr", "seconds", "best", "epochs_since_best"} <= set(log)
     assert log["epoch"].tolist() == [1, 2, 3]
     assert result.best_epoch == int(log.loc[log["val_tm"].idxmin(), "epoch"])
-    assert torch.load(tmp_path / "best.pt", weights_only=False)["epoch"] == result.best_epoch
+    assert torch.load(tmp_path / "best.pt", weights_only=True)["epoch"] == result.best_epoch
     # TM = MAE + 1 − IoU in every logged row.
     assert ((log["val_tm"] - (log["val_mae"] + 1 - log["val_iou"])).abs() < 1e-12).all()
 
