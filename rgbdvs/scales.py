@@ -134,7 +134,7 @@ SCALES: dict[str, Scale] = {
         wnet_precision="fp32",
         fps_repeats=50,
         dvs_source="carla",
-        classmean_seeds=(0,),
+        classmean_seeds=(0, 1, 2, 3, 4),  # the thin-object comparison (rgbdvs.thin_objects)
         sweep_samples=1000,
     ),
     # The paper's setting, for a GPU.
