@@ -264,7 +264,7 @@ def main() -> None:
           f"cpu capability {torch.backends.cpu.get_cpu_capability()}, "
           f"rgbdvs trains bf16 here with kernels: {bf16_kernels('cpu')}")
     print(f"matmul ceilings measured now (2048²): fp32 {ceilings['fp32']:.0f} GFLOP/s, bf16 {ceilings['bf16']:.0f} "
-          f"GFLOP/s (issue 8, idle machine: 284 and 1835)")
+          f"GFLOP/s (an idle AMX Xeon gave 284 and 1835)")
     print(f"compute limit: {A1_FORWARD_GFLOP_128} GFLOP per A1 forward at 128 px × (size/128)²; training 3× forward",
           flush=True)
     if not args.skip_data:

@@ -9,7 +9,7 @@ the committed runs of that model needed:
     minutes = epochs × (train / train speed + val / eval speed) × DATA_OVERHEAD + test / eval speed
 
 It never answers less than the longest committed run of that model on this scale. For a run that
-an earlier sitting left half-done (``--log`` names its ``log.csv``), it counts only the epochs still to
+left half-done (by an interrupted queue or another machine) (``--log`` names its ``log.csv``), it counts only the epochs still to
 come, and no fewer than the early stop's patience still needs after the run's best epoch:
 
     python -m rgbdvs.pace --scale converged --model A1 --precision bf16     # prints minutes

@@ -71,7 +71,7 @@ from rgbdvs.constants import ARMS, CLASSMEAN_ARM, CLASSMEAN_ARMS, PAPER_MODELS
 from rgbdvs.fileio import atomic_write, copy_file, write_text
 from rgbdvs.precision import PRECISIONS
 from rgbdvs.locking import RunsLock
-from rgbdvs.runs import ROOT, RunTag, collect_test_results, group_logs, load_results  # noqa: F401 (load_results: old home)
+from rgbdvs.runs import ROOT, RunTag, collect_test_results, group_logs
 from rgbdvs.scales import Scale, get_scale
 from rgbdvs.splits import SETS
 from rgbdvs.train import TrainConfig
@@ -188,8 +188,8 @@ def _data_key(ctx: Context, set_name: str) -> dict[str, Any]:
 
 
 def _dvs_source(scale: Scale) -> dict[str, str]:
-    """The generator's DVS model for the key and the writer; "linear" (the only source before the
-    setting existed) stays implicit, so that the keys and data of ci and medium are unchanged."""
+    """The generator's DVS model for the key and the writer; "linear" (the default)
+    stays implicit in the key, so that the keys and data of ci and medium are unchanged."""
     return {} if scale.dvs_source == "linear" else {"dvs_source": scale.dvs_source}
 
 

@@ -1,4 +1,4 @@
-"""The darkness / RGB-noise / DVS-model sweep test set (issue 10): one set of trained A0/A1
+"""The darkness / RGB-noise / DVS-model sweep test set: one set of trained A0/A1
 models evaluated across levels of how much the RGB camera loses.
 
 The sweep's scenes are the set's test scenes (its test town and region) drawn from their own

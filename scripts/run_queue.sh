@@ -47,7 +47,7 @@ while true; do
       refused=1; continue
     fi
     if [ -n "${STOP_AT:-}" ]; then
-      # a run an earlier sitting left half-done resumes from its last.pt: pace finds its folder (the one
+      # a run left half-done resumes from its last.pt: pace finds its folder (the one
       # reproduce resumes in) and times only its rest, so such a run is asked about on its own
       # (or one saved under results/<scale>/partial/ that reproduce adopts: rgbdvs.partial)
       key=$model

@@ -1,4 +1,4 @@
-"""Fault injection on the reproduce pipeline (issue 11): kills mid-write, truncated checkpoints,
+"""Fault injection on the reproduce pipeline: kills mid-write, truncated checkpoints,
 corrupt stamps, concurrent runs, and each reproducer of the issue, on tiny stand-ins.
 
 Every pipeline here is the smallest one that shows the fault: one set, A0 only (a 1×1-conv

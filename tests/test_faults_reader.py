@@ -1,4 +1,4 @@
-"""Reader faults of issue 11, each reproduced on a copy of data_stub with one file corrupted.
+"""Reader faults, each reproduced on a copy of data_stub with one file corrupted.
 
 Each case asserts that both the reader (AuthorsLayoutDataset) and validate_dataset refuse it and
 name the bad file; that validate_dataset reports that file and nothing else; and, where the
