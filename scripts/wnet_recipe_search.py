@@ -8,6 +8,8 @@ one with the lowest best validation TM is the recipe to train to the paper's sto
 
     python scripts/wnet_recipe_search.py --data runs/converged/data/A --set A --out runs/wnet_recipes
     python scripts/wnet_recipe_search.py ... --plan    # the candidates and the time estimate only
+    python scripts/wnet_recipe_search.py ... --only sgd0.1-plateau-b16 \
+        --reference wnet-paper results/converged/runs/A_W-Net_seed0/log.csv   # a recipe already trained
 
 Each candidate's folder is an ordinary run folder (``log.csv``, ``last.pt``), so an interrupted
 search resumes where it stopped; ``summary.csv`` in ``--out`` lists every candidate's best epoch,
@@ -51,6 +53,16 @@ def summarise(log: pd.DataFrame) -> dict:
             "seconds_per_epoch": float(log["seconds"].median())}
 
 
+def read_log(path: Path, epochs: int) -> pd.DataFrame:
+    """The first ``epochs`` rows of a run's ``log.csv``; a missing file or too few epochs is an error naming it."""
+    if not path.is_file():
+        raise FileNotFoundError(f"wnet_recipe_search: no log {path}")
+    log = pd.read_csv(path)
+    if len(log) < epochs:
+        raise ValueError(f"wnet_recipe_search: {path} has {len(log)} epochs, fewer than --epochs {epochs}")
+    return log.head(epochs)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", required=True, type=Path, help="a set in the authors' layout")
@@ -62,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--only", nargs="+", default=list(CANDIDATES), help="candidate names")
     p.add_argument("--seconds-per-epoch", type=float, default=100.0,
                    help="for the plan: a W-Net epoch's time here (the committed batch-2 run: ~100 s)")
+    p.add_argument("--reference", nargs=2, action="append", default=[], metavar=("NAME", "LOG"),
+                   help="a candidate already trained (e.g. the committed W-Net run's log.csv): summarised from "
+                        "its first --epochs epochs instead of trained again")
     p.add_argument("--plan", action="store_true", help="print the candidates and the time estimate, train nothing")
     p.add_argument("--out", required=True, type=Path)
     args = p.parse_args(argv)
@@ -80,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     train_set = AuthorsLayoutDataset(args.data, (args.set, "train"))
     val_set = AuthorsLayoutDataset(args.data, (args.set, "val"))
-    rows = []
+    rows = [{"candidate": name, **summarise(read_log(Path(log), args.epochs))} for name, log in args.reference]
     for name, config in configs.items():
         result = train(config, train_set, val_set, args.out / name)
         rows.append({"candidate": name, **summarise(result.log)})

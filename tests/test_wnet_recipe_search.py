@@ -36,3 +36,12 @@ def test_summary_takes_the_training_tm_of_the_best_validation_epoch():
                         "seconds": [10.0, 12.0, 11.0]})
     assert search.summarise(log) == {"epochs": 3, "best_epoch": 2, "best_val_tm": 0.5, "train_tm_at_best": 0.45,
                                      "seconds_per_epoch": 11.0}
+
+
+def test_a_reference_log_is_read_to_the_search_length(tmp_path):
+    path = tmp_path / "log.csv"
+    pd.DataFrame({"epoch": [1, 2, 3], "val_tm": [0.9, 0.5, 0.4], "train_tm": [1.0, 0.45, 0.3],
+                  "seconds": [10.0, 12.0, 11.0]}).to_csv(path, index=False)
+    assert search.summarise(search.read_log(path, 2))["best_epoch"] == 2  # epoch 3 lies beyond the search
+    with pytest.raises(ValueError, match="fewer than --epochs 5"):
+        search.read_log(path, 5)
