@@ -547,7 +547,6 @@ def seed_plan(table: pd.DataFrame, *, planned_seeds: int = 5, paper_gaps: dict[s
 
 # --- how the runs trained -----------------------------------------------------------------------
 
-STOPS = {"early_stop": "early stop", "max_epochs": "epoch cap", "": "unfinished"}
 BASIS_GROUPS = (("A0/A1", ("A0", "A1")), ("W-Net", ("W-Net",)), ("class-mean arms", tuple(CLASSMEAN_ARMS)))
 
 
@@ -555,7 +554,7 @@ def training_ledger(logs: dict, stops: dict) -> pd.DataFrame:
     """One row per run: epochs, best epoch (lowest validation TM), how its training ended ("early
     stop" or "epoch cap", ``train.stop_reason``), its training and validation TM at the best epoch
     and its minutes. ``stops``: run tag → (early-stop patience, epoch cap or None), its config's."""
-    from rgbdvs.train import stop_reason
+    from rgbdvs.train import STOP_LABELS, stop_reason
 
     rows = []
     for tag, log in sorted(logs.items()):
@@ -565,7 +564,7 @@ def training_ledger(logs: dict, stops: dict) -> pd.DataFrame:
         epochs, patience, cap = len(log), *stops[tag]
         ended = stop_reason(epochs, epochs - (best + 1), patience=patience, max_epochs=cap)
         rows.append({"run": str(tag), "set": tag.set, "model": tag.model, "seed": tag.seed, "epochs": epochs,
-                     "best_epoch": best + 1, "stop": STOPS[ended], "cap": cap, "patience": patience,
+                     "best_epoch": best + 1, "stop": STOP_LABELS[ended], "cap": cap, "patience": patience,
                      "train_tm_at_best": float(log["train_tm"].iloc[best]) if "train_tm" in log else np.nan,
                      "val_tm_at_best": float(log["val_tm"].iloc[best]),
                      "minutes": float(log["seconds"].sum() / 60) if "seconds" in log else np.nan})

@@ -17,11 +17,10 @@ from typing import Any, Mapping
 import pandas as pd
 
 from rgbdvs.runs import RunTag, committed_runs
-from rgbdvs.train import stop_reason
+from rgbdvs.train import STOP_LABELS, stop_reason
 
 COLUMNS = ("run", "set", "model", "seed", "loss", "epochs", "best_epoch", "best_val_tm", "ended_by", "max_epochs",
            "minutes_of_epochs", "s_per_epoch_median", "evaluated_on", "fps", "precision", "bf16_kernels")
-_ENDED_BY = {"early_stop": "early stop", "max_epochs": "epoch cap", "": "unfinished"}
 
 
 def _read_json(path: Path) -> dict[str, Any]:
@@ -38,7 +37,7 @@ def ended_by(manifest: Mapping[str, Any]) -> str:
     training key's patience and cap (the rule ``train.Schedule`` stopped by)."""
     train = manifest["key"]["train"]
     epochs, best = int(manifest["epochs"]), int(manifest["best_epoch"])
-    return _ENDED_BY[stop_reason(epochs, epochs - best, patience=train["early_stop_patience"],
+    return STOP_LABELS[stop_reason(epochs, epochs - best, patience=train["early_stop_patience"],
                                  max_epochs=train["max_epochs"])]
 
 

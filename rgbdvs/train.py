@@ -165,6 +165,10 @@ class EarlyStopping:
         vars(self).update(state)
 
 
+# how tables and ledgers name each ``stop_reason``
+STOP_LABELS = {"early_stop": "early stop", "max_epochs": "epoch cap", "": "unfinished"}
+
+
 def stop_reason(epochs_done: int, epochs_since_best: int, *, patience: int, max_epochs: int | None) -> str:
     """"early_stop" (``patience`` epochs in a row without a new best), else "max_epochs" (the cap
     reached), else "" to train another epoch. ``Schedule`` stops by it; ``runs.stopping_note`` reads
