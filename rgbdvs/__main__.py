@@ -5,7 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 
+from rgbdvs import partial, predict
+from rgbdvs.cli import aggregate, commit, data, evaluate, train
 from rgbdvs.scales import ENV_VAR, SCALES
+
+# verb → the module that builds its sub-parser (add_parser) and runs it (run)
+VERBS = {"data": data, "train": train, "evaluate": evaluate, "commit": commit, "aggregate": aggregate,
+         "predict": predict, "save-partial": partial}
 
 
 def _names(text: str) -> list[str]:
@@ -48,11 +54,8 @@ def parser() -> argparse.ArgumentParser:
                    help="when another run holds the runs folder, wait for it instead of stopping")
     r.set_defaults(usage_error=r.error)  # argparse's exit with this subcommand's usage line
 
-    from rgbdvs import cli_train, partial, predict  # each module builds its sub-parser and runs it
-
-    cli_train.add_parser(sub)
-    predict.add_parser(sub)
-    partial.add_parser(sub)
+    for module in VERBS.values():  # each module builds its sub-parser and runs it
+        module.add_parser(sub)
     return p
 
 
@@ -87,11 +90,8 @@ def _reported(command: str, run, args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = parser().parse_args(argv)
-    if args.command in ("train", "predict", "save-partial"):
-        from rgbdvs import cli_train, partial, predict
-
-        return _reported(args.command, {"train": cli_train, "predict": predict, "save-partial": partial}[args.command].run,
-                         args)
+    if args.command in VERBS:
+        return _reported(args.command, VERBS[args.command].run, args)
     if args.command == "reproduce":
         from rgbdvs import reproduce
         from rgbdvs.locking import RunsLocked

@@ -59,8 +59,8 @@ def _torch_save(obj: Any, path: Path) -> None:
         torch.save(obj, f)
 
 
-# Resume states written before ``rng.rng_state`` stored numpy's generator as plain numbers hold its
-# MT19937 key as a uint32 array (runs still training resume from them). These four build an
+# Some resume states hold numpy's MT19937 key as a uint32 array rather than the plain numbers
+# ``rng.rng_state`` writes, and runs in progress resume from them. These four build an
 # array from a dtype and bytes and call nothing else, so they are allowed while reading; no
 # other global is.
 _LEGACY_NUMPY_ARRAY = (np._core.multiarray._reconstruct, np.ndarray, np.dtype, np.dtypes.UInt32DType)

@@ -36,12 +36,12 @@ import yaml
 from torch.utils.data import Dataset, Subset
 
 from rgbdvs.constants import CLASSES, VIEW_SUFFIX, VIEWS
-from rgbdvs.degradation import META_TYPES as DEGRADATION_META_TYPES
-from rgbdvs.degradation import Degradation, parse_bool, resolve_degradation
+from rgbdvs.synthetic.degradation import META_TYPES as DEGRADATION_META_TYPES
+from rgbdvs.synthetic.degradation import Degradation, parse_bool, resolve_degradation
 from rgbdvs.encoding import PALETTE, image_to_tensor, uint8_to_unit
 from rgbdvs.events import EVENT_DTYPE, rasterize
 from rgbdvs.fileio import atomic_write
-from rgbdvs.rgb_signal import MEASURE_NAMES
+from rgbdvs.synthetic.rgb_signal import MEASURE_NAMES
 from rgbdvs.splits import DEFAULT_SIZES, SPLITS, check_set, split_spec
 
 if TYPE_CHECKING:  # the renderer is imported only by the writer, when it generates
@@ -53,10 +53,10 @@ SPLIT_KEY = {"train": "train_idx", "val": "val_idx", "test": "test_idx"}
 YAML_NAME = "data_infon.yml"
 META_COLUMNS = ("file_id", "set", "split", "town", "region", "weather", "time_of_day", "ego_speed",
                 "index", "seed", "exposure_gain", "image_size", "visibility_m")
-# Written only where a sample has it, so that sets made before it existed stay byte-identical:
-# "dvs_source" is recorded for "carla" and absent for "linear" (the only source there was); the
-# other degradation settings (rgbdvs.degradation) where they are not today's; the sweep set's
-# scene stream, forced night and RGB signal measures (rgbdvs.sweep) in its samples only.
+# Written only where a sample has it, so that a set that does not use a field holds no trace of it:
+# "dvs_source" is recorded for "carla" and absent for "linear" (the default: absent = linear); the
+# other degradation settings (rgbdvs.synthetic.degradation) where they are not the defaults; the sweep set's
+# scene stream, forced night and RGB signal measures (rgbdvs.synthetic.sweep) in its samples only.
 SWEEP_META_TYPES = {"scene_stream": int, "dvs_model": str, "force_night": parse_bool,
                     **{m: float for m in MEASURE_NAMES}}
 OPTIONAL_META_COLUMNS = ("dvs_source", *(k for k in DEGRADATION_META_TYPES if k != "dvs_source"),
@@ -219,7 +219,7 @@ def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None,
     generated again, so that the set this returns has been verified file by file.
     ``dvs_source``: the generator's DVS model ("linear" or "carla", rgbdvs.synthetic.carla_dvs;
     None: the degradation's, default "linear"). ``degradation``: the generator's settings
-    (rgbdvs.degradation; None: today's), recorded in each sample's metadata where not default.
+    (rgbdvs.synthetic.degradation; None: the defaults), recorded in each sample's metadata where not default.
 
     Returns the number of samples generated now, per split.
     """
@@ -240,7 +240,7 @@ def write_dataset(root: str | Path, set_name: str, *, sizes: dict | None = None,
         meta_dir = root / SPLIT_DIR[split] / "meta"
         ids = [file_id(spec.town, i) for i in range(n)]
         # A stored sample is kept only when every file is what the journal says was written; any
-        # other (damaged, or of an older writer that kept no journal) is generated again.
+        # other (damaged, or in a set without a journal) is generated again.
         todo = [i for i, fid in enumerate(ids) if journal.get(f"{split}/{fid}") is None
                 or journal[f"{split}/{fid}"] != _sample_digests(root, split, fid, image_size)]
         with open(journal_path(root), "a") as log:

@@ -122,7 +122,7 @@ def evaluate(
         row.update({m: float(scores[m][0]) for m in METRICS})
         # Per-class IoU of this sample; NaN where the class is in neither prediction nor target.
         row.update({f"iou_{c}": float(i_c[j] / u_c[j]) if u_c[j] > 0 else float("nan") for j, c in enumerate(CLASSES)})
-        # Pixel counts too, so that rgbdvs.stats can pool per-class IoU as a ratio of sums.
+        # Pixel counts too, so that rgbdvs.analysis.stats can pool per-class IoU as a ratio of sums.
         row.update({f"{kind}_{c}": int(counts[j]) for kind, counts in (("inter", i_c), ("union", u_c))
                     for j, c in enumerate(CLASSES)})
         rows.append(row)

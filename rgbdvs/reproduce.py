@@ -66,7 +66,10 @@ from typing import Any, Callable, Sequence, TypeVar
 import pandas as pd
 import torch
 
-from rgbdvs import partial, provenance
+from rgbdvs import committed, partial, provenance
+from rgbdvs.analysis import aggregate
+from rgbdvs.analysis.aggregate import CLAIMS_BOOT, CLAIMS_SEED, FIGURE3_MODELS, FIGURE4_SAMPLES, GAP_PAIRS
+from rgbdvs.committed import COMPACT_NAME, EVAL_TABLES, MANIFEST, CommittedRunError
 from rgbdvs.constants import ARMS, CLASSMEAN_ARM, CLASSMEAN_ARMS, PAPER_MODELS
 from rgbdvs.fileio import atomic_write, copy_file, write_text
 from rgbdvs.precision import PRECISIONS
@@ -76,10 +79,6 @@ from rgbdvs.scales import Scale, get_scale
 from rgbdvs.splits import SETS
 from rgbdvs.train import TrainConfig
 
-# Figure 4 of the paper: a night sample of test set B and a cloudy-day sample of test set A.
-FIGURE4_SAMPLES = (("B", {"time_of_day": "night"}, "test B, night"),
-                   ("A", {"weather": "cloudy", "time_of_day": ("morning", "noon")}, "test A, cloudy day"))
-FIGURE3_MODELS = ("A0", "A1")
 # The package sources each stage's outputs depend on (STAGE.code). Not part of the cache key
 # (editing a model would otherwise force hours of retraining): a cached stage whose sources
 # changed since it ran is reported, and `force` reruns it.
@@ -87,8 +86,7 @@ _DATA_CODE = ("constants.py", "splits.py", "encoding.py", "events.py", "data.py"
 _TRAIN_CODE = _DATA_CODE + ("models", "losses.py", "metrics.py", "batching.py", "checkpoint.py", "rng.py", "train.py")
 
 
-def _hash(obj: Any) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+_hash = committed.key_hash
 
 
 # --- the plan -------------------------------------------------------------------------------
@@ -109,7 +107,7 @@ class Plan:
     data_root: Path | None = None  # an existing set in the authors' layout (e.g. their release)
     progress: bool = True
     precision: str = "fp32"  # rgbdvs.precision; in every TrainConfig, hence in the stage-cache keys
-    classmean_seeds: tuple[int, ...] = ()  # the class-mean arms' seeds (scale.classmean_seeds)
+    classmean_seeds: tuple[int, ...] | dict[str, tuple[int, ...]] = ()  # scale.classmean_seeds
     only: frozenset[str] | None = None  # --committed-only: the run tags kept (those committed)
 
     def precision_of(self, model: str) -> str:
@@ -118,23 +116,17 @@ class Plan:
         return self.scale.precision_of(model, self.precision)
 
     def train_config(self, model: str, seed: int) -> TrainConfig:
-        s = self.scale
-        common = dict(seed=seed, device=self.device, num_workers=s.workers, precision=self.precision_of(model))
-        if model == "W-Net":
-            return TrainConfig.for_wnet(model_options={"width": s.wnet_width}, batch_size=s.wnet_batch_size,
-                                        max_epochs=s.wnet_max_epochs, **common)
-        if model in CLASSMEAN_ARMS:
-            return TrainConfig(model=CLASSMEAN_ARMS[model], loss="paper_classmean", batch_size=s.batch_size,
-                               max_epochs=s.max_epochs, **common)
-        return TrainConfig(model=model, batch_size=s.batch_size, max_epochs=s.max_epochs, **common)
+        return self.scale.train_config(model, seed, precision=self.precision, device=self.device)
 
-    def runs_of(self, model: str) -> tuple[int, ...]:
+    def runs_of(self, set_name: str, model: str) -> tuple[int, ...]:
         if model in CLASSMEAN_ARMS:
+            if isinstance(self.classmean_seeds, dict):
+                return tuple(self.classmean_seeds.get(f"{set_name}/{model}", ()))
             return self.classmean_seeds
         return self.wnet_seeds if model == "W-Net" else self.seeds
 
     def run_list(self) -> list[RunTag]:
-        tags = [RunTag(st, m, seed) for st in self.sets for m in self.models for seed in self.runs_of(m)]
+        tags = [RunTag(st, m, seed) for st in self.sets for m in self.models for seed in self.runs_of(st, m)]
         return [t for t in tags if self.only is None or str(t) in self.only]
 
 
@@ -180,25 +172,18 @@ def _data_units(ctx: Context) -> list[str]:
 
 
 def _data_key(ctx: Context, set_name: str) -> dict[str, Any]:
-    if ctx.plan.data_root:  # by content: a file replaced in ROOT changes the key
-        return {"set": set_name, "fingerprint": dataset_fingerprint(ctx, set_name)}
-    s = ctx.plan.scale
-    return {"set": set_name, "sizes": s.sizes, "seed": s.data_seed, "image_size": s.image_size, **_dvs_source(s),
-            **_degradation(s)}
+    fingerprint = dataset_fingerprint(ctx, set_name) if ctx.plan.data_root else None  # by content
+    return committed.data_key(ctx.plan.scale, set_name, fingerprint)
 
 
 def _dvs_source(scale: Scale) -> dict[str, str]:
-    """The generator's DVS model for the key and the writer; "linear" (the default)
-    stays implicit in the key, so that the keys and data of ci and medium are unchanged."""
+    """The generator's DVS model for the writer ("linear", the default, stays implicit)."""
     return {} if scale.dvs_source == "linear" else {"dvs_source": scale.dvs_source}
 
 
 def _degradation(scale: Scale) -> dict[str, Any]:
-    """The generator settings that differ from today's, for the key and the writer; none (every
-    scale so far) keeps the keys and data of the committed scales unchanged."""
-    changed = scale.generator_settings().non_default_fields()
-    changed.pop("dvs_source", None)  # keyed by _dvs_source
-    return {"degradation": changed} if changed else {}
+    """The generator settings that differ from the default, for the writer."""
+    return {"degradation": changed} if (changed := committed.data_key(scale, "").get("degradation")) else {}
 
 
 def dataset_fingerprint(ctx: Context, set_name: str) -> str:
@@ -378,94 +363,47 @@ def _table1_outputs(ctx: Context, _: None) -> list[Path]:
 
 
 def _one_machine_fps(ctx: Context) -> pd.DataFrame | None:
-    """The scale's committed one-machine FPS measurement (benchmarks/benchmark_committed_fps.py),
-    restricted to the plan's runs; None where the scale has none."""
-    from rgbdvs.tables import one_machine_fps
-
-    fps = one_machine_fps(ctx.plan.out)
-    if fps is None:
-        return None
-    wanted = {(t.dataset, t.model, t.seed) for t in ctx.plan.run_list()}
-    return fps[[key in wanted for key in zip(fps["dataset"], fps["model"], fps["seed"])]]
+    return aggregate.one_machine_fps(ctx.plan.out, ctx.plan.run_list())
 
 
 def _fps_key(ctx: Context) -> str | None:
     """The one-machine FPS file's content hash, so that Table 1 and the claims redo when it changes."""
-    from rgbdvs.tables import FPS_ONE_MACHINE
+    from rgbdvs.analysis.tables import FPS_ONE_MACHINE
 
     path = ctx.plan.out / FPS_ONE_MACHINE
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else None
 
 
 def run_table1(ctx: Context, _: None) -> None:
-    from rgbdvs.tables import FPS_ONE_MACHINE
-    from rgbdvs.tables import write_table1
-
-    results = collect_test_results(ctx.plan.out / "eval", ctx.plan.run_list())
-    write_text(ctx.plan.out / "test_results.csv", results.to_csv(index=False))
-    fps = _one_machine_fps(ctx)
-    source = None if fps is None or fps.empty else (
-        f"every run timed in one process on {fps['fps_device'].iloc[0]} ({FPS_ONE_MACHINE})")
-    write_table1(results, ctx.plan.out, fps=fps, fps_source=source)
+    aggregate.table1(ctx.plan.out, ctx.plan.run_list())
 
 
 def _figure3_runs(ctx: Context) -> list[RunTag]:
-    return [t for t in ctx.plan.run_list() if t.model in FIGURE3_MODELS]
+    return aggregate.figure3_runs(ctx.plan.run_list())
 
 
 def run_figure3(ctx: Context, _: None) -> None:
-    from rgbdvs.figures import figure3, save_png
-
-    logs = {tag: ctx.plan.out / "logs" / f"{tag}.csv" for tag in _figure3_runs(ctx)}
-    save_png(figure3(group_logs(logs)), ctx.plan.out / "figure3.png")
+    aggregate.figure3(ctx.plan.out, ctx.plan.run_list())
 
 
 def _figure4_picks(ctx: Context) -> list[tuple]:
-    return [(s, c, t) for s, c, t in FIGURE4_SAMPLES if s in ctx.plan.sets]
+    return aggregate.figure4_picks(ctx.plan.sets)
 
 
 def _figure4_runs(ctx: Context) -> dict[str, RunTag]:
-    """The first seed of each (set, paper model): the runs Figure 4 shows."""
-    first: dict[str, RunTag] = {}
-    for tag in ctx.plan.run_list():
-        if tag.model in PAPER_MODELS:
-            first.setdefault(f"{tag.set}/{tag.model}", tag)
-    return first
+    return aggregate.figure4_runs(ctx.plan.run_list())
 
 
 def run_figure4(ctx: Context, _: None) -> None:
-    from rgbdvs.checkpoint import model_from_checkpoint
-    from rgbdvs.figures import figure4, pick_sample, save_png
-
-    plan, picks, first = ctx.plan, _figure4_picks(ctx), _figure4_runs(ctx)
-    samples, chosen = [], {}
-    for set_name, conditions, title in picks:
-        test = ctx.dataset(set_name, "test")
-        i = pick_sample(test, describe=title, **conditions)
-        samples.append((title, test[i]))
-        chosen[title] = {"set": set_name, "index": i, "meta": test[i].get("meta")}
-    # Each sample is predicted by the models trained on its own set, as in the paper.
-    models = {m: [model_from_checkpoint(best_checkpoint(ctx, first[f"{s}/{m}"]), device=plan.device)
-                  for s, _, _ in picks] for m in plan.models if all(f"{s}/{m}" in first for s, _, _ in picks)}
-    save_png(figure4(models, samples, device=plan.device), plan.out / "figure4.png")
-    write_text(plan.out / "figure4_samples.json", json.dumps(chosen, indent=1, default=str))
+    aggregate.figure4(ctx.plan.out, ctx.plan.run_list(), dataset=lambda s: ctx.dataset(s, "test"),
+                      checkpoint=lambda tag: best_checkpoint(ctx, tag), device=ctx.plan.device)
 
 
 def _gap_runs(ctx: Context) -> list[RunTag]:
     return ctx.plan.run_list()  # every model of the plan is one of ARMS
 
 
-def _rows_of(table: pd.DataFrame, tags: Sequence[RunTag]) -> pd.DataFrame:
-    """The rows of a ``stats.load_per_sample`` table that belong to ``tags`` (not stale files of other runs)."""
-    wanted = {(t.set, t.model, t.seed) for t in tags}
-    return table[[key in wanted for key in zip(table["set"].astype(str), table["model"], table["run_seed"])]]
-
-
-# (A, B, does the paper claim A beats B): A1 − A0 is the paper's claim; A1 − W-Net "comparable";
-# the class-mean A1 arm − A1 has no claim (does a class-mean Dice segment the small classes?); the
-# class-mean arms A1 − A0 carry the paper's claim to a loss that learns the thin classes.
-GAP_PAIRS = (("A1", "A0", True), ("A1", "W-Net", False), (CLASSMEAN_ARM, "A1", False),
-             (CLASSMEAN_ARM, "A0-classmean", True))
+_rows_of = aggregate.rows_of
 
 
 def _gaps_outputs(ctx: Context, _: None) -> list[Path]:
@@ -473,27 +411,11 @@ def _gaps_outputs(ctx: Context, _: None) -> list[Path]:
 
 
 def run_gaps(ctx: Context, _: None) -> None:
-    """Paired gaps with hierarchical-bootstrap CIs and seed-level tests, Holm-adjusted within each
-    family of subset rows and with no verdict (rgbdvs.stats.exploratory_gaps), and their figure."""
-    from rgbdvs.figures import save_png
-    from rgbdvs.gap_figure import gap_figure
-    from rgbdvs.stats import exploratory_gaps, load_per_sample, write_csv
-
-    table = _rows_of(load_per_sample(ctx.plan.out / "eval"), _gap_runs(ctx))
-    gaps_csv, gaps_png = _gaps_outputs(ctx, None)
-    gaps = exploratory_gaps(table, [(a, b) for a, b, _ in GAP_PAIRS], claims_a_better=[c for _, _, c in GAP_PAIRS])
-    write_csv(gaps, gaps_csv)
-    save_png(gap_figure(gaps), gaps_png)
-
-
-# decide_claims' bootstrap: 2000 replicates, bootstrap seed 0
-CLAIMS_BOOT, CLAIMS_SEED = 2000, 0
+    aggregate.gaps(ctx.plan.out, _gap_runs(ctx))
 
 
 def _claims_units(ctx: Context) -> list[None]:
-    from rgbdvs.claims import has_comparative_claims
-
-    return [None] if has_comparative_claims({t.model for t in ctx.plan.run_list()}) else []
+    return [None] if aggregate.has_claims(ctx.plan.run_list()) else []
 
 
 def _claims_outputs(ctx: Context, _: None) -> list[Path]:
@@ -501,21 +423,10 @@ def _claims_outputs(ctx: Context, _: None) -> list[Path]:
 
 
 def run_claims(ctx: Context, _: None) -> None:
-    """Every claim of the paper with its CI verdict (rgbdvs.claims), on exactly the plan's runs."""
-    from rgbdvs.claims import claims_markdown, claims_table
-    from rgbdvs.stats import load_per_sample, write_csv
-
-    out, runs = ctx.plan.out, ctx.plan.run_list()
-    table = _rows_of(load_per_sample(out / "eval"), runs)
-    logs = {tag: pd.read_csv(out / "logs" / f"{tag}.csv") for tag in runs}
+    runs = ctx.plan.run_list()
     stops = {tag: (config.early_stop_patience, config.max_epochs)
              for tag, config in ((t, ctx.plan.train_config(t.model, t.seed)) for t in runs)}
-    fps = _one_machine_fps(ctx)
-    frame = claims_table(table, fps=pd.read_csv(out / "test_results.csv") if fps is None or fps.empty else fps,
-                         logs=logs, stops=stops, n_boot=CLAIMS_BOOT, seed=CLAIMS_SEED)
-    claims_csv, claims_md = _claims_outputs(ctx, None)
-    write_csv(frame, claims_csv)
-    write_text(claims_md, claims_markdown(frame))
+    aggregate.claims(ctx.plan.out, runs, stops)
 
 
 def _ablation_runs(ctx: Context) -> list[RunTag]:
@@ -525,7 +436,7 @@ def _ablation_runs(ctx: Context) -> list[RunTag]:
 
 
 def _ablation_key(ctx: Context, _: None) -> dict[str, Any]:
-    from rgbdvs.ablation import ABLATIONS
+    from rgbdvs.analysis.ablation import ABLATIONS
 
     return {"train": _hashes_of(ctx, "train", _ablation_runs(ctx)), "limit": ctx.plan.scale.eval_samples,
             "modes": ABLATIONS, "n_boot": CLAIMS_BOOT, "seed": CLAIMS_SEED}
@@ -553,7 +464,7 @@ _SCORES_GLOBALS = frozenset({
     ("pandas.arrays", "StringArray"), ("pandas._libs.arrays", "__pyx_unpickle_NDArrayBacked"),
     ("pandas._libs.internals", "_unpickle_block"), ("pandas.core.indexes.base", "_new_Index"),
     ("pandas.core.internals.managers", "BlockManager"),
-    ("rgbdvs.evaluate", "Evaluation"), ("rgbdvs.ablation", "AblationResult")})
+    ("rgbdvs.evaluate", "Evaluation"), ("rgbdvs.analysis.ablation", "AblationResult")})
 
 
 class _UnsafeScores(pickle.UnpicklingError):
@@ -597,7 +508,7 @@ def _per_run(ctx: Context, stage: str, tag: RunTag, what: dict[str, Any], comput
 def _ablated(ctx: Context, stage: str, tag: RunTag, dataset, data: Any, **options):
     """``tag``'s best weights (a committed run's too) under ``ablation.ablate_dvs`` on ``dataset``
     (``data``: what identifies it, for ``_per_run``)."""
-    from rgbdvs.ablation import ablate_dvs
+    from rgbdvs.analysis.ablation import ablate_dvs
     from rgbdvs.checkpoint import model_from_checkpoint
 
     def compute():
@@ -613,15 +524,15 @@ def _ablation_outputs(ctx: Context, _: None) -> list[Path]:
 
 
 def run_ablation(ctx: Context, _: None) -> None:
-    """A1 with its DVS zeroed, swapped and swapped with a donor of the same kind (rgbdvs.ablation),
+    """A1 with its DVS zeroed, swapped and swapped with a donor of the same kind (rgbdvs.analysis.ablation),
     every A1 and class-mean arm run: each run's changes with CIs over the test samples
     (ablation.csv), and A1's change in TM / MAE / joint IoU with a CI over its seeds, then the
-    samples (ablation_ci.csv: rgbdvs.sweep_ablation.change_cis, overall and by time of day, ego
+    samples (ablation_ci.csv: rgbdvs.analysis.sweep_ablation.change_cis, overall and by time of day, ego
     and weather)."""
     import pandas as pd
 
-    from rgbdvs.stats import write_csv
-    from rgbdvs.sweep_ablation import ablation_table, change_cis
+    from rgbdvs.analysis.stats import write_csv
+    from rgbdvs.analysis.sweep_ablation import ablation_table, change_cis
 
     frames, of_a1 = [], {}
     for tag in _ablation_runs(ctx):
@@ -637,7 +548,7 @@ def run_ablation(ctx: Context, _: None) -> None:
     write_csv(pd.concat(cis, ignore_index=True) if cis else pd.DataFrame(), ci_csv)
 
 
-# --- the degradation sweep beyond the paper (rgbdvs.sweep, rgbdvs.sweep_gaps) ----------------
+# --- the degradation sweep beyond the paper (rgbdvs.synthetic.sweep, rgbdvs.analysis.sweep_gaps) ----------------
 SWEEP_MODELS = ("A0", "A1")
 
 
@@ -668,7 +579,7 @@ def _scored_precision(ctx: Context, models: Sequence[str]) -> str:
 
 def _sweep_recipe(ctx: Context, set_name: str) -> dict[str, Any]:
     """What the set's sweep test set is made from: the part of every sweep stage's key that names it."""
-    from rgbdvs.sweep import DVS_MODELS, SWEEP_LEVELS, SWEEP_STREAM
+    from rgbdvs.synthetic.sweep import DVS_MODELS, SWEEP_LEVELS, SWEEP_STREAM
 
     s = ctx.plan.scale
     return {"set": set_name, "n": s.sweep_samples, "seed": s.data_seed, "image_size": s.image_size,
@@ -699,7 +610,7 @@ def _sweep_outputs(ctx: Context, set_name: str) -> list[Path]:
 def _sweep_test_set(ctx: Context, set_name: str):
     """The set's sweep test set, written first where it is not stored yet (resumable)."""
     from rgbdvs.data import AuthorsLayoutDataset
-    from rgbdvs.sweep import write_sweep_set
+    from rgbdvs.synthetic.sweep import write_sweep_set
 
     plan, scale = ctx.plan, ctx.plan.scale
     root = plan.runs / "sweep" / set_name
@@ -743,8 +654,8 @@ def _score_sweep(ctx: Context, stage: str, set_name: str, tags: Sequence[RunTag]
     at night, by night light level (``tables``: the two CSVs and their figures)."""
     from rgbdvs.checkpoint import model_from_checkpoint
     from rgbdvs.evaluate import evaluate
-    from rgbdvs.stats import load_per_sample, write_csv
-    from rgbdvs.sweep_gaps import sweep_figure, sweep_gaps
+    from rgbdvs.analysis.stats import load_per_sample, write_csv
+    from rgbdvs.analysis.sweep_gaps import sweep_figure, sweep_gaps
 
     plan = ctx.plan
     test, eval_dir = _sweep_test_set(ctx, set_name), plan.out / "sweep" / "eval"
@@ -803,16 +714,16 @@ def run_sweep_arms(ctx: Context, set_name: str) -> None:
                  tables=_sweep_tables(ctx, set_name, "arms_"))
 
 
-# --- does A1 lean on its DVS more where the RGB is poorer? (rgbdvs.sweep_ablation) -------------
+# --- does A1 lean on its DVS more where the RGB is poorer? (rgbdvs.analysis.sweep_ablation) -------------
 def _sweep_ablation_key(ctx: Context, set_name: str) -> dict[str, Any]:
-    from rgbdvs.ablation import ABLATIONS
+    from rgbdvs.analysis.ablation import ABLATIONS
 
     return {"sweep": _sweep_recipe(ctx, set_name), "modes": ABLATIONS,
             "train": _hashes_of(ctx, "train", _set_runs(ctx, set_name, ("A1",)))}
 
 
 def _sweep_ablation_outputs(ctx: Context, set_name: str) -> list[Path]:
-    from rgbdvs.ablation import ABLATIONS
+    from rgbdvs.analysis.ablation import ABLATIONS
 
     folder = ctx.plan.out / "sweep"
     return [folder / f"{set_name}_dvs_ablation_snr.csv", folder / f"{set_name}_dvs_ablation_night_light.csv",
@@ -823,10 +734,10 @@ def run_sweep_ablation(ctx: Context, set_name: str) -> None:
     """Every A1 run of the set on the sweep set intact, with its DVS zeroed, swapped and swapped
     with a donor of the same kind; the change by RGB SNR (DVS model × ego) and, at night, by night
     light; a figure per ablation."""
-    from rgbdvs.ablation import ABLATIONS
-    from rgbdvs.stats import write_csv
-    from rgbdvs.sweep_ablation import ablation_changes, ablation_table
-    from rgbdvs.sweep_gaps import sweep_figure
+    from rgbdvs.analysis.ablation import ABLATIONS
+    from rgbdvs.analysis.stats import write_csv
+    from rgbdvs.analysis.sweep_ablation import ablation_changes, ablation_table
+    from rgbdvs.analysis.sweep_gaps import sweep_figure
 
     test = _sweep_test_set(ctx, set_name)
     sweep = _sweep_recipe(ctx, set_name)
@@ -842,9 +753,9 @@ def run_sweep_ablation(ctx: Context, set_name: str) -> None:
                      x_label="RGB boundary contrast / noise (median of bin)")
 
 
-# --- do the events carry the thin classes as the night darkens? (rgbdvs.sweep_class_ablation) ----
+# --- do the events carry the thin classes as the night darkens? (rgbdvs.analysis.sweep_class_ablation) ----
 def _sweep_class_key(ctx: Context, set_name: str) -> dict[str, Any]:
-    from rgbdvs.sweep_class_ablation import ARM_ABLATIONS
+    from rgbdvs.analysis.sweep_class_ablation import ARM_ABLATIONS
 
     return {"sweep": _sweep_recipe(ctx, set_name), "modes": ARM_ABLATIONS,
             "train": _hashes_of(ctx, "train", _set_runs(ctx, set_name, (CLASSMEAN_ARM,)))}
@@ -858,8 +769,8 @@ def _sweep_class_outputs(ctx: Context, set_name: str) -> list[Path]:
 def run_sweep_class_ablation(ctx: Context, set_name: str) -> None:
     """The class-mean A1 arm on the sweep set intact, with its DVS zeroed and with a matched donor's:
     each class's IoU change by day and at each night light level, per DVS model, and its figure."""
-    from rgbdvs.stats import write_csv
-    from rgbdvs.sweep_class_ablation import ARM_ABLATIONS, class_ablation_figure, class_ablation_table
+    from rgbdvs.analysis.stats import write_csv
+    from rgbdvs.analysis.sweep_class_ablation import ARM_ABLATIONS, class_ablation_figure, class_ablation_table
 
     test = _sweep_test_set(ctx, set_name)
     sweep = _sweep_recipe(ctx, set_name)
@@ -871,7 +782,7 @@ def run_sweep_class_ablation(ctx: Context, set_name: str) -> None:
     class_ablation_figure(table, path=png)
 
 
-# --- a dark scale's pair against its baseline's, scene by scene (rgbdvs.dark_pair) ---------------
+# --- a dark scale's pair against its baseline's, scene by scene (rgbdvs.analysis.dark_pair) ---------------
 DARK_PAIR_BOOT, DARK_PAIR_SEED = 2000, 0
 
 
@@ -922,8 +833,8 @@ def run_dark_pair(ctx: Context, set_name: str) -> None:
     both, its shift and each model's shift, by time of day (and "day": morning, noon and evening
     pooled), at night by night light (per DVS model and pooled), and by RGB SNR (DVS model × ego);
     the figure."""
-    from rgbdvs.dark_pair import by_read_noise, dark_pair_figure, read_noise_figure, scene_table, shifts
-    from rgbdvs.stats import load_per_sample, write_csv
+    from rgbdvs.analysis.dark_pair import by_read_noise, dark_pair_figure, read_noise_figure, scene_table, shifts
+    from rgbdvs.analysis.stats import load_per_sample, write_csv
 
     tags = _sweep_runs(ctx, set_name)
     dark = _rows_of(load_per_sample(_dark_scores(ctx, set_name)[0].parent), tags)
@@ -956,30 +867,17 @@ def run_dark_pair(ctx: Context, set_name: str) -> None:
 # and manifest.json (written last: the run's key and each file's size and sha256). A fresh clone
 # takes a run whose files match its manifest as done for train and evaluate ("committed").
 
-EVAL_TABLES = ("per_sample", "per_class", "by_condition", "summary")
-COMPACT_NAME, MANIFEST, MANIFEST_FORMAT = "best.compact.pt", "manifest.json", "rgbdvs-committed-run-1"
-
-
 def committed_dir(ctx: Context, tag: RunTag) -> Path:
     return ctx.plan.out / "runs" / str(tag)
 
 
 def portable_settings(ctx: Context, tag: RunTag) -> dict[str, Any]:
-    """A run's training settings that bind it on every machine: not the device (a run continues on
-    another machine), nor those that do not change the result."""
-    config = ctx.plan.train_config(tag.model, tag.seed).to_dict()
-    return {k: v for k, v in config.items() if k not in ("progress", "num_workers", "device")}
+    return committed.portable_settings(ctx.plan.scale, tag.model, tag.seed, ctx.plan.precision)
 
 
 def _committed_key(ctx: Context, tag: RunTag) -> dict[str, Any]:
-    """What a committed run must have been made with: its training settings (``portable_settings``),
-    the data's configuration (or --data content) and the test limit."""
-    return {"train": portable_settings(ctx, tag), "data": _data_key(ctx, tag.set),
-            "eval_samples": ctx.plan.scale.eval_samples}
-
-
-def _committed_files(tag_dir: Path) -> list[str]:
-    return ["log.csv", COMPACT_NAME, *(f"eval/{name}.csv" for name in EVAL_TABLES), "eval/fps.json"]
+    fingerprint = dataset_fingerprint(ctx, tag.set) if ctx.plan.data_root else None
+    return committed.run_key(ctx.plan.scale, tag, ctx.plan.precision, fingerprint=fingerprint)
 
 
 def read_committed(ctx: Context, tag: RunTag) -> dict[str, Any] | None:
@@ -990,58 +888,14 @@ def read_committed(ctx: Context, tag: RunTag) -> dict[str, Any] | None:
     return ctx.manifests[tag]
 
 
-class CommittedRunError(ValueError):
-    """A committed run folder whose manifest is missing or cannot be read: the run cannot be taken as
-    done, nor silently left out of what reads the committed runs."""
-
-
-def _read_manifest(folder: Path) -> dict[str, Any] | None:
-    """``folder``'s manifest; None where the run has no folder. A folder without a readable one raises."""
-    path = folder / MANIFEST
-    if not folder.exists():
-        return None
-    how = "restore it from git (git checkout -- FOLDER) or remove the folder to train the run again"
-    if not path.is_file():
-        raise CommittedRunError(f"committed run folder {folder} has no {MANIFEST} (deleted, or its commit "
-                                f"was interrupted); {how.replace('FOLDER', str(folder))}")
-    try:
-        manifest = json.loads(path.read_text())
-        if not isinstance(manifest["files"], dict) or not isinstance(manifest["key_hash"], str):
-            raise TypeError("files or key_hash of the wrong type")
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise CommittedRunError(f"committed run folder {folder}: {path} is unreadable ({str(exc)[:200]}); "
-                                f"{how.replace('FOLDER', str(folder))}") from None
-    return manifest
-
-
-def _key_differences(then: Any, now: Any, prefix: str = "") -> list[str]:
-    """The fields (dotted paths) in which a recorded key differs from this plan's, as JSON has them."""
-    if isinstance(then, dict) and isinstance(now, dict):
-        return [d for k in sorted(set(then) | set(now))
-                for d in _key_differences(then.get(k, "(absent)"), now.get(k, "(absent)"), f"{prefix}{k}.")]
-    return [] if then == now else [f"{prefix[:-1]}: committed {then!r:.60}, here {now!r:.60}"]
+_read_manifest = committed.read_manifest
 
 
 def _check_committed(ctx: Context, tag: RunTag) -> dict[str, Any] | None:
-    from rgbdvs.checkpoint import sha256_of
-
-    folder = committed_dir(ctx, tag)
-    manifest = _read_manifest(folder)
-    if manifest is None:
-        return None
-    files, path, key = manifest["files"], folder / MANIFEST, _committed_key(ctx, tag)
-    if manifest["key_hash"] != _hash(key):
-        fields = _key_differences(manifest.get("key"), json.loads(json.dumps(key, default=str)))
-        ctx.not_committed[tag] = (f"{folder} is of another configuration: "
-                                  + ("; ".join(fields[:4]) or f"key {manifest['key_hash']}, here {_hash(key)}"))
-        ctx.say(f"committed run {ctx.not_committed[tag]}; not used")
-        return None
-    for name in _committed_files(folder):
-        f = folder / name
-        if name not in files or not f.is_file() or sha256_of(f) != files[name].get("sha256"):
-            ctx.not_committed[tag] = f"{f} is missing or does not match {path}"
-            ctx.say(f"committed run {folder}: {ctx.not_committed[tag]}; not used")
-            return None
+    manifest, why = committed.check(committed_dir(ctx, tag), _committed_key(ctx, tag))
+    if why is not None:
+        ctx.not_committed[tag] = why
+        ctx.say(f"committed run {why}; not used")
     return manifest
 
 
@@ -1066,9 +920,7 @@ def committed_content(ctx: Context, tag: RunTag, stage: str) -> str | None:
     return _manifest_content(ctx.committed[tag], stage) if tag in ctx.committed else None
 
 
-def _manifest_content(manifest: dict[str, Any], stage: str) -> str:
-    """What later stages key on for a committed run: the sha256 of its files (the same on every machine)."""
-    return _hash({"committed": stage, "files": {k: v["sha256"] for k, v in sorted(manifest["files"].items())}})
+_manifest_content = committed.content_hash
 
 
 def _committed_hashes(ctx: Context) -> dict[str, dict[str, Any]]:
@@ -1085,41 +937,20 @@ def _committed_hashes(ctx: Context) -> dict[str, dict[str, Any]]:
 
 
 def committed_on(ctx: Context, tag: RunTag) -> dict[str, Any]:
-    """The machine that finished the run (and, for bf16, which kernels computed it there:
-    ``precision.bf16_kernels``); informative only, in no key. Runs committed before this field
-    existed were trained with torch's native bf16 kernels on an AMX Xeon (REPORT.md Section 3.4)."""
-    from rgbdvs.evaluate import device_description
-    from rgbdvs.precision import bf16_kernels
-
-    precision = ctx.plan.precision_of(tag.model)
-    return {"device": device_description(ctx.plan.device), "precision": precision,
-            "bf16_kernels": bf16_kernels(ctx.plan.device) if precision == "bf16" else None}
+    return committed.committed_on(ctx.plan.device, ctx.plan.precision_of(tag.model))
 
 
 def commit_run(ctx: Context, tag: RunTag) -> Path:
     """Write ``tag``'s committed form from runs/ (after its evaluation): the manifest last, atomically."""
-    from rgbdvs.checkpoint import load_checkpoint, save_compact, sha256_of
-
-    folder, run = committed_dir(ctx, tag), train_dir(ctx, tag)
-    (folder / MANIFEST).unlink(missing_ok=True)  # the files change below: no manifest may vouch for a mix
-    best = load_checkpoint(run / "best.pt")
-    log = pd.read_csv(run / "log.csv")
-    save_compact(best, folder / COMPACT_NAME, metadata={"tag": str(tag), "source": str(run / "best.pt")})
-    copy_file(run / "log.csv", folder / "log.csv")
-    for f in _eval_outputs(ctx, tag):
-        copy_file(f, folder / "eval" / f.name)
-    key = _committed_key(ctx, tag)
-    files = {name: {"size": (folder / name).stat().st_size, "sha256": sha256_of(folder / name)}
-             for name in _committed_files(folder)}
-    manifest = {"format": MANIFEST_FORMAT, "tag": str(tag), "finished": True, "epochs": len(log),
-                "best_epoch": int(best["epoch"]), "best_val_tm": float(best["val_tm"]),
-                "key_hash": _hash(key), "key": key, "files": files, "committed_on": committed_on(ctx, tag)}
-    if partial.read_record(run) is not None:  # resumed from a partial state: which machine trained which epochs
-        manifest["segments"] = partial.segments(ctx, tag, len(log))
-    ctx.manifests[tag] = manifest
-    path = write_text(folder / MANIFEST, json.dumps(manifest, indent=1, default=str))
+    run = train_dir(ctx, tag)
+    log_epochs = len(pd.read_csv(run / "log.csv"))
+    segments = partial.segments(ctx, tag, log_epochs) if partial.read_record(run) is not None else None
+    folder = committed_dir(ctx, tag)
+    ctx.manifests[tag] = committed.write(folder, tag, run_dir=run, eval_dir=_eval_outputs(ctx, tag)[0].parent,
+                                         key=_committed_key(ctx, tag), committed_on=committed_on(ctx, tag),
+                                         segments=segments)
     partial.discard(ctx, tag)
-    return path
+    return folder / MANIFEST
 
 
 # --- committed stages: Table 1, the figures, gaps, ablation and sweep of committed runs ------------
@@ -1311,46 +1142,46 @@ STAGES_LIST = (
     Stage("evaluate", ("train",), _TRAIN_CODE + ("evaluate.py",), lambda ctx: ctx.plan.run_list(), _eval_key,
           _eval_outputs, run_evaluate, publish_evaluate, label=str,
           committed=lambda ctx, t: committed_content(ctx, t, "evaluate")),
-    Stage("table1", ("evaluate",), ("runs.py", "tables.py"), _whole,
+    Stage("table1", ("evaluate",), ("runs.py", "analysis/tables.py"), _whole,
           lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", ctx.plan.run_list()), "fps": _fps_key(ctx)},
           _table1_outputs, run_table1, shareable=True),
-    Stage("figure3", ("train",), ("runs.py", "figures.py"), lambda ctx: [None] if _figure3_runs(ctx) else [],
+    Stage("figure3", ("train",), ("runs.py", "analysis/figures.py"), lambda ctx: [None] if _figure3_runs(ctx) else [],
           lambda ctx, _: {"train": _hashes_of(ctx, "train", _figure3_runs(ctx))},
           lambda ctx, _: [ctx.plan.out / "figure3.png"], run_figure3, shareable=True),
-    Stage("figure4", ("train",), _TRAIN_CODE + ("figures.py",), _whole,
+    Stage("figure4", ("train",), _TRAIN_CODE + ("analysis/figures.py",), _whole,
           lambda ctx, _: {"train": {k: ctx.hashes[_label("train", t)] for k, t in _figure4_runs(ctx).items()},
                           "picks": _figure4_picks(ctx)},
           lambda ctx, _: [ctx.plan.out / "figure4.png", ctx.plan.out / "figure4_samples.json"], run_figure4,
           shareable=True),
-    Stage("gaps", ("evaluate",), ("runs.py", "stats.py", "welch.py", "gap_figure.py"),
+    Stage("gaps", ("evaluate",), ("runs.py", "analysis/stats.py", "analysis/welch.py", "analysis/gap_figure.py"),
           lambda ctx: [None] if {"A0", "A1"} <= {t.model for t in _gap_runs(ctx)} else [],
           lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", _gap_runs(ctx))},
           _gaps_outputs, run_gaps, shareable=True),
-    Stage("claims", ("table1",), ("runs.py", "stats.py", "welch.py", "tables.py", "claims.py", "train.py"), _claims_units,
+    Stage("claims", ("table1",), ("runs.py", "analysis/stats.py", "analysis/welch.py", "analysis/tables.py", "analysis/claims.py", "train.py"), _claims_units,
           lambda ctx, _: {"eval": _hashes_of(ctx, "evaluate", ctx.plan.run_list()), "fps": _fps_key(ctx),
                           "n_boot": CLAIMS_BOOT, "seed": CLAIMS_SEED},
           _claims_outputs, run_claims, shareable=True),
-    Stage("ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py", "stats.py", "sweep_ablation.py"),
+    Stage("ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "analysis/ablation.py", "analysis/stats.py", "analysis/sweep_ablation.py"),
           lambda ctx: [None] if _ablation_runs(ctx) else [],
           _ablation_key, _ablation_outputs, run_ablation, shareable=True),
-    Stage("sweep", ("train",), _TRAIN_CODE + ("evaluate.py", "degradation.py", "sweep.py", "rgb_signal.py",
-                                             "stats.py", "sweep_gaps.py"),
+    Stage("sweep", ("train",), _TRAIN_CODE + ("evaluate.py", "synthetic/degradation.py", "synthetic/sweep.py", "synthetic/rgb_signal.py",
+                                             "analysis/stats.py", "analysis/sweep_gaps.py"),
           _sweep_units, _sweep_key, _sweep_outputs, run_sweep, label=str, shareable=True,
           fresh=lambda ctx, set_name: shutil.rmtree(ctx.plan.runs / "sweep" / set_name, ignore_errors=True)),
-    Stage("sweep_ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py", "degradation.py", "sweep.py",
-                                                      "rgb_signal.py", "stats.py", "sweep_gaps.py",
-                                                      "sweep_ablation.py"),
+    Stage("sweep_ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "analysis/ablation.py", "synthetic/degradation.py", "synthetic/sweep.py",
+                                                      "synthetic/rgb_signal.py", "analysis/stats.py", "analysis/sweep_gaps.py",
+                                                      "analysis/sweep_ablation.py"),
           lambda ctx: [s for s in _sweep_units(ctx) if _set_runs(ctx, s, ("A1",))], _sweep_ablation_key,
           _sweep_ablation_outputs, run_sweep_ablation, label=str, shareable=True),
-    Stage("sweep_arms", ("train",), _TRAIN_CODE + ("evaluate.py", "degradation.py", "sweep.py", "rgb_signal.py",
-                                                  "stats.py", "sweep_gaps.py"),
+    Stage("sweep_arms", ("train",), _TRAIN_CODE + ("evaluate.py", "synthetic/degradation.py", "synthetic/sweep.py", "synthetic/rgb_signal.py",
+                                                  "analysis/stats.py", "analysis/sweep_gaps.py"),
           _sweep_arms_units, _sweep_arms_key, _sweep_arms_outputs, run_sweep_arms, label=str, shareable=True),
-    Stage("sweep_class_ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "ablation.py", "degradation.py",
-                                                            "sweep.py", "rgb_signal.py", "sweep_gaps.py",
-                                                            "sweep_class_ablation.py"),
+    Stage("sweep_class_ablation", ("train",), _TRAIN_CODE + ("evaluate.py", "analysis/ablation.py", "synthetic/degradation.py",
+                                                            "synthetic/sweep.py", "synthetic/rgb_signal.py", "analysis/sweep_gaps.py",
+                                                            "analysis/sweep_class_ablation.py"),
           lambda ctx: [s for s in _sweep_units(ctx) if _set_runs(ctx, s, (CLASSMEAN_ARM,))], _sweep_class_key,
           _sweep_class_outputs, run_sweep_class_ablation, label=str, shareable=True),
-    Stage("dark_pair", ("sweep",), ("stats.py", "sweep_gaps.py", "dark_pair.py"), _dark_pair_units, _dark_pair_key,
+    Stage("dark_pair", ("sweep",), ("analysis/stats.py", "analysis/sweep_gaps.py", "analysis/dark_pair.py"), _dark_pair_units, _dark_pair_key,
           _dark_pair_outputs, run_dark_pair, label=str, shareable=True),
 )
 STAGE = {stage.name: stage for stage in STAGES_LIST}
@@ -1641,8 +1472,8 @@ def make_plan(scale: str | Scale | None, *, seeds: Sequence[int] | None, models:
     if data_root is not None and not Path(data_root).is_dir():
         raise PlanError(f"--data {data_root}: no such folder")
     if models is None:  # the paper's models, and the class-mean arms where the scale trains them
-        models = PAPER_MODELS + (tuple(CLASSMEAN_ARMS) if scale.classmean_seeds else ())
-    elif not (seeds or scale.classmean_seeds) and (arms := [m for m in models if m in CLASSMEAN_ARMS]):
+        models = PAPER_MODELS + (tuple(CLASSMEAN_ARMS) if scale.trains_classmean() else ())
+    elif not (seeds or scale.trains_classmean()) and (arms := [m for m in models if m in CLASSMEAN_ARMS]):
         raise PlanError(f"scale {scale.name} trains no {', '.join(arms)} arm (classmean_seeds is empty); "
                          f"give --seeds to train it anyway")
     first = tuple(seeds)[:1] if seeds else None  # W-Net and the arms: the first of the given seeds
@@ -1703,7 +1534,7 @@ def _provenance_settings(plan: Plan) -> dict[str, Any]:
 def scale_line(plan: Plan, stages: Sequence[str]) -> str:
     """The line ``run`` starts with: what it will do. Only the models with a seed to run are named
     (a darker-night scale has no W-Net seeds), and W-Net's seeds only where W-Net is run."""
-    models = tuple(m for m in plan.models if plan.runs_of(m))
+    models = tuple(m for m in plan.models if any(plan.runs_of(s, m) for s in plan.sets))
     wnet = f" (W-Net {plan.wnet_seeds})" if "W-Net" in models else ""
     return (f"scale {plan.scale.name}: sets {plan.sets}, models {models}, seeds {plan.seeds}{wnet}, "
             f"device {plan.device}; stages {list(stages)}")

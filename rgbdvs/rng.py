@@ -32,7 +32,7 @@ def _numpy_state() -> tuple:
 
 def set_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
-    name, key, *rest = state["numpy"]  # key: a list (or, in older resume states, a uint32 array)
+    name, key, *rest = state["numpy"]  # key: a list (or, in some resume states, a uint32 array)
     np.random.set_state((name, np.asarray(key, dtype=np.uint32), *rest))
     random.setstate(state["python"])
     if "cuda" in state and torch.cuda.is_available():

@@ -40,16 +40,18 @@ class Scale:
     # committed data and results) or "carla" (events from the 8-bit frames, as CARLA's camera).
     dvs_source: str = "linear"
     # Seeds of the extra A0 and A1 arms trained with the class-mean Dice ("paper_classmean"); () = none.
-    classmean_seeds: tuple[int, ...] = ()
-    # Samples of the degradation sweep test set per set (rgbdvs.sweep; reproduce's "sweep" stage
+    # A dict gives each "<set>/<arm>" its own seeds (the arms whose seeds are landing one by one).
+    classmean_seeds: tuple[int, ...] | dict[str, tuple[int, ...]] = ()
+    # Samples of the degradation sweep test set per set (rgbdvs.synthetic.sweep; reproduce's "sweep" stage
     # evaluates every A0/A1 run on it); 0 = no sweep.
     sweep_samples: int = 0
-    # Generator settings of the scale's own data (rgbdvs.degradation.Degradation fields, e.g.
+    # Generator settings of the scale's own data (rgbdvs.synthetic.degradation.Degradation fields, e.g.
     # {"night_light": 0.1} to train on darker nights); {} = today's. In the data key when not empty.
     degradation: dict = field(default_factory=dict)
     # The scale whose runs of the same models and seeds this one's are set against, scene by scene
     # on their shared sweep set (reproduce's "dark_pair" stage; the dark scales: "converged"); None = none.
     baseline: str | None = None
+    sets: tuple[str, ...] = ("A", "B")  # the sets it trains on (rgbdvs.splits.SETS)
 
     def __post_init__(self) -> None:
         missing = {"train", "val", "test"} - set(self.sizes)
@@ -70,11 +72,42 @@ class Scale:
             return self.wnet_precision
         return self.precision or precision
 
+    def seeds_of(self, set_name: str, model: str) -> tuple[int, ...]:
+        """The seeds of ``model`` trained on set ``set_name``."""
+        from rgbdvs.constants import CLASSMEAN_ARMS
+
+        if model in CLASSMEAN_ARMS:
+            if isinstance(self.classmean_seeds, dict):
+                return tuple(self.classmean_seeds.get(f"{set_name}/{model}", ()))
+            return tuple(self.classmean_seeds)
+        return tuple(self.wnet_seeds if model == "W-Net" else self.seeds)
+
+    def trains_classmean(self) -> bool:
+        """Whether any class-mean arm has a seed on any set."""
+        seeds = self.classmean_seeds
+        return any(seeds.values()) if isinstance(seeds, dict) else bool(seeds)
+
+    def train_config(self, model: str, seed: int, *, precision: str = "fp32", device: str = "cpu"):
+        """The ``TrainConfig`` of one run of this scale: the one definition that the workflow's
+        training, the committed-run key and ``python -m rgbdvs train`` share. ``precision``: the
+        one asked for; the scale's own (``precision_of``) wins."""
+        from rgbdvs.constants import CLASSMEAN_ARMS
+        from rgbdvs.train import TrainConfig
+
+        common = dict(seed=seed, device=device, num_workers=self.workers, precision=self.precision_of(model, precision))
+        if model == "W-Net":
+            return TrainConfig.for_wnet(model_options={"width": self.wnet_width}, batch_size=self.wnet_batch_size,
+                                        max_epochs=self.wnet_max_epochs, **common)
+        if model in CLASSMEAN_ARMS:
+            return TrainConfig(model=CLASSMEAN_ARMS[model], loss="paper_classmean", batch_size=self.batch_size,
+                               max_epochs=self.max_epochs, **common)
+        return TrainConfig(model=model, batch_size=self.batch_size, max_epochs=self.max_epochs, **common)
+
     def generator_settings(self):
         """The scale's ``Degradation`` (today's generator where ``degradation`` is empty)."""
         from dataclasses import fields
 
-        from rgbdvs.degradation import Degradation
+        from rgbdvs.synthetic.degradation import Degradation
 
         unknown = sorted(set(self.degradation) - {f.name for f in fields(Degradation)})
         if unknown:
@@ -134,7 +167,10 @@ SCALES: dict[str, Scale] = {
         wnet_precision="fp32",
         fps_repeats=50,
         dvs_source="carla",
-        classmean_seeds=(0, 1, 2, 3, 4),  # the thin-object comparison (rgbdvs.thin_objects)
+        # the thin-object comparison (rgbdvs.analysis.thin_objects): seeds 0-4 of each arm are planned;
+        # listed here are those trained, so that the workflow's target is what results/converged holds
+        classmean_seeds={"A/A0-classmean": (0,), "A/A1-classmean": (0,),
+                         "B/A0-classmean": (0, 1), "B/A1-classmean": (0,)},
         sweep_samples=1000,
     ),
     # The paper's setting, for a GPU.
@@ -164,7 +200,7 @@ def _trained_darker(night_light: float, label: str) -> Scale:
 
     return replace(SCALES["converged"], name=f"converged_night{label}", seeds=(0,), wnet_seeds=(),
                    classmean_seeds=(), degradation={"night_light": night_light}, precision="fp32",
-                   baseline="converged")
+                   baseline="converged", sets=("A",))
 
 
 SCALES.update({s.name: s for s in (_trained_darker(1 / 3, "3"), _trained_darker(1 / 10, "10"))})
@@ -183,7 +219,8 @@ def get_scale(name: str | None = None) -> Scale:
 
 def _runs_per_set(scale: Scale) -> dict[str, int]:
     return {"A0": len(scale.seeds), "A1": len(scale.seeds), "W-Net": len(scale.wnet_seeds),
-            "A0 class-mean Dice": len(scale.classmean_seeds), "A1 class-mean Dice": len(scale.classmean_seeds)}
+            "A0 class-mean Dice": max(len(scale.seeds_of(s, "A0-classmean")) for s in ("A", "B")),
+            "A1 class-mean Dice": max(len(scale.seeds_of(s, "A1-classmean")) for s in ("A", "B"))}
 
 
 def plan_budget(scale: Scale, samples_per_s_train: float, samples_per_s_eval: float, *,

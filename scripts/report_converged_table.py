@@ -2,14 +2,14 @@
 """Print the converged scale's gaps, DVS ablations, class-mean arms and W-Net rows from the committed
 results/converged CSVs, the sweep tables of REPORT.md Section 4 and the dark-pair tables of each
 committed results/converged_night*/, so that the report's numbers are read, not typed:
-python scripts/report_converged_table.py (the per-run ledger: python -m rgbdvs.ledger results/converged)"""
+python scripts/report_converged_table.py (the per-run ledger: python -m rgbdvs.analysis.ledger results/converged)"""
 from pathlib import Path
 
 import pandas as pd
 
-from rgbdvs.ablation import _class_iou
-from rgbdvs.claims import seed_plan
-from rgbdvs.stats import load_per_sample
+from rgbdvs.analysis.ablation import _class_iou
+from rgbdvs.analysis.claims import seed_plan
+from rgbdvs.analysis.stats import load_per_sample
 
 base = "results/converged"
 t = pd.read_csv(f"{base}/test_results.csv")
@@ -153,7 +153,7 @@ for s in "AB":
     thin = cells[cells.metric.isin(["iou_pole", "iou_pedestrian", "iou_vehicle"])]
     print(f"set {s}: largest |IoU gap| of a thin class in any cell: {thin.difference.abs().max():.3f}")
 
-# The power of the A1-vs-A0 claims now and the seeds per model they need (rgbdvs.claims.seed_plan)
+# The power of the A1-vs-A0 claims now and the seeds per model they need (rgbdvs.analysis.claims.seed_plan)
 plan = seed_plan(per_sample, planned_seeds=5)
 count = lambda k: "> 100 000" if pd.isna(k) else f"{int(k)}"
 pct = lambda x: "—" if pd.isna(x) else f"{100 * x:.0f} %"
@@ -224,7 +224,7 @@ for scale_dir in sorted(Path("results").glob("converged_night*")):
     prefix = scale_dir / "sweep" / "A_dark_pair"
     if not Path(f"{prefix}_time_of_day.csv").is_file():
         continue
-    from rgbdvs.dark_pair import by_condition
+    from rgbdvs.analysis.dark_pair import by_condition
 
     light = pd.read_csv(f"{prefix}_night_light.csv")
     rows = by_condition(pd.read_csv(f"{prefix}_time_of_day.csv"), light[light.dvs_model == "all"])

@@ -8,7 +8,7 @@ import pytest
 import torch
 from torch.utils.data import ConcatDataset, Subset
 
-from rgbdvs.ablation import AblationResult, DVSAblation, ablate_dvs, ablated_runs, derangement, derangement_within, donor_key, dvs_changes
+from rgbdvs.analysis.ablation import AblationResult, DVSAblation, ablate_dvs, ablated_runs, derangement, derangement_within, donor_key, dvs_changes
 from rgbdvs.data import AuthorsLayoutDataset, dataset_meta
 from rgbdvs.models import build_model
 

@@ -1,11 +1,11 @@
-"""rgbdvs.claims: verdicts on constructed results whose answers are known."""
+"""rgbdvs.analysis.claims: verdicts on constructed results whose answers are known."""
 
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
-from rgbdvs.claims import check_claims, class_iou, night_gap
+from rgbdvs.analysis.claims import check_claims, class_iou, night_gap
 from rgbdvs.runs import Results
 
 CLASSES = ["pole", "road", "road_line", "sidewalk", "pedestrian", "vehicle"]

@@ -1,4 +1,4 @@
-"""rgbdvs.claims: verdicts over seeds on seeded null and non-null per-sample tables, the training ledger, speed."""
+"""rgbdvs.analysis.claims: verdicts over seeds on seeded null and non-null per-sample tables, the training ledger, speed."""
 
 import math
 
@@ -6,11 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rgbdvs import stats
-from rgbdvs.claims import (Claim, basis_line, claim_rows, claims_markdown, claims_table, decide, fit_table,
+from rgbdvs.analysis import stats
+from rgbdvs.analysis.claims import (Claim, basis_line, claim_rows, claims_markdown, claims_table, decide, fit_table,
                            paper_tm_gaps, seed_plan, training_ledger)
 from rgbdvs.runs import RunTag
-from rgbdvs.welch import pooled_welch, seeds_for_power, welch_half_width, welch_interval, welch_power
+from rgbdvs.analysis.welch import pooled_welch, seeds_for_power, welch_half_width, welch_interval, welch_power
 
 N = 40  # samples: even index at night, odd by noon; sign of the "noise" flips every 2 samples
 
@@ -51,7 +51,7 @@ def test_night_contrast_equals_the_difference_of_the_two_gaps():
 
 
 def test_speed_claims_only_for_the_models_table1_has():
-    from rgbdvs.claims import _speed_rows
+    from rgbdvs.analysis.claims import _speed_rows
 
     def table1(rows):
         return pd.DataFrame(rows, columns=["dataset", "model", "fps"])  # Table 1's columns that matter
@@ -66,7 +66,7 @@ def test_speed_claims_only_for_the_models_table1_has():
 
 
 def test_speed_claims_compare_fps_only_from_one_machine():
-    from rgbdvs.claims import _speed_rows
+    from rgbdvs.analysis.claims import _speed_rows
 
     intel, amd = "Intel(R) Xeon(R) Processor (2 logical CPUs)", "AMD EPYC (2 logical CPUs)"
     table1 = pd.DataFrame([("test_A", "A0", 98.0, intel), ("test_A", "A1", 78.0, intel), ("test_A", "W-Net", 20.0, amd),
@@ -81,7 +81,7 @@ def test_speed_claims_compare_fps_only_from_one_machine():
 
 
 def test_speed_claims_from_runs_decide_on_the_machine_both_models_were_timed_on():
-    from rgbdvs.claims import _speed_rows
+    from rgbdvs.analysis.claims import _speed_rows
 
     intel, amd = "Intel(R) Xeon(R) Processor (2 logical CPUs)", "AMD EPYC (2 logical CPUs)"
     runs = pd.DataFrame([("test_A", "A0", 0, 98.0, intel), ("test_A", "A0", 1, 100.0, intel),
@@ -106,7 +106,7 @@ def test_speed_claims_from_runs_decide_on_the_machine_both_models_were_timed_on(
 
 
 def test_table1_keeps_each_fps_cell_to_one_machine_and_names_the_rest():
-    from rgbdvs.tables import table1, to_markdown
+    from rgbdvs.analysis.tables import table1, to_markdown
 
     runs = pd.DataFrame([{"dataset": "test_A", "model": "A1", "seed": seed, "tm": 0.2, "mae": 0.1, "iou": 0.9,
                           "tm_var": 0.0, "mae_var": 0.0, "iou_var": 0.0, "fps": fps, "fps_device": device}
@@ -114,7 +114,7 @@ def test_table1_keeps_each_fps_cell_to_one_machine_and_names_the_rest():
     row = table1(runs).iloc[0]  # machine b timed two of the three runs: its mean, not 56.7 over both machines
     assert (row["fps"], row["fps_device"], row["fps_runs"]) == (75.0, "b", 2)
     assert row["fps_elsewhere"] == "1 run at 20.0 FPS on a"
-    assert "fps_device" not in table1(runs.drop(columns="fps_device"))  # older results: no column
+    assert "fps_device" not in table1(runs.drop(columns="fps_device"))  # results without fps_device: no column
     assert table1(runs.drop(columns="fps_device"))["fps"].iloc[0] == 170.0 / 3
     # W-Net timed only on c: its cell is c's; the table's machine stays b (more runs)
     two = pd.concat([runs, runs.iloc[:1].assign(model="W-Net", fps=15.0, fps_device="c")], ignore_index=True)
@@ -123,7 +123,7 @@ def test_table1_keeps_each_fps_cell_to_one_machine_and_names_the_rest():
         "Our FPS compare only within one machine: a cell is the mean over the row's runs timed on b, "
         "except W-Net (test A) on c; runs timed on other machines are left out of their cell: "
         "A1 (test A): 1 run at 20.0 FPS on a; the paper's are on an RTX 3090.")
-    older = table1(two).drop(columns=["fps_runs", "fps_elsewhere"])  # a table1.csv from before those columns
+    older = table1(two).drop(columns=["fps_runs", "fps_elsewhere"])  # a table1.csv without those columns
     assert to_markdown(older).splitlines()[-1].endswith("(see provenance.json), the paper's on an RTX 3090.")
     one = table1(runs[runs["fps_device"] == "b"])  # one machine, nothing left out: the plain sentence
     assert to_markdown(one).splitlines()[-1].endswith("Our FPS is measured on this run's device (see provenance.json), "

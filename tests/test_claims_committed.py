@@ -17,8 +17,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rgbdvs.claims import claim_rows, paper_tm_gaps
-from rgbdvs.stats import DAY, load_per_sample
+from rgbdvs.analysis.claims import claim_rows, paper_tm_gaps
+from rgbdvs.analysis.stats import DAY, load_per_sample
 
 BASE = Path(__file__).resolve().parents[1] / "results" / "converged"
 

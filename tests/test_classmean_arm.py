@@ -26,7 +26,7 @@ def _plan(scale, **kwargs):
 def test_the_arms_are_planned_only_where_the_scale_trains_them():
     assert not set(CLASSMEAN_ARMS) & set(_plan(TINY).models)
     plan = _plan(ARMED)
-    assert plan.models[-2:] == ("A0-classmean", "A1-classmean") and plan.runs_of("A0-classmean") == (3,)
+    assert plan.models[-2:] == ("A0-classmean", "A1-classmean") and plan.runs_of("A", "A0-classmean") == (3,)
     assert RunTag("A", CLASSMEAN_ARM, 3) in plan.run_list() and RunTag("A", CLASSMEAN_ARM, 0) not in plan.run_list()
     for arm, model in (("A0-classmean", "A0"), ("A1-classmean", "A1")):
         config = plan.train_config(arm, 3)
@@ -36,7 +36,7 @@ def test_the_arms_are_planned_only_where_the_scale_trains_them():
 
 
 def test_given_seeds_train_the_arm_with_the_first_and_a_scale_without_it_needs_seeds():
-    assert _plan(ARMED, seeds=[5, 6]).runs_of(CLASSMEAN_ARM) == (5,)
+    assert _plan(ARMED, seeds=[5, 6]).runs_of("A", CLASSMEAN_ARM) == (5,)
     assert _plan(TINY, models=[CLASSMEAN_ARM], seeds=[2]).run_list() == [RunTag("A", CLASSMEAN_ARM, 2),
                                                                          RunTag("B", CLASSMEAN_ARM, 2)]
     with pytest.raises(ValueError, match="tiny trains no A1-classmean arm"):

@@ -1,10 +1,10 @@
-"""rgbdvs.dark_pair: the dark-trained pair against today's, scene by scene, worked out by hand."""
+"""rgbdvs.analysis.dark_pair: the dark-trained pair against today's, scene by scene, worked out by hand."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from rgbdvs.dark_pair import (QUANTITIES, by_condition, by_read_noise, dark_pair_figure, read_noise_figure,
+from rgbdvs.analysis.dark_pair import (QUANTITIES, by_condition, by_read_noise, dark_pair_figure, read_noise_figure,
                               scene_table, shifts)
 
 LIGHTS = (1.0, 1 / 3, 0.1)

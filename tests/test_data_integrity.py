@@ -75,7 +75,7 @@ def test_write_dataset_keeps_only_samples_that_match_its_journal(tmp_path):
     depth = root / "VaSet" / "depth_ri" / "2000000.png"  # set A validates on town 2
     depth.write_bytes(depth.read_bytes()[:-1] + b"\0")
     assert write_dataset(root, "A", **kwargs) == {"train": 0, "val": 1, "test": 0}  # that sample alone
-    journal_path(root).unlink()  # a set written before the journal existed: nothing is taken on trust
+    journal_path(root).unlink()  # a set without a journal: nothing is taken on trust
     assert write_dataset(root, "A", **kwargs) == {"train": 2, "val": 1, "test": 1}
 
 

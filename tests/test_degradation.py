@@ -9,7 +9,7 @@ import pytest
 from test_synthetic import _street
 
 from rgbdvs.data import write_dataset
-from rgbdvs.degradation import Degradation, resolve_degradation
+from rgbdvs.synthetic.degradation import Degradation, resolve_degradation
 from rgbdvs.synthetic import CameraModel, Scene, UniformGround, generate_sample, render_sample
 
 S = 16
@@ -25,11 +25,11 @@ def assert_same_sample(a, b):
 
 
 # ---- the dataclass ----------------------------------------------------------------------------
-def test_defaults_are_todays_camera_and_record_nothing():
+def test_defaults_are_the_cameras_own_and_record_nothing():
     d, cam = Degradation(), CameraModel()
     assert (d.read_noise, d.gain_cap) == (cam.read_noise_e, cam.max_gain)
     assert d.non_default_fields() == {} and not d.changes_camera and not d.noisy_dvs
-    assert Degradation(night_light=1, read_noise=6, gain_cap=3) == d  # ints are today's floats
+    assert Degradation(night_light=1, read_noise=6, gain_cap=3) == d  # ints equal the default floats
 
 
 def test_non_default_fields_only_in_field_order():
@@ -73,10 +73,10 @@ def test_resolve_folds_in_dvs_source_and_refuses_contradictions():
         render_sample(_street("night"), {}, image_size=S, camera=CameraModel(), degradation=Degradation(read_noise=12))
 
 
-# ---- defaults: today's generator, byte for byte --------------------------------------------------
+# ---- defaults: the generator without settings, byte for byte -------------------------------------
 @pytest.mark.parametrize("source", ["linear", "carla"])
 @pytest.mark.parametrize("set_name, split, index", [("A", "test", 1), ("B", "val", 2), ("A", "train", 5)])
-def test_default_settings_give_todays_samples(source, set_name, split, index):
+def test_default_settings_give_the_samples_of_no_settings(source, set_name, split, index):
     today = generate_sample(set_name, split, index, image_size=S, dvs_source=source)
     assert_same_sample(generate_sample(set_name, split, index, image_size=S, degradation=Degradation(dvs_source=source)),
                        today)
@@ -95,7 +95,7 @@ def _tree_digest(root) -> str:
 
 
 @pytest.mark.parametrize("source", ["linear", "carla"])
-def test_write_dataset_with_default_settings_writes_todays_files(tmp_path, source):
+def test_write_dataset_with_default_settings_writes_the_files_of_no_settings(tmp_path, source):
     sizes = {"train": 1, "val": 1, "test": 2}
     kwargs = dict(sizes=sizes, image_size=S, workers=0, progress=False)
     write_dataset(tmp_path / "old", "A", dvs_source=source, **kwargs)

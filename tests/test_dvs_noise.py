@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_carla_dvs import gray_frame
 
-from rgbdvs.degradation import Degradation
+from rgbdvs.synthetic.degradation import Degradation
 from rgbdvs.events import MIN_THRESHOLD
 from rgbdvs.synthetic import generate_sample
 from rgbdvs.synthetic.carla_dvs import (DVSNoise, _noisy_two_frame_events, carla_events, child_seed,
@@ -23,7 +23,7 @@ def _ramp_pair(h=6, w=8, seed=0):
     return gray_frame(a), gray_frame(b)
 
 
-def test_ideal_noise_is_todays_emulator():
+def test_ideal_noise_is_the_noiseless_emulator():
     f0, f1 = _ramp_pair()
     today = carla_events(f0, f1, 0, GAP_NS)
     assert today.size > 0

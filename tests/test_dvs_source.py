@@ -61,7 +61,7 @@ def test_metadata_records_the_source(pair, tmp_path):
     carla_csv = (tmp_path / "carla" / "Te2" / "metadata.csv").read_text().splitlines()
     linear_csv = (tmp_path / "linear" / "Te2" / "metadata.csv").read_text().splitlines()
     assert carla_csv[0].endswith(",dvs_source") and carla_csv[1].endswith(",carla")
-    # "linear" writes the layout as before the setting existed (absent = linear).
+    # "linear" writes no dvs_source field (absent = linear).
     assert "dvs_source" not in linear_csv[0]
     assert "dvs_source" not in json.loads(next((tmp_path / "linear" / "TeSet" / "meta").glob("*.json")).read_text())
     with pytest.raises(ValueError, match="dvs_source"):  # a root of the other source is not reused

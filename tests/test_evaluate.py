@@ -11,9 +11,9 @@ import torch
 from standins import RandomSamples, TinyNet, tiny_config
 
 from rgbdvs.evaluate import evaluate, measure_fps, summarize
-from rgbdvs.figures import figure3, figure4, pick_sample
+from rgbdvs.analysis.figures import figure3, figure4, pick_sample
 from rgbdvs.metrics import per_sample_metrics
-from rgbdvs.tables import paper_table1, table1, to_markdown
+from rgbdvs.analysis.tables import paper_table1, table1, to_markdown
 from rgbdvs.batching import collate
 from rgbdvs.train import train
 

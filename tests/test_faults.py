@@ -1,5 +1,5 @@
 """Fault injection on the reproduce pipeline: kills mid-write, truncated checkpoints,
-corrupt stamps, concurrent runs, and each reproducer of the issue, on tiny stand-ins.
+corrupt stamps, concurrent runs, --force, --data and bad arguments, on tiny stand-ins.
 
 Every pipeline here is the smallest one that shows the fault: one set, A0 only (a 1×1-conv
 stand-in), one epoch on 4 samples of 8 px, stages up to table1.
@@ -104,13 +104,13 @@ def _train_dir(root: Path) -> Path:
     return folder
 
 
-# --- item 1: no stamp outlives a failed or killed rerun; result files are written atomically ---
+# --- no stamp outlives a failed or killed rerun; result files are written atomically ---------
 
 
 def test_a_failed_table1_leaves_no_stamp_and_the_next_run_redoes_it(tmp_path, written, monkeypatch):
     _run(tmp_path)
     before = (_out(tmp_path) / "table1.csv").read_bytes()
-    import rgbdvs.tables
+    import rgbdvs.analysis.tables
 
     def half_written(path, text):  # the writer dies halfway through table1.csv
         def write(tmp):
@@ -118,7 +118,7 @@ def test_a_failed_table1_leaves_no_stamp_and_the_next_run_redoes_it(tmp_path, wr
             raise OSError("disk full (injected)")
         return rgbdvs.fileio.atomic_write(path, write)
 
-    monkeypatch.setattr(rgbdvs.tables, "write_text", half_written)
+    monkeypatch.setattr(rgbdvs.analysis.tables, "write_text", half_written)
     with pytest.raises(OSError, match="injected"):
         _run(tmp_path, force=["table1"])
     assert (_out(tmp_path) / "table1.csv").read_bytes() == before  # atomic: the old file, whole
@@ -133,7 +133,7 @@ def test_a_failed_table1_leaves_no_stamp_and_the_next_run_redoes_it(tmp_path, wr
 def _child_killed_mid_write(root: str) -> None:
     """Child process: the reproducer `--force table1` killed by SIGKILL while table1.csv is half written."""
     import rgbdvs.fileio
-    import rgbdvs.tables
+    import rgbdvs.analysis.tables
 
     install_stand_ins(_set)
 
@@ -143,7 +143,7 @@ def _child_killed_mid_write(root: str) -> None:
             os.kill(os.getpid(), signal.SIGKILL)
         return rgbdvs.fileio.atomic_write(path, write)
 
-    rgbdvs.tables.write_text = killed
+    rgbdvs.analysis.tables.write_text = killed
     _run(Path(root), force=["table1"])
 
 
@@ -184,7 +184,7 @@ def test_an_empty_or_corrupt_stamp_is_not_cached_and_is_named(tmp_path, written,
     assert json.loads(stamp.read_text())["name"] == "table1"  # rewritten whole
 
 
-# --- item 2: --force recomputes from scratch and invalidates what depends on it ----------------
+# --- --force recomputes from scratch and invalidates what depends on it -----------------------
 
 
 def test_force_train_trains_afresh_and_reruns_what_reads_it(tmp_path, written, epochs):
@@ -211,7 +211,7 @@ def test_with_dependents_walks_needs():
     assert "data" not in reproduce.with_dependents(["evaluate"])
 
 
-# --- item 3 and 9: --data is keyed by content and validated before any training ---------------
+# --- --data is keyed by content and validated before any training -----------------------------
 
 
 @pytest.fixture
@@ -242,7 +242,7 @@ def test_a_bad_test_file_in_data_root_stops_before_any_training(tmp_path, stub, 
     assert epochs == [] and not (tmp_path / "runs" / "mini" / "train").exists()
 
 
-# --- items 5 and 10: bad arguments before any work ---------------------------------------------
+# --- bad arguments are refused before any work -------------------------------------------------
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -258,7 +258,7 @@ def test_bad_arguments_are_refused_before_any_work(tmp_path, written, kwargs, me
     assert written == [] and not (tmp_path / "runs").exists()
 
 
-# --- item 6: one run per runs folder ----------------------------------------------------------
+# --- one run per runs folder ------------------------------------------------------------------
 
 
 def _hold(runs_dir, held, release):
@@ -309,7 +309,7 @@ def test_the_cli_reports_a_held_runs_folder_without_a_traceback(tmp_path):
     assert f"held by another run: pid {holder.pid}" in proc.stderr
 
 
-# --- items 7 and 8: checkpoints and the non-finite check ---------------------------------------
+# --- checkpoints and the non-finite check -----------------------------------------------------
 
 
 def test_a_deleted_best_pt_is_rebuilt_from_last_pt(tmp_path, written, epochs):

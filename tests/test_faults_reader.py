@@ -2,7 +2,7 @@
 
 Each case asserts that both the reader (AuthorsLayoutDataset) and validate_dataset refuse it and
 name the bad file; that validate_dataset reports that file and nothing else; and, where the
-fault used to load silently, what the message says.
+fault would otherwise load silently, what the message says.
 """
 
 import re
@@ -46,7 +46,7 @@ def _edit_yaml(root, edit):
 
 
 def depth_16bit(root):
-    """A 16-bit depth PNG: /255 would give depth up to 257 (the issue's MAE 5.447)."""
+    """A 16-bit depth PNG: /255 would give depth up to 257 instead of 0..1."""
     path = _png(root, "depth", "l")
     gray = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     cv2.imwrite(str(path), gray.astype(np.uint16) * 257)

@@ -1,4 +1,4 @@
-"""rgbdvs.figures (display and image grids) and rgbdvs.diagram (Fig. 2 read from the model)."""
+"""rgbdvs.analysis.figures (display and image grids) and rgbdvs.analysis.diagram (Fig. 2 read from the model)."""
 
 from pathlib import Path
 
@@ -7,7 +7,7 @@ import pytest
 from matplotlib.patches import FancyBboxPatch
 from matplotlib.text import Text
 
-from rgbdvs import diagram, figures
+from rgbdvs.analysis import diagram, figures
 from rgbdvs.constants import VIEWS
 from rgbdvs.encoding import PALETTE
 from rgbdvs.models import MultiViewNet, build_model
@@ -67,7 +67,7 @@ def test_a_change_in_the_model_changes_the_drawing():
 
 def test_a_fusion_whose_inputs_do_not_add_up_raises():
     model = build_model("A1")
-    model.neck = ConvBlock([100, 128, 128, 128])  # no longer 2 × 64
+    model.neck = ConvBlock([100, 128, 128, 128])  # 100 in, where its inputs give 2 × 64
     with pytest.raises(ValueError, match="neck takes 100 channels"):
         diagram.describe(model)
     with pytest.raises(TypeError, match="not a MultiViewNet"):

@@ -1,4 +1,4 @@
-"""rgbdvs.ledger: one row a committed run, read from its manifest, log and FPS record."""
+"""rgbdvs.analysis.ledger: one row a committed run, read from its manifest, log and FPS record."""
 
 import json
 from pathlib import Path
@@ -6,7 +6,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from rgbdvs.ledger import COLUMNS, run_ledger, write_ledger
+from rgbdvs.analysis.ledger import COLUMNS, run_ledger, write_ledger
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -68,4 +68,4 @@ def test_committed_ledger_is_the_one_its_runs_give(scale, tmp_path):
     fresh.mkdir()
     (fresh / "runs").symlink_to(committed / "runs")
     assert write_ledger(fresh).read_text() == (committed / "ledger.csv").read_text(), \
-        f"results/{scale}/ledger.csv is stale: python -m rgbdvs.ledger results/{scale}"
+        f"results/{scale}/ledger.csv is stale: python -m rgbdvs.analysis.ledger results/{scale}"

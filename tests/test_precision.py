@@ -159,7 +159,7 @@ def test_a_scale_may_fix_w_nets_precision_whatever_the_plans():
         assert plan(p).train_config("A1", 0).precision == p
     ctx = Context(plan("bf16"))
     ctx.hashes.update({"data/A": "d", "train/A/W-Net/seed0": "w", "train/A/A1/seed0": "a"})
-    assert "precision" not in _eval_key(ctx, RunTag("A", "W-Net", 0))  # tested in fp32, keyed as fp32 always was
+    assert "precision" not in _eval_key(ctx, RunTag("A", "W-Net", 0))  # tested in fp32: an fp32 key has no precision field
     assert _eval_key(ctx, RunTag("A", "A1", 0))["precision"] == "bf16"
     with pytest.raises(ValueError, match="wnet_precision"):
         from dataclasses import replace
@@ -183,7 +183,7 @@ def test_the_darker_night_scales_train_and_test_every_run_in_fp32_whatever_the_p
             assert plan("converged", p).train_config(model, 0).precision == p  # the converged scale: the plan's
     ctx = Context(plan("converged_night3", "bf16"))
     ctx.hashes.update({"data/A": "d", "train/A/A1/seed0": "a"})
-    assert "precision" not in _eval_key(ctx, RunTag("A", "A1", 0))  # fp32, keyed as fp32 always was
+    assert "precision" not in _eval_key(ctx, RunTag("A", "A1", 0))  # fp32: an fp32 key has no precision field
     assert _scored_precision(ctx, ("A0", "A1")) == "fp32"
     assert _scored_precision(Context(plan("converged", "bf16")), ("A0", "A1")) == "bf16"  # its committed keys
     with pytest.raises(ValueError, match="A1, W-Net are tested in different precisions"):

@@ -79,8 +79,8 @@ def test_the_ablation_ci_averages_a1s_seeds_and_covers_their_mean(tmp_path, stan
 
 
 def test_claims_stage_decides_the_claims_of_exactly_the_plans_runs(tmp_path, stand_ins):  # noqa: F811
-    from rgbdvs.claims import claim_rows, fit_table, training_ledger
-    from rgbdvs.stats import load_per_sample
+    from rgbdvs.analysis.claims import claim_rows, fit_table, training_ledger
+    from rgbdvs.analysis.stats import load_per_sample
 
     _run(tmp_path, stages=["claims"])
     out = tmp_path / "results" / "tiny"
@@ -141,7 +141,7 @@ def test_a_scale_with_generator_settings_keys_and_writes_them(tmp_path, monkeypa
     monkeypatch.setattr(fake, "write_dataset", write_dataset)
     _run(tmp_path, stages=["data"], sets=("A",))
     today = json.loads((tmp_path / "runs" / "tiny" / "data" / "A" / "reproduce_key.json").read_text())
-    assert "degradation" not in today and seen == [None]  # no setting: keys and writer as before
+    assert "degradation" not in today and seen == [None]  # no setting: none in the key, none given to the writer
     dark = dataclasses.replace(TINY, degradation={"night_light": 0.1, "lamp_occlusion": True})
     _run(tmp_path, scale=dark, stages=["data"], sets=("A",))
     key = json.loads((tmp_path / "runs" / "tiny" / "data" / "A" / "reproduce_key.json").read_text())

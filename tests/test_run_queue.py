@@ -233,7 +233,10 @@ def test_a_queue_lists_every_run_of_its_scale_once(queue, scale, sets):
     plan = make_plan(scale, seeds=None, models=None, sets=sets, device="cpu", out="o", runs="r",
                      data_root=None, progress=False)
     assert len(queued) == len(set(queued))
-    assert set(queued) == {str(tag) for tag in plan.run_list()}
+    planned = {str(tag) for tag in plan.run_list()}
+    assert planned <= set(queued)
+    # beyond the scale's runs, only the class-mean arms' seeds still to train (the scale lists those trained)
+    assert all("classmean" in tag for tag in set(queued) - planned)
 
 
 def _commit_partial(repo: Path, tag: str) -> Path:
@@ -255,7 +258,7 @@ def test_a_run_resumed_from_a_committed_partial_state_lands_with_its_deletion(re
     assert "D\tresults/converged/partial/A_A1_seed0/partial.json" in landed
     assert "A\tresults/converged/runs/A_A1_seed0/manifest.json" in landed
     assert "partial" not in git(repo, "status", "--porcelain")
-    assert "partial" not in git(repo, "ls-files", "results")  # B_A0_seed1 had none: its commit went as before
+    assert "partial" not in git(repo, "ls-files", "results")  # B_A0_seed1 had none: a plain commit
 
 
 def test_stop_at_times_a_run_with_a_committed_partial_state_on_its_own(repo: Path) -> None:

@@ -49,7 +49,7 @@ def crafted(path: Path, marker: Path, *, authors: bool = False) -> Path:
 
 
 def test_the_payload_does_run_under_a_plain_load(tmp_path):
-    """The check of the checks: this file runs its payload when loaded as the package used to."""
+    """The check of the checks: this file runs its payload under a plain torch.load (weights_only=False)."""
     marker = tmp_path / "PWNED"
     torch.load(crafted(tmp_path / "e.pt", marker), weights_only=False)
     assert marker.exists()
@@ -106,9 +106,9 @@ def test_a_resume_state_holds_only_plain_types_and_resumes_bit_exact(tmp_path, t
     assert all(torch.equal(ours[k], theirs[k]) for k in theirs)
 
 
-def test_a_resume_state_written_with_numpys_array_still_resumes(tmp_path, tiny_model):
-    """Runs in progress were saved with numpy's MT19937 key as a uint32 array: they resume, and the
-    resumed run equals one saved as today (the same random state)."""
+def test_a_resume_state_with_numpys_array_resumes(tmp_path, tiny_model):
+    """A resume state that holds numpy's MT19937 key as a uint32 array resumes, and the resumed run
+    equals one resumed from the plain-number state (the same random state)."""
     import rgbdvs.train
 
     config = tiny_config(max_epochs=2)
@@ -139,7 +139,7 @@ def test_every_committed_checkpoint_loads_with_weights_only_unchanged():
 
 
 def test_the_notebooks_figure4_loader_refuses_a_crafted_compact_file(tmp_path):
-    from rgbdvs.figures import figure4_from_committed
+    from rgbdvs.analysis.figures import figure4_from_committed
 
     results = tmp_path / "ci"
     run = results / "runs" / "A_A0_seed0"

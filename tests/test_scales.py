@@ -13,7 +13,7 @@ def test_dvs_source_per_scale():
               wnet_width=0.1, wnet_max_epochs=1, dvs_source="esim")
 
 
-def test_converged_scale_follows_the_issue():
+def test_converged_scale_meets_its_rules():
     s = SCALES["converged"]
     assert s.image_size >= 96 and len(s.seeds) >= 5 and s.classmean_seeds
     assert s.max_epochs >= 200  # best epochs ~40-100 stay out of the last 20 %
@@ -42,7 +42,7 @@ def test_the_darker_scales_are_the_converged_one_with_darker_nights_and_its_swee
 
     dark, base = SCALES[name], SCALES["converged"]
     differ = {k for k, v in asdict(dark).items() if asdict(base)[k] != v}
-    assert differ == {"name", "seeds", "wnet_seeds", "classmean_seeds", "degradation", "precision", "baseline"}
+    assert differ == {"name", "seeds", "wnet_seeds", "classmean_seeds", "degradation", "precision", "baseline", "sets"}
     assert dark.baseline == "converged" and base.baseline is None
     assert dark.precision == "fp32" and base.precision is None  # the pair's precision on any machine
     assert dark.generator_settings().night_light == night_light and dark.seeds == (0,)

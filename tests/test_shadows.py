@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rgbdvs.degradation import Degradation
+from rgbdvs.synthetic.degradation import Degradation
 from rgbdvs.synthetic import Box, BoxArray, Scene, UniformGround, render_sample
 from rgbdvs.synthetic.scene import rotate_z
 from rgbdvs.synthetic.shadows import segments_blocked
@@ -81,7 +81,7 @@ def test_occlusion_only_darkens_and_casts_a_shadow_on_the_road():
     road = shaded.mask[:, 1].astype(bool)
     shadow = road & (b < 0.8 * a)
     assert shadow[0].sum() >= 5 and shadow[1:].sum() == 0  # in the front view only: the lamp is ahead
-    assert (a == b)[road].mean() > 0.5  # the road the lamp still sees is lit exactly as before
+    assert (a == b)[road].mean() > 0.5  # the road the lamp sees is lit exactly as without occlusion
     assert shaded.rgb[0][shadow[0]].mean() < lit.rgb[0][shadow[0]].mean()
 
 

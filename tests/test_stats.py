@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rgbdvs.stats import (compare_pairs, draw, load_per_sample, paired_bootstrap, verdict,
+from rgbdvs.analysis.stats import (compare_pairs, draw, load_per_sample, paired_bootstrap, verdict,
                           write_csv)
 
 TOD = ("morning", "noon", "evening", "night")
@@ -176,7 +176,7 @@ def test_load_per_sample_and_csv(tmp_path):
 
 
 def test_gap_figure_draws_one_point_per_row(tmp_path):
-    from rgbdvs.gap_figure import gap_figure, panel_rows
+    from rgbdvs.analysis.gap_figure import gap_figure, panel_rows
 
     table = synthetic_table(rng=np.random.default_rng(5))
     table = pd.concat([table, table.assign(set="B")], ignore_index=True)

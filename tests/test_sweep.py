@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from rgbdvs.data import AuthorsLayoutDataset
-from rgbdvs.degradation import Degradation
-from rgbdvs.rgb_signal import MEASURE_NAMES, boundary_mask, boundary_pairs, class_labels, noise_sd_8bit, rgb_signal
-from rgbdvs.sweep import (DVS_MODELS, SWEEP_LEVELS, SWEEP_STREAM, sweep_degradation, sweep_levels,
+from rgbdvs.synthetic.degradation import Degradation
+from rgbdvs.synthetic.rgb_signal import MEASURE_NAMES, boundary_mask, boundary_pairs, class_labels, noise_sd_8bit, rgb_signal
+from rgbdvs.synthetic.sweep import (DVS_MODELS, SWEEP_LEVELS, SWEEP_STREAM, sweep_degradation, sweep_levels,
                           write_sweep_set)
 from rgbdvs.synthetic import sample_scene
 

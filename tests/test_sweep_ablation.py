@@ -1,4 +1,4 @@
-"""rgbdvs.sweep_ablation: A1's DVS ablation as pseudo-models, binned like the sweep's gaps."""
+"""rgbdvs.analysis.sweep_ablation: A1's DVS ablation as pseudo-models, binned like the sweep's gaps."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rgbdvs.ablation import AblationResult
-from rgbdvs.sweep_ablation import ABLATED_MODEL, LINEAR_METRICS, NO_CHANGE, ablation_changes, ablation_table
+from rgbdvs.analysis.ablation import AblationResult
+from rgbdvs.analysis.sweep_ablation import ABLATED_MODEL, LINEAR_METRICS, NO_CHANGE, ablation_changes, ablation_table
 
 N = 40  # sweep samples: boundary CNR 0..7.8, the low half (< 4) loses 0.1 TM without its events
 # (and 0.05 with a matched donor's)

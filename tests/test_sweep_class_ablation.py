@@ -1,4 +1,4 @@
-"""rgbdvs.sweep_class_ablation: the class-mean arm's per-class IoU change by day and night light."""
+"""rgbdvs.analysis.sweep_class_ablation: the class-mean arm's per-class IoU change by day and night light."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rgbdvs.ablation import AblationResult
-from rgbdvs.sweep_class_ablation import class_ablation_figure, class_ablation_table, sweep_conditions
+from rgbdvs.analysis.ablation import AblationResult
+from rgbdvs.analysis.sweep_class_ablation import class_ablation_figure, class_ablation_table, sweep_conditions
 
 N = 24  # scenes: 0-7 by day, 8-15 night at light 1, 16-23 night at 1/10; DVS models alternate
 

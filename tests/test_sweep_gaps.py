@@ -1,4 +1,4 @@
-"""rgbdvs.sweep_gaps: the A1 − A0 gap per degradation level, on tables with a known effect."""
+"""rgbdvs.analysis.sweep_gaps: the A1 − A0 gap per degradation level, on tables with a known effect."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rgbdvs.sweep_gaps import bin_samples, sweep_figure, sweep_gaps
+from rgbdvs.analysis.sweep_gaps import bin_samples, sweep_figure, sweep_gaps
 
 N = 320
 
@@ -84,7 +84,7 @@ def test_figure_has_one_line_per_group_and_a_bar_per_cell(tmp_path):
 def test_figure_titles_wrap_only_where_two_would_overlap():
     gaps = sweep_gaps(_table(), set_name="A", x="snr", groups=("dvs_model",), bins=2, n_boot=20)
     titles = [ax.get_title() for ax in sweep_figure(gaps, groups=("dvs_model",)).axes]
-    assert "tm: A1 − A0 (< 0: A1 better)" in titles  # short: one line, as before
+    assert "tm: A1 − A0 (< 0: A1 better)" in titles  # short: one line
     arms = gaps.assign(model_a="A1-classmean", model_b="A0-classmean")
     titles = [ax.get_title() for ax in sweep_figure(arms, groups=("dvs_model",)).axes]
     assert "tm: A1-classmean − A0-classmean\n(< 0: A1-classmean better)" in titles

@@ -35,10 +35,10 @@ def _fake_sweep(monkeypatch, written):
         (root / "sweep.json").write_text(json.dumps({"n": n, "image_size": image_size}))
         written.append((set_name, n))
 
-    fake = types.ModuleType("rgbdvs.sweep")
+    fake = types.ModuleType("rgbdvs.synthetic.sweep")
     fake.write_sweep_set, fake.SWEEP_STREAM = write_sweep_set, 10
     fake.SWEEP_LEVELS, fake.DVS_MODELS = {"night_light": NIGHT_LIGHT}, {"carla": {}}
-    monkeypatch.setitem(sys.modules, "rgbdvs.sweep", fake)
+    monkeypatch.setitem(sys.modules, "rgbdvs.synthetic.sweep", fake)
     data = sys.modules["rgbdvs.data"]
     ordinary = data.AuthorsLayoutDataset
 
@@ -209,7 +209,7 @@ def _counting(monkeypatch, module, name: str, calls: list, which):
 def test_a_seed_joining_the_sweep_ablation_is_the_only_one_ablated_again(tmp_path, stand_ins, monkeypatch):  # noqa: F811
     """reproduce._per_run: the rerun for a new seed ablates that seed alone and writes the bytes a
     fresh directory, ablating every seed, writes; --force ablates them all again."""
-    import rgbdvs.ablation as ablation
+    import rgbdvs.analysis.ablation as ablation
 
     calls = []
     _counting(monkeypatch, ablation, "ablate_dvs", calls, lambda args, kwargs: kwargs["seed"])

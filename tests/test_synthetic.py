@@ -141,7 +141,7 @@ def test_bad_names_raise():
 
 
 def test_conditions_grid_renders_one_scene_under_all_sixteen_conditions():
-    from rgbdvs.figures import conditions_grid
+    from rgbdvs.analysis.figures import conditions_grid
 
     fig = conditions_grid(image_size=32)
     images = [ax.images[0].get_array() for ax in fig.axes]

@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rgbdvs import thin_objects as thin
-from rgbdvs.welch import t_cdf, t_quantile
+from rgbdvs.analysis import thin_objects as thin
+from rgbdvs.analysis.welch import t_cdf, t_quantile
 
 
 def _runs(values: dict[tuple[str, str], list[float]]) -> pd.DataFrame:

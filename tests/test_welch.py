@@ -1,4 +1,4 @@
-"""rgbdvs.welch: Student's t quantiles against printed tables, Welch's interval by hand, coverage, the
+"""rgbdvs.analysis.welch: Student's t quantiles against printed tables, Welch's interval by hand, coverage, the
 permutation p, Holm, TOST and pooling by hand, and the noncentral-t power against simulation."""
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rgbdvs.welch import (noncentral_t_sf, permutation_p, pooled_welch, seeds_for_power, t_cdf, t_quantile,
+from rgbdvs.analysis.welch import (noncentral_t_sf, permutation_p, pooled_welch, seeds_for_power, t_cdf, t_quantile,
                           tost_margin, upper_bound, welch_half_width, welch_interval, welch_power)
 
 

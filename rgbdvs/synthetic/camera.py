@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rgbdvs.constants import VIEWS
-from rgbdvs.degradation import DEFAULT_GAIN_CAP, DEFAULT_READ_NOISE_E, MIN_GAIN
+from rgbdvs.synthetic.degradation import DEFAULT_GAIN_CAP, DEFAULT_READ_NOISE_E, MIN_GAIN
 
 VIEW_YAW = {"front": 0.0, "left": np.pi / 2, "right": -np.pi / 2, "back": np.pi}
 

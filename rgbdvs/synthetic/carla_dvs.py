@@ -9,13 +9,13 @@ light), and by day the tone curve compresses contrast (sparser events).
 
 :func:`rgbdvs.events.DVSEmulator` already reads uint8 RGB frames this way (luminance / 255),
 so the CARLA model is that emulator fed with the 8-bit frames; the ``"linear"`` source feeds
-it the exposed linear light instead (the generator's behaviour before this module).
+it the exposed linear light instead (the default source).
 
 CARLA's threshold noise (``sigma_pos`` / ``sigma_neg``, here ``sigma_cp`` / ``sigma_cm``) and
 refractory period (:class:`DVSNoise`) apply to either source: per-pixel thresholds
 N(C, sigma), clipped at ``rgbdvs.events.MIN_THRESHOLD``, drawn per view from a seed, so one
 seed gives the same events. With sigma 0 and no refractory period the emulator runs exactly
-as before.
+as the noiseless one, with no seed drawn.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from typing import Sequence
 
 import numpy as np
 
-from rgbdvs.degradation import DVS_SOURCES
+from rgbdvs.synthetic.degradation import DVS_SOURCES
 from rgbdvs.events import MIN_THRESHOLD, DVSEmulator, dvs_step, frame_intensity, log_intensity
 
 __all__ = ["DVS_SOURCES", "DVSNoise", "carla_events", "child_seed", "linear_events", "events_for_source",
@@ -155,7 +155,7 @@ def events_for_source(source: str, frames_8bit: np.ndarray | None, frames_linear
         raise ValueError(f"events_for_source: frames must be (2, V, H, W, 3), got shape {frames.shape}")
     t0, t1 = timestamps_ns
     fn = _SOURCE_FUNCTIONS[source]
-    if noise is None or noise.is_ideal:  # today's call, no seed needed
+    if noise is None or noise.is_ideal:  # the noiseless emulator, no seed needed
         return [fn(frames[0, v], frames[1, v], t0, t1, **emulator_kwargs) for v in range(frames.shape[1])]
     return [fn(frames[0, v], frames[1, v], t0, t1, noise=noise, seed=child_seed(seed, v), **emulator_kwargs)
             for v in range(frames.shape[1])]

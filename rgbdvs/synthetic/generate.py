@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rgbdvs.constants import VIEWS
-from rgbdvs.degradation import Degradation, resolve_degradation
+from rgbdvs.synthetic.degradation import Degradation, resolve_degradation
 from rgbdvs.encoding import PALETTE, depth_to_log_gray, image_to_tensor, palette_to_mask, uint8_to_unit
 from rgbdvs.events import rasterize
 from rgbdvs.splits import DEFAULT_SIZES, SETS, SPLITS, SetSpec, split_spec  # noqa: F401 (re-exported)
@@ -242,7 +242,7 @@ def sample_scene(set_name: str, split: str, index: int, *, seed: int = 0,
     Every draw comes from one generator in a fixed order (conditions, ego, vehicles,
     pedestrians, sun, texture seed): reordering the helpers changes every sample.
     ``stream``: words appended to the sample's seed, another stream of scenes of the same
-    split (the sweep set's, rgbdvs.sweep); () is the data set's own.
+    split (the sweep set's, rgbdvs.synthetic.sweep); () is the data set's own.
     """
     spec = split_spec(set_name, split)
     if index < 0:
@@ -261,7 +261,7 @@ def sample_scene(set_name: str, split: str, index: int, *, seed: int = 0,
                   ego_xy=tuple(ego.xy), ego_yaw=float(ego.yaw), ego_speed=ego.speed, weather=weather,
                   time_of_day=time_of_day, lamps=town.lamps, sun_azimuth=sun_azimuth,
                   texture_seed=int(rng.integers(2 ** 31)))
-    if weather == "foggy":  # drawn from the texture seed, so the scene draw above is unchanged
+    if weather == "foggy":  # drawn from the texture seed: the scene's generator draws nothing for fog
         scene.visibility_m = round(float(np.random.default_rng(scene.texture_seed).uniform(30, 80)), 2)
     return scene, _scene_meta(spec, index, seed, scene)
 
@@ -324,7 +324,7 @@ def _settings(degradation: Degradation | None, dvs_source: str | None, where: st
 
 def _camera_for(degradation: Degradation, camera: CameraModel | None) -> CameraModel:
     """The RGB camera: ``camera`` (None: the default one) with the degradation's read noise and
-    gain cap where they differ from today's; a custom camera and such a change are refused."""
+    gain cap where they differ from the defaults; a custom camera and such a change are refused."""
     if not degradation.changes_camera:
         return camera or CameraModel()
     if camera is not None:
@@ -356,13 +356,13 @@ def render_sample(scene: Scene, meta: dict, *, image_size: int = 128, noise_seed
                   degradation: Degradation | None = None) -> Sample:
     """Render frames 1 and 2 of a scene; RGB/mask/depth from frame 2, DVS from 1 → 2.
 
-    ``dvs_source``: "linear" (events from the exposed linear light, the generator's sensor
-    before CARLA's model was added) or "carla" (events from both frames captured in 8 bits
+    ``dvs_source``: "linear" (events from the exposed linear light, an ideal sensor on the
+    scene's light) or "carla" (events from both frames captured in 8 bits
     by the RGB camera's pipeline, CARLA's formula: rgbdvs.synthetic.carla_dvs). Frame 2's
     8-bit capture is the RGB image either way, so the two sources differ in the DVS only.
     None: the degradation's (default "linear"). ``keep_8bit`` keeps frame 1's 8-bit capture
     under "linear" too (always kept for "carla"). ``degradation``: night light, the camera's
-    read noise and gain cap, lamp shadows and the DVS model (rgbdvs.degradation; None: today's);
+    read noise and gain cap, lamp shadows and the DVS model (rgbdvs.synthetic.degradation; None: the defaults);
     its non-default fields are added to the metadata.
     """
     degradation = _settings(degradation, dvs_source, "render_sample")
@@ -379,7 +379,7 @@ def render_sample(scene: Scene, meta: dict, *, image_size: int = 128, noise_seed
     # One exposure for both frames, so that exposure changes make no events.
     gain = camera.gain(f2.linear)
     # Frame 1 reuses frame 2's noise draw: CARLA renders without temporal sensor noise, so a
-    # static pixel must not fire; the copy also leaves the RGB image and the rng stream as before.
+    # static pixel must not fire; the copy also keeps frame 1's capture out of the RGB image and the rng stream.
     frame1_rng = copy.deepcopy(rng)
     rgb = camera.capture(f2.linear, gain, rng)
     rgb_frame1 = camera.capture(f1.linear, gain, frame1_rng) if (dvs_source == "carla" or keep_8bit) else None
@@ -401,7 +401,7 @@ def generate_sample(set_name: str, split: str, index: int, *, seed: int = 0,
                     degradation: Degradation | None = None) -> Sample:
     """Sample `index` of (set, split), generated alone from its own seed.
 
-    ``dvs_source`` / ``degradation``: as render_sample (None: today's generator).
+    ``dvs_source`` / ``degradation``: as render_sample (None: the defaults).
     """
     degradation = _settings(degradation, dvs_source, "generate_sample")
     scene, meta = sample_scene(set_name, split, index, seed=seed)
@@ -419,7 +419,7 @@ def generate_split(set_name: str, split: str, indices, *, seed: int = 0, image_s
                    dvs_source: str | None = None, degradation: Degradation | None = None):
     """Yield the samples of `indices` in order, generated by a Pool of `workers` processes
     (None: all cores, 0 or 1: this process). Prints samples/s at the end.
-    ``dvs_source`` / ``degradation``: as render_sample (None: today's generator)."""
+    ``dvs_source`` / ``degradation``: as render_sample (None: the defaults)."""
     degradation = _settings(degradation, dvs_source, "generate_split")
     jobs = [(set_name, split, int(i), seed, image_size, degradation) for i in indices]
     yield from run_jobs(_worker, jobs, desc=f"set {set_name} {split}", workers=workers, progress=progress,

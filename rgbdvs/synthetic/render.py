@@ -345,8 +345,8 @@ def render_frame(scene: Scene, time_s: float, rig: CameraRig, *, lighting: Light
                  rng: np.random.Generator | None = None, lamp_occlusion: bool = False) -> Frame:
     """Render all four views of `scene` at time `time_s` (seconds).
 
-    ``lamp_occlusion``: street lamps and headlights cast the boxes' shadows (off: they light
-    through everything, the generator's behaviour before the setting).
+    ``lamp_occlusion``: street lamps and headlights cast the boxes' shadows (off, the default:
+    they light through everything).
     """
     light = lighting or make_lighting(scene.weather, scene.time_of_day, sun_azimuth=scene.sun_azimuth)
     boxes = scene.boxes.at(time_s)

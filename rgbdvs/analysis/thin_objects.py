@@ -5,7 +5,7 @@ the paper's joint Dice neither A0 nor A1 learns these classes here, so the compa
 the two arms trained with the class-mean Dice, which do: ``A1-classmean`` against ``A0-classmean``.
 
 Pre-registered analysis (``ENDPOINTS``, ``ALPHA``, ``MIN_SEEDS``; nothing here is chosen after
-seeing the new runs):
+seeing the runs it decides):
 
 - unit: one training run; its value is the class's IoU over the whole test split (ratio of the
   summed per-sample intersections and unions, as ``per_class.csv`` reports it), so the seeds carry
@@ -29,7 +29,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from rgbdvs.welch import holm, t_cdf, t_quantile  # noqa: F401 (holm: part of this module's API)
+from rgbdvs.analysis.welch import holm, t_cdf, t_quantile  # noqa: F401 (holm: part of this module's API)
 
 __all__ = ["ARMS", "ALPHA", "ENDPOINTS", "MIN_SEEDS", "Endpoint", "analyse", "holm", "pooled_gap",
            "power", "read_committed_arms", "run_values"]

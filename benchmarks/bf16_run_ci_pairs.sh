@@ -1,6 +1,7 @@
 #!/bin/bash
-# Paired fp32/bf16 check at the ci scale (the medium run could not finish on the loaded machine).
-cd /work/wt-speed
+# Paired fp32/bf16 check at the ci scale (minutes a run on 2 cores, where the medium scale takes hours);
+# benchmarks/bf16_compare_ci.py compares the pairs. Runs from the repository root, wherever it is called from.
+cd "$(dirname "$0")/.."
 export PYTHONPATH=$PWD OMP_NUM_THREADS=1
 for seed in 0 1 2; do
   for prec in bf16 fp32; do

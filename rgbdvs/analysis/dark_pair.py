@@ -29,8 +29,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from rgbdvs.stats import SAMPLE_KEY, better_direction
-from rgbdvs.sweep_gaps import bin_samples, finish_panel, plot_with_cis, save_figure
+from rgbdvs.analysis.stats import SAMPLE_KEY, better_direction
+from rgbdvs.analysis.sweep_gaps import bin_samples, finish_panel, plot_with_cis, save_figure
 
 __all__ = ["METRICS", "MODELS", "QUANTITIES", "SCENE_COLUMNS", "by_condition", "by_read_noise", "dark_pair_figure",
            "read_noise_figure", "scene_table", "shifts"]

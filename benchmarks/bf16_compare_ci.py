@@ -1,6 +1,7 @@
-"""fp32 vs bf16 test results of the paired runs of run_ci_pairs.sh → comparison.csv (and a printout).
+"""fp32 vs bf16 test results of the paired runs of bf16_run_ci_pairs.sh → results/bf16_check/runs.csv and
+comparison.csv (and a printout).
 
-    python results/bf16_check/compare.py [runs/bf16_check]
+    python benchmarks/bf16_compare_ci.py [runs/bf16_check]
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ summary = paired.groupby("model").agg(
     bf16_sd=("bf16", "std"), mean_difference=("bf16_minus_fp32", "mean"),
     sd_of_difference=("bf16_minus_fp32", "std"))
 summary["difference_over_fp32_sd"] = summary["mean_difference"] / summary["fp32_sd"]
-out = Path(__file__).parent
+out = Path(__file__).resolve().parents[1] / "results" / "bf16_check"
 runs_table.sort_values(["model", "seed", "precision"]).to_csv(out / "runs.csv", index=False)
 summary.reset_index().to_csv(out / "comparison.csv", index=False)
 pd.set_option("display.width", 160)

@@ -4,7 +4,7 @@ Each finished run is committed as ``results/<scale>/runs/<tag>/`` (``manifest.js
 ``eval/fps.json``). The ledger puts what a reader needs to judge a run's training beside its tag:
 epochs, best epoch and its validation TM, what ended the training (the early stop or the epoch cap),
 minutes spent in epochs, the machine that evaluated it, the precision and, for bf16, which kernels
-computed it. ``python -m rgbdvs.ledger results/converged`` writes ``results/converged/ledger.csv``.
+computed it. ``python -m rgbdvs.analysis.ledger results/converged`` writes ``results/converged/ledger.csv``.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def ended_by(manifest: Mapping[str, Any]) -> str:
 
 def bf16_kernels(manifest: Mapping[str, Any]) -> str:
     """Which kernels computed a bf16 run ("native", "fp32-emulated"), "not recorded" for a bf16 run
-    whose manifest predates that field, and "" for a run in another precision."""
+    whose manifest lacks that field, and "" for a run in another precision."""
     if manifest["key"]["train"]["precision"] != "bf16":
         return ""
     return (manifest.get("committed_on") or {}).get("bf16_kernels") or "not recorded"
@@ -87,7 +87,7 @@ def write_ledger(scale_dir: str | Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m rgbdvs.ledger", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m rgbdvs.analysis.ledger", description=__doc__.split("\n")[0])
     parser.add_argument("scale_dirs", nargs="+", help="results/<scale> folders with committed runs/")
     for scale_dir in parser.parse_args(argv).scale_dirs:
         print(write_ledger(scale_dir))

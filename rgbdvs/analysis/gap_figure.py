@@ -1,11 +1,11 @@
-"""The gaps figure: paired model differences with their bootstrap CIs (from rgbdvs.stats).
+"""The gaps figure: paired model differences with their bootstrap CIs (from rgbdvs.analysis.stats).
 
 One row of panels per (comparison, test set). Left: the TM gap overall and per condition
 (time of day, ego moving or still, weather). Right: the IoU gaps on the whole test set —
 the paper's joint IoU, the class-mean IoU and each class. A point is the point estimate, its
 bar the CI; colour is the verdict where the table has one (``compare_pairs``), black where
 it has none (``exploratory_gaps``: the gaps are exploratory, the verdicts are the claims'). Built without pyplot,
-as rgbdvs.figures: the function returns a ``Figure``.
+as rgbdvs.analysis.figures: the function returns a ``Figure``.
 
 Every point has gid ``gap:<set>/<model_a>-<model_b>/<condition>=<value>/<metric>`` and its
 bar ``ci:`` + the same, so tests (and notebooks) can find them.
@@ -18,7 +18,7 @@ from pathlib import Path
 import pandas as pd
 from matplotlib.figure import Figure
 
-from rgbdvs.figures import save_png
+from rgbdvs.analysis.figures import save_png
 
 __all__ = ["VERDICT_COLOURS", "gap_figure", "panel_rows"]
 
@@ -53,7 +53,7 @@ def _draw(ax, rows: pd.DataFrame, labels: list[str], tag: str) -> None:
 
 
 def gap_figure(table: pd.DataFrame, *, condition_metric: str = "tm", path: str | Path | None = None) -> Figure:
-    """Draw every comparison of ``table`` (the output of ``rgbdvs.stats.compare_pairs``)."""
+    """Draw every comparison of ``table`` (the output of ``rgbdvs.analysis.stats.compare_pairs``)."""
     missing = [c for c in _NEEDED if c not in table]
     if missing:
         raise ValueError(f"gap_figure: table lacks column(s) {missing}; has {list(table.columns)}")

@@ -37,8 +37,8 @@ underestimates the seed-to-seed variance by a factor (k − 1)/k, so the CIs are
 not too wide. Measured on null tables where seeds dominate (seed sd 0.01, noise sd 0.02,
 50 samples, 150 repeats): a nominal 95 % CI covers 0 in 85 % of repeats with 3 seeds per
 model, 89 % with 5 and 94 % with 8. So the bootstrap is a secondary interval: the claims'
-verdicts (``rgbdvs.claims``) come from Welch's interval over the per-seed values
-(``per_seed_values``, ``rgbdvs.welch``), and ``exploratory_gaps`` puts that interval, its p and
+verdicts (``rgbdvs.analysis.claims``) come from Welch's interval over the per-seed values
+(``per_seed_values``, ``rgbdvs.analysis.welch``), and ``exploratory_gaps`` puts that interval, its p and
 the exact permutation p beside every bootstrap row of ``gaps.csv``, Holm-adjusted within each
 family of subset rows, with no verdict.
 """
@@ -229,7 +229,7 @@ def per_seed_values(table: pd.DataFrame, *, set_name: str, model: str, mask: np.
                     classes: Sequence[str] = CLASSES) -> dict[str, np.ndarray]:
     """Each quantity of ``paired_bootstrap`` for every training seed of ``model`` on ``set_name`` (seed
     order), on the test samples ``mask`` selects (sorted by sample key; default all): the values
-    Welch's interval and the permutation test treat as one observation each (``rgbdvs.welch``)."""
+    Welch's interval and the permutation test treat as one observation each (``rgbdvs.analysis.welch``)."""
     runs, _ = _runs(table, set_name, model)
     weights = np.ones((1, len(runs[0]))) if mask is None else np.asarray(mask, np.float64)[None, :]
     classes = [c for c in classes if f"iou_{c}" in runs[0] or f"inter_{c}" in runs[0]]
@@ -355,7 +355,7 @@ def seed_level_tests(table: pd.DataFrame, *, set_name: str, model_a: str, model_
     """For each (subset, metric) of ``paired_bootstrap``: Welch's 95 % interval of A − B over the
     per-seed values (``per_seed_values``), its two-sided p, and the exact permutation p over the
     seed labels; NaN where a model has one seed (no seed spread to measure)."""
-    from rgbdvs.welch import permutation_p, welch_interval
+    from rgbdvs.analysis.welch import permutation_p, welch_interval
 
     runs_a, _ = _runs(table, set_name, model_a)
     rows = []
@@ -379,10 +379,10 @@ def exploratory_gaps(table: pd.DataFrame, pairs: Sequence[tuple[str, str]], *, c
     """``compare_pairs`` with each row's seed-level tests (``seed_level_tests``) and no verdict.
 
     The subset rows (time of day, ego, weather) are exploratory looks, not the paper's claims
-    (``rgbdvs.claims`` decides those): each belongs to a family, one comparison's one metric on
+    (``rgbdvs.analysis.claims`` decides those): each belongs to a family, one comparison's one metric on
     one set over all its subsets, and ``p_holm`` is Holm's adjustment of ``p_welch`` within it, so
     that a family's many looks do not read as findings one by one. Whole-set rows carry no family."""
-    from rgbdvs.welch import holm
+    from rgbdvs.analysis.welch import holm
 
     gaps = compare_pairs(table, pairs, claims_a_better=claims_a_better, **kwargs)
     tests = pd.concat([seed_level_tests(table, set_name=s, model_a=a, model_b=b,
@@ -452,10 +452,10 @@ def write_csv(frame: pd.DataFrame, path: str | Path) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m rgbdvs.stats <eval dir> [out.csv] [--n-boot N] [--seed S]``: print the TM rows."""
+    """``python -m rgbdvs.analysis.stats <eval dir> [out.csv] [--n-boot N] [--seed S]``: print the TM rows."""
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m rgbdvs.stats", description=main.__doc__)
+    parser = argparse.ArgumentParser(prog="python -m rgbdvs.analysis.stats", description=main.__doc__)
     parser.add_argument("eval_dir")
     parser.add_argument("out", nargs="?")
     parser.add_argument("--n-boot", type=int, default=2000)

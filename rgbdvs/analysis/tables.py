@@ -47,7 +47,7 @@ def _fps_cell(group: pd.DataFrame, reference: str | None) -> dict:
     """A row's FPS: the mean over its runs timed on ``reference`` (the table's machine), or, if
     none was, on the machine that timed most of them. FPS from different machines do not compare,
     so runs timed elsewhere stay out of the cell and are named in ``fps_elsewhere``."""
-    if reference is None:  # older results: no machine recorded
+    if reference is None:  # results without fps_device: no machine recorded
         return {"fps": float(group["fps"].mean())}
     devices = group["fps_device"].astype(str)
     device = reference if (devices == reference).any() else most_timing_machine(devices.value_counts())

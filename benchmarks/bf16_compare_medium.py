@@ -1,12 +1,12 @@
 """bf16 against fp32 at the medium scale: test TM of A0 and A1 on set A, 3 training seeds each.
 
-    python results/bf16_check/compare_medium.py [results/medium] [results/bf16/medium]
+    python benchmarks/bf16_compare_medium.py [results/medium] [results/bf16/medium]
 
 fp32: the committed medium runs (results/medium); bf16: `reproduce --scale medium --precision bf16
---sets A --out results/bf16` (results/bf16/medium). Same data (the generator's output for data seed 0
-is unchanged), same seeds and schedule; only the precision differs. Writes medium.csv beside this file:
+--sets A --out results/bf16` (results/bf16/medium). Same data (data seed 0 of the same generator),
+same seeds and schedule; only the precision differs. Writes results/bf16_check/medium.csv:
 per model, each precision's mean ± seed sd of test TM, and the bf16 − fp32 difference with a 95 % CI
-from rgbdvs.stats' hierarchical bootstrap (training seeds resampled per precision, the 200 test
+from rgbdvs.analysis.stats' hierarchical bootstrap (training seeds resampled per precision, the 200 test
 samples shared), to set against the seed spread.
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from rgbdvs import stats
+from rgbdvs.analysis import stats
 
 fp32_dir = Path(sys.argv[1] if len(sys.argv) > 1 else "results/medium")
 bf16_dir = Path(sys.argv[2] if len(sys.argv) > 2 else "results/bf16/medium")
@@ -26,7 +26,7 @@ bf16_dir = Path(sys.argv[2] if len(sys.argv) > 2 else "results/bf16/medium")
 def per_sample(results: Path, precision: str) -> pd.DataFrame:
     table = stats.load_per_sample(results / "eval")
     table = table[(table["set"] == "A") & table["model"].isin(["A0", "A1"])]
-    # the committed fp32 tables predate the per-class pixel counts: compare like with like
+    # the committed fp32 tables lack the per-class pixel counts: compare like with like
     table = table.drop(columns=[c for c in table if c.startswith(("inter_", "union_"))])
     return table.assign(model=table["model"] + "-" + precision)
 
@@ -44,6 +44,6 @@ for model in ("A0", "A1"):
                  "ci_low": tm["ci_low"], "ci_high": tm["ci_high"],
                  "difference_over_fp32_seed_sd": tm["difference"] / fp32.std()})
 summary = pd.DataFrame(rows)
-summary.to_csv(Path(__file__).with_name("medium.csv"), index=False)
+summary.to_csv(Path(__file__).resolve().parents[1] / "results" / "bf16_check" / "medium.csv", index=False)
 pd.set_option("display.width", 200)
 print(summary.round(4).to_string(index=False))

@@ -1,10 +1,10 @@
 """The paper's claims (SPEC), each checked against one scale's results.
 
 `claims_table` decides every comparative claim from the per-seed test values (one training
-run = one observation; ``rgbdvs.welch`` says why the seeds are the unit), by one set of rules:
+run = one observation; ``rgbdvs.analysis.welch`` says why the seeds are the unit), by one set of rules:
 
 * the headline interval is Welch's 95 % t interval of A − B over the seeds, with the exact
-  permutation p over the seed labels beside it; the hierarchical bootstrap (``rgbdvs.stats``),
+  permutation p over the seed labels beside it; the hierarchical bootstrap (``rgbdvs.analysis.stats``),
   too narrow at few seeds, stays as a secondary column;
 * **held** / **refuted**: Welch's interval excludes 0 on the paper's side / the other side;
 * **smaller than claimed**: the one-sided 95 % upper bound of the claimed advantage lies below
@@ -12,7 +12,7 @@ run = one observation; ``rgbdvs.welch`` says why the seeds are the unit), by one
   positive advantage, so the bound must lie below 0);
 * **equivalent**: TOST at 5 % puts A − B within the margin declared for its unit
   (``EQUIVALENCE_MARGINS``, fixed here before any result is read);
-* **undecided** otherwise, with the power at today's seeds and the seeds per model for 80 %
+* **undecided** otherwise, with the power at the seeds run and the seeds per model for 80 %
   power at the paper's effect, from the measured seed spread (``welch.welch_power``);
 * before any of these: a baseline that does not fit its own training set (training TM at its
   best epoch more than ``FIT_TOLERANCE`` above the compared model's) gives "not tested:
@@ -25,7 +25,7 @@ refuted where Welch's interval lies wholly outside it. The speed claims keep poi
 FPS measured on one machine. The ``basis`` line says how every run's training ended (early
 stop or the epoch cap), counted per model group (``training_ledger``, ``basis_line``).
 
-`check_claims(results)` (the descriptive first version, kept for notebook 05) turns what `reproduce` wrote (Table 1 rows, per-class IoU, the
+`check_claims(results)` (descriptive, used by notebook 05) turns what `reproduce` wrote (Table 1 rows, per-class IoU, the
 breakdown by condition) into one row per claim: the paper's evidence, ours, and a verdict.
 A verdict is "held" or "did not hold" from the numbers alone; where seeds give a spread, a
 gap smaller than that spread is called "held, within seed spread" so that a one-seed
@@ -40,13 +40,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rgbdvs import stats
+from rgbdvs.analysis import stats
 from rgbdvs.constants import CLASSMEAN_ARMS
-from rgbdvs.welch import (permutation_p, pooled_welch, seeds_for_power, t_cdf, tost_margin, upper_bound,
+from rgbdvs.analysis.welch import (permutation_p, pooled_welch, seeds_for_power, t_cdf, tost_margin, upper_bound,
                           welch_half_width, welch_interval, welch_power)
 from rgbdvs.runs import Results, RunTag
 from rgbdvs.splits import SETS, dataset_label
-from rgbdvs.tables import most_timing_machine, one_machine_fps
+from rgbdvs.analysis.tables import most_timing_machine, one_machine_fps
 
 # The paper's largest A1-vs-W-Net TM gap (test B: 0.220 vs 0.186); "comparable" means no larger.
 COMPARABLE_TM = 0.035
@@ -227,7 +227,7 @@ def _tost_p(interval: dict, margin: float) -> float:
 
 
 def _power_fields(a: np.ndarray, b: np.ndarray, claim: Claim) -> dict:
-    """The power at today's seeds to detect the paper's effect, and the seeds per model for POWER."""
+    """The power at the seeds run to detect the paper's effect, and the seeds per model for POWER."""
     if not claim.paper_effect:
         return {"power": np.nan, "seeds_for_power": None,
                 "power_note": "no power: the paper gives no size for this effect"}
@@ -413,11 +413,11 @@ def _pooled_tm_row(inputs: _Inputs, sets: list[str]) -> list[dict]:
 
 
 def _thin_object_rows(inputs: _Inputs, sets: list[str]) -> list[dict]:
-    """The pre-registered thin-object endpoints (``rgbdvs.thin_objects``: both sets pooled with the set
+    """The pre-registered thin-object endpoints (``rgbdvs.analysis.thin_objects``: both sets pooled with the set
     a fixed effect) under this module's rules: one run of an arm on a set gives "undecided (one
     seed)"; the primary endpoint is decided by its interval, a secondary one needs its Holm-adjusted
     p below the level as well."""
-    from rgbdvs import thin_objects
+    from rgbdvs.analysis import thin_objects
 
     fused, plain = thin_objects.ARMS
     if not sets or any(_misfit(inputs.train_tm, s, Claim("", fused, plain, "", "IoU", "positive")) for s in sets):
@@ -487,7 +487,7 @@ def claim_rows(table: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0,
 
 def paper_tm_gaps() -> dict[str, float]:
     """The paper's A1 − A0 test TM per set, from its Table 1 (set A −0.008, set B −0.007)."""
-    from rgbdvs.tables import paper_table1
+    from rgbdvs.analysis.tables import paper_table1
 
     tm = paper_table1().set_index(["dataset", "model"])["tm"]
     return {name: round(float(tm[(dataset_label(name), "A1")] - tm[(dataset_label(name), "A0")]), 3) for name in SETS}
@@ -611,8 +611,7 @@ SPEED_CLAIMS = (("A0", "A1", "A0 is faster than A1"), ("A1", "W-Net", "one A1 is
 def _speed_rows(fps: pd.DataFrame) -> list[dict]:
     """The speed claims (point verdicts on FPS), for the sets whose rows exist. ``fps`` has a row per
     run (test_results.csv) or per model (table1.csv): dataset, model, fps and, where known,
-    fps_device (in tables from before a row's cell kept to one machine, "a; b" for a row of
-    runs timed on several). FPS timed on different
+    fps_device ("a; b" in a table whose row pools runs timed on several machines). FPS timed on different
     machines do not compare, so a claim is decided on one machine that timed runs of both models
     (of those, the one that timed the most), from the mean FPS of the runs timed there."""
     rows = []

@@ -1,11 +1,11 @@
 """The A1 − A0 gap as a function of how much the RGB camera loses (the sweep beyond the paper).
 
-Input: the long per-sample table of ``rgbdvs.stats.load_per_sample``, whose rows carry each
+Input: the long per-sample table of ``rgbdvs.analysis.stats.load_per_sample``, whose rows carry each
 test sample's degradation levels as columns (the sweep set's metadata: darkness, read noise,
 DVS model, ...) and an RGB signal-to-noise measure. :func:`sweep_gaps` cuts the samples into
 cells — one per combination of the ``groups`` columns (e.g. DVS model × ego moving/still) and
 bin of the ``x`` column — and in each cell computes the paired difference with the
-hierarchical bootstrap of ``rgbdvs.stats.paired_bootstrap`` (seeds of each model resampled,
+hierarchical bootstrap of ``rgbdvs.analysis.stats.paired_bootstrap`` (seeds of each model resampled,
 then the cell's test samples, shared by every run). :func:`sweep_figure` draws the gaps
 against ``x``, one line per group.
 """
@@ -20,7 +20,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullLocator
 
-from rgbdvs import stats
+from rgbdvs.analysis import stats
 
 __all__ = ["SWEEP_METRICS", "bin_samples", "finish_panel", "plot_with_cis", "save_figure", "sweep_figure",
            "sweep_gaps"]
@@ -146,10 +146,10 @@ def finish_panel(ax, title: str) -> None:
 
 
 def save_figure(figure: Figure, path: str | Path | None) -> Figure:
-    """``figure`` as a PNG at ``path`` (None: no file), and the figure back. rgbdvs.figures, which
+    """``figure`` as a PNG at ``path`` (None: no file), and the figure back. rgbdvs.analysis.figures, which
     pulls in torch, is imported only when a file is asked for."""
     if path is not None:
-        from rgbdvs.figures import save_png
+        from rgbdvs.analysis.figures import save_png
 
         save_png(figure, path)
     return figure

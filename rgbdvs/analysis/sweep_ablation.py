@@ -1,9 +1,9 @@
 """Does A1 lean on its DVS more where the RGB is poorer? The DVS ablation on the sweep set.
 
-``rgbdvs.ablation`` evaluates an A1 run intact, with its DVS zeroed and with another sample's
+``rgbdvs.analysis.ablation`` evaluates an A1 run intact, with its DVS zeroed and with another sample's
 DVS. Here each run's per-sample change (ablated − intact of the same weights; positive TM: worse
 without the sample's own events) becomes a pseudo-model (``A1-zero``, ``A1-swap``), compared
-with a model of no change, so that ``rgbdvs.sweep_gaps`` bins the mean change by RGB
+with a model of no change, so that ``rgbdvs.analysis.sweep_gaps`` bins the mean change by RGB
 contrast-to-noise and by night light with a CI that resamples the A1 seeds of the *change*, then
 the samples: paired within each seed, so A1's seed-to-seed spread in TM, which is larger than the
 change, does not enter it. Only the per-sample means (TM, MAE, joint IoU) are linear, so that a
@@ -23,9 +23,9 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from rgbdvs import stats
-from rgbdvs.ablation import ABLATIONS, AblationResult, ablated_runs
-from rgbdvs.sweep_gaps import sweep_gaps
+from rgbdvs.analysis import stats
+from rgbdvs.analysis.ablation import ABLATIONS, AblationResult, ablated_runs
+from rgbdvs.analysis.sweep_gaps import sweep_gaps
 
 __all__ = ["ABLATED_MODEL", "LINEAR_METRICS", "NO_CHANGE", "ablation_changes", "ablation_table", "change_cis"]
 

@@ -20,8 +20,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from rgbdvs.ablation import AblationResult, ablated_runs, dvs_changes
-from rgbdvs.sweep_gaps import plot_with_cis, save_figure
+from rgbdvs.analysis.ablation import AblationResult, ablated_runs, dvs_changes
+from rgbdvs.analysis.sweep_gaps import plot_with_cis, save_figure
 
 __all__ = ["ARM_ABLATIONS", "SHOWN_CLASSES", "class_ablation_figure", "class_ablation_table", "sweep_conditions"]
 

@@ -1,5 +1,5 @@
 """``python -m rgbdvs train``: one training run from the command line, with ``rgbdvs.train.train``
-(what ``reproduce`` uses); under ``torchrun --nproc_per_node N`` the same run on N processes
+and the scale's configuration of the run (``Scale.train_config``, as the workflow trains it); under ``torchrun --nproc_per_node N`` the same run on N processes
 (``rgbdvs.distributed``; ``--batch-size`` stays the global batch).
 
 Data: ``--data ROOT`` (authors' layout, set A or B) or synthetic samples sized by ``--scale``.
@@ -36,7 +36,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     from rgbdvs.scales import SCALES
 
     p = sub.add_parser("train", help="one training run (torchrun-aware)")
-    p.add_argument("--model", default="A1", choices=("A0", "A1", "W-Net"))
+    from rgbdvs.constants import ARMS
+
+    p.add_argument("--model", default="A1", choices=ARMS)
     p.add_argument("--set", default="A", choices=("A", "B"))
     p.add_argument("--scale", default="ci", choices=list(SCALES), help="sizes, epochs and batch of a named scale")
     p.add_argument("--data", default=None, metavar="ROOT", help="dataset in the authors' layout (else synthetic)")
@@ -44,7 +46,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=None, help="epoch cap (default: the scale's; 0 = early stopping only)")
     p.add_argument("--batch-size", type=int, default=None, help="global batch (default: the scale's)")
     p.add_argument("--lr", type=float, default=None)
-    p.add_argument("--loss", default="paper", choices=("paper", "code"))
+    p.add_argument("--loss", default=None, choices=("paper", "paper_classmean", "code"),
+                   help="default: the model's (paper; paper_classmean for the class-mean arms)")
     p.add_argument("--dtype", default="float32", choices=list(DTYPES),
                    help="parameter dtype (float64 as the authors' code)")
     p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"),
@@ -58,18 +61,18 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def _data_root(args, scale, *, is_main: bool) -> Path:
-    """``--data ROOT``, else the scale's synthetic set from reproduce's data stage (generated once
-    under runs/, shared with ``reproduce``; rank 0 generates, the others wait)."""
+    """``--data ROOT``, else the scale's synthetic set under runs/<scale>/data/<set> (generated
+    once, resumable; rank 0 generates, the others wait)."""
     if args.data is not None:
         return Path(args.data)
-    from rgbdvs import reproduce
+    from rgbdvs.cli.data import write_scale_set
 
+    root = Path("runs") / scale.name / "data" / args.set
     if is_main:
-        reproduce.run(scale, sets=(args.set,), stages=("data",), out=Path(args.out) / "data_provenance",
-                      progress=not args.quiet, verbose=not args.quiet)
+        write_scale_set(scale, args.set, root, progress=not args.quiet)
     if torch.distributed.is_initialized():
         torch.distributed.barrier()
-    return reproduce.ROOT / "runs" / scale.name / "data" / args.set
+    return root
 
 
 def _checked_data(args, root: Path) -> dict[str, str]:
@@ -85,21 +88,25 @@ def _checked_data(args, root: Path) -> dict[str, str]:
 
 
 def _config(args, scale, device: str):
-    """The run's TrainConfig; a bad number (batch 0, a NaN learning rate) is refused here, before any data."""
-    from rgbdvs.train import TrainConfig
+    """The run's TrainConfig: the scale's (``Scale.train_config``) with the options given; a bad
+    number (batch 0, a NaN learning rate) is refused here, before any data."""
+    import dataclasses
 
-    dtype = DTYPES[args.dtype]
-    options = {} if dtype is torch.float32 else {"dtype": dtype}
-    epochs = scale.wnet_max_epochs if args.model == "W-Net" else scale.max_epochs
-    epochs = (None if args.epochs == 0 else args.epochs) if args.epochs is not None else epochs
-    common = dict(seed=args.seed, device=device, max_epochs=epochs, progress=not args.quiet, precision=args.precision,
-                  num_workers=scale.workers if args.workers is None else args.workers,
-                  **({} if args.lr is None else {"lr": args.lr}))
-    if args.model == "W-Net":
-        batch = scale.wnet_batch_size if args.batch_size is None else args.batch_size
-        return TrainConfig.for_wnet(model_options={"width": scale.wnet_width, **options}, batch_size=batch, **common)
-    batch = scale.batch_size if args.batch_size is None else args.batch_size
-    return TrainConfig(model=args.model, model_options=options, batch_size=batch, loss=args.loss, **common)
+    config = scale.train_config(args.model, args.seed, precision=args.precision, device=device)
+    changes = {"progress": not args.quiet}
+    if args.epochs is not None:
+        changes["max_epochs"] = None if args.epochs == 0 else args.epochs
+    if args.batch_size is not None:
+        changes["batch_size"] = args.batch_size
+    if args.lr is not None:
+        changes["lr"] = args.lr
+    if args.loss is not None:
+        changes["loss"] = args.loss
+    if args.workers is not None:
+        changes["num_workers"] = args.workers
+    if DTYPES[args.dtype] is not torch.float32:
+        changes["model_options"] = {**config.model_options, "dtype": DTYPES[args.dtype]}
+    return dataclasses.replace(config, **changes)
 
 
 def run(args: argparse.Namespace) -> int:

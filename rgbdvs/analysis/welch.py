@@ -7,7 +7,7 @@ the gap (set A: 1.5e-6 of 2.3e-4; set B: 1.1e-6 of 4.6e-5), and a mixed model (m
 model, sample, model × sample) gives the same standard error as Welch's to the third digit. So
 each training run's test mean is one observation, and Welch's interval over them — Student's t
 with Welch–Satterthwaite degrees of freedom — is the headline interval: it counts the seed spread
-with the right small-sample quantile. The hierarchical bootstrap of ``rgbdvs.stats`` draws the
+with the right small-sample quantile. The hierarchical bootstrap of ``rgbdvs.analysis.stats`` draws the
 seed level from only k values (variance × (k − 1)/k) and reads a normal-like percentile: on
 seeded null tables its 95 % CI covered zero in 85–89 % of repeats at 3–5 seeds; it stays beside
 Welch's as a secondary column. Beside the interval: the exact permutation p over the seed labels

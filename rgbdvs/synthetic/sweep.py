@@ -5,13 +5,13 @@ The sweep's scenes are the set's test scenes (its test town and region) drawn fr
 seed stream (``SWEEP_STREAM`` appended to each sample's seed words), so none coincides with a
 training, validation or test sample of the ordinary data. Each sample draws one level per axis
 of ``SWEEP_LEVELS``, independently and uniformly, from its own seed; the levels, the scene
-stream and the sample's RGB signal measures (rgbdvs.rgb_signal) go into its metadata, hence
+stream and the sample's RGB signal measures (rgbdvs.synthetic.rgb_signal) go into its metadata, hence
 into metadata.csv and every per-sample evaluation table.
 
-Axes (our choice; the issue asks for these kinds of levels):
+Axes (the levels are our choice):
 
-* ``night_light`` 1, 1/3, 1/10 of today's night light (rgbdvs.degradation: all light at night);
-* ``read_noise`` 6, 12, 24 electrons (1x, 2x, 4x today's);
+* ``night_light`` 1, 1/3, 1/10 of the default night light (rgbdvs.synthetic.degradation: all light at night);
+* ``read_noise`` 6, 12, 24 electrons (1x, 2x, 4x the default);
 * ``dvs_model`` "carla" (CARLA's defaults), "carla_sigma" (threshold noise sigma_pos =
   sigma_neg = 0.03, a tenth of C), "linear" (events from linear light);
 * ``lamp_occlusion`` off / on (lamps and headlights cast the boxes' shadows);
@@ -20,7 +20,7 @@ Axes (our choice; the issue asks for these kinds of levels):
 
 Left out: the gain cap (at night the capped gain and the light level multiply, so a lower cap
 is a lower night light) and the refractory period (with two frames per sample it cannot
-change the rasterised DVS image, rgbdvs.degradation).
+change the rasterised DVS image, rgbdvs.synthetic.degradation).
 
 The set is written in the authors' layout as the set's TEST split of its own root, read by
 ``rgbdvs.data.AuthorsLayoutDataset(root, (set_name, "test"))``.
@@ -35,14 +35,14 @@ from pathlib import Path
 import numpy as np
 
 from rgbdvs.data import SPLIT_DIR, file_id, write_sample, write_split_index
-from rgbdvs.degradation import Degradation
-from rgbdvs.rgb_signal import rgb_signal
+from rgbdvs.synthetic.degradation import Degradation
+from rgbdvs.synthetic.rgb_signal import rgb_signal
 from rgbdvs.splits import check_set, split_spec
 
 __all__ = ["DVS_MODELS", "SWEEP_LEVELS", "SWEEP_SIZE", "SWEEP_STREAM", "sweep_degradation", "sweep_levels",
            "sweep_sample", "write_sweep_set"]
 
-SWEEP_STREAM = 10  # the issue's number; the ordinary data's seed words never end in it
+SWEEP_STREAM = 10  # a stream number the ordinary data's seed words never end in
 SWEEP_SIZE = 1000
 LEVEL_KEY = 2  # sample_seed(..., SWEEP_STREAM, LEVEL_KEY): the levels' draw (1 is the camera noise)
 DVS_MODELS = {"carla": {"dvs_source": "carla"},

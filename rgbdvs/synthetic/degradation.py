@@ -1,21 +1,22 @@
 """The generator's degradation settings: how much the RGB camera loses, and the DVS model.
 
 Pure data, no renderer (like ``rgbdvs.splits``): the data writer and reader take the field
-names and types from here without importing the ray caster. Every default is the generator's
-behaviour before the setting existed, and only fields that differ from their default go into
-a sample's metadata and a data cache key (:meth:`Degradation.non_default_fields`), so sets
-made with the defaults keep their bytes, metadata and keys.
+names and types from here without importing the ray caster. Every default degrades nothing
+(full night light, the camera's own read noise and gain cap, no lamp shadows, linear-light
+DVS, no threshold noise), and only fields that differ from their default go into a sample's
+metadata and a data cache key (:meth:`Degradation.non_default_fields`), so a set made with the
+defaults has the same bytes, metadata and key whether a ``Degradation`` is given or not.
 
 * ``night_light``: multiplies *all* light at night: moon and sky glow, street lamps,
   headlights, lit windows, vehicle lamps, glowing haze and rain streaks. The renderer is
   linear in its light sources, so this is applied as a factor on night frames' radiance.
-  Day, morning and evening are unchanged. Today's level is 1.
+  Day, morning and evening are unchanged. The default level is 1.
 * ``read_noise`` (electrons) and ``gain_cap`` (the auto-exposure's largest gain) of the RGB
   camera (``rgbdvs.synthetic.camera.CameraModel``); at night the capped gain is what leaves
   the image dark, and read noise is what a dark pixel's few electrons drown in.
 * ``lamp_occlusion``: a street lamp or headlight lights a point only if no scene box
   (building, pole, tree, vehicle, pedestrian) lies on the segment between them (shadows).
-  Off by default: today's lamps light through everything.
+  Off by default: lamps light through everything.
 * ``dvs_source``: "linear" (events from exposed linear light) or "carla" (CARLA's formula on
   the 8-bit frames), ``rgbdvs.synthetic.carla_dvs``.
 * ``sigma_cp`` / ``sigma_cm``: CARLA's per-pixel threshold noise (``sigma_pos`` /
@@ -65,7 +66,7 @@ def _check_real(name: str, value, *, low: float, strict: bool) -> float:
 
 @dataclass(frozen=True)
 class Degradation:
-    """One setting of the generator's degradations; the defaults are today's generator."""
+    """One setting of the generator's degradations; the defaults degrade nothing."""
 
     night_light: float = 1.0
     read_noise: float = DEFAULT_READ_NOISE_E
@@ -95,7 +96,7 @@ class Degradation:
             object.__setattr__(self, name, value)
 
     def non_default_fields(self) -> dict:
-        """The fields that differ from today's generator, in field order: what a sample's
+        """The fields that differ from their defaults, in field order: what a sample's
         metadata and a data cache key record (empty for the defaults)."""
         return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) != f.default}
 
@@ -116,7 +117,7 @@ class Degradation:
 
 
 def resolve_degradation(degradation: Degradation | None, dvs_source: str | None, *, where: str) -> Degradation:
-    """The settings a call asks for: ``degradation`` (None: the defaults) with the older
+    """The settings a call asks for: ``degradation`` (None: the defaults) with the separate
     ``dvs_source`` argument folded in; the two must agree where both are given."""
     if degradation is None:
         return Degradation() if dvs_source is None else Degradation(dvs_source=dvs_source)

@@ -1,0 +1,59 @@
+"""``python -m rgbdvs commit``: store a trained and tested run small under results/<scale>/runs/<tag>/
+(``rgbdvs.committed``) and publish its log and evaluation where the aggregates read them."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+
+def commit_run(scale, tag, *, run_dir: Path, eval_dir: Path, results: Path, precision: str, device: str) -> Path:
+    """``committed.write`` of the run, then ``committed.publish``; returns the manifest's path.
+    A run resumed from a state another machine saved (``partial.json`` in ``run_dir``) keeps which
+    machine trained which epochs."""
+    import pandas as pd
+
+    from rgbdvs import committed
+    from rgbdvs.partial import read_record
+
+    run_dir, results = Path(run_dir), Path(results)
+    precision = scale.precision_of(tag.model, precision)
+    machine = committed.committed_on(device, precision)
+    segments = None
+    record = read_record(run_dir)
+    if record is not None:
+        earlier, epochs = record.get("segments", []), len(pd.read_csv(run_dir / "log.csv"))
+        first = earlier[-1]["epochs"][1] + 1 if earlier else 1
+        mine = [{"epochs": [first, epochs], **machine, "saved": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}]
+        segments = [*earlier, *(mine if epochs >= first else [])]
+    folder = results / "runs" / str(tag)
+    committed.write(folder, tag, run_dir=run_dir, eval_dir=Path(eval_dir),
+                    key=committed.run_key(scale, tag, precision), committed_on=machine, segments=segments)
+    committed.publish(folder, tag, results)
+    return folder / committed.MANIFEST
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    from rgbdvs.scales import SCALES
+
+    p = sub.add_parser("commit", help="store a finished run small under results/<scale>/runs/<tag>/")
+    p.add_argument("--scale", required=True, choices=list(SCALES))
+    p.add_argument("--run", required=True, help="the run's tag, e.g. A_A1_seed0")
+    p.add_argument("--train-dir", required=True, help="its training folder (best.pt, log.csv)")
+    p.add_argument("--eval-dir", required=True, help="its evaluation folder (python -m rgbdvs evaluate --out)")
+    p.add_argument("--results", required=True, help="the scale's results folder, e.g. results/<scale>")
+    p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32")
+    p.add_argument("--device", default="cpu", help="where it trained (recorded, in no key)")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from rgbdvs.runs import RunTag
+    from rgbdvs.scales import get_scale
+
+    path = commit_run(get_scale(args.scale), RunTag.parse(args.run), run_dir=Path(args.train_dir),
+                      eval_dir=Path(args.eval_dir), results=Path(args.results), precision=args.precision,
+                      device=args.device)
+    print(f"committed {args.run}: {path}")
+    return 0

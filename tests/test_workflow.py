@@ -1,0 +1,106 @@
+"""The Snakemake workflow (workflow/Snakefile): which jobs a change starts, on a copy of the checkout.
+
+The copy holds the checkout's tracked files written in path order, as a fresh clone has them (git
+sets file times in checkout order), and no .snakemake/ metadata.
+"""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+pytest.importorskip("snakemake")
+
+
+def _tracked_files() -> list[str]:
+    out = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                         capture_output=True, check=True).stdout
+    return sorted(p for p in out.decode().split("\0") if p and (ROOT / p).is_file())
+
+
+@pytest.fixture(scope="module")
+def clone(tmp_path_factory) -> Path:
+    if not (ROOT / ".git").exists():
+        pytest.skip("needs the git checkout")
+    folder = tmp_path_factory.mktemp("clone")
+    for name in _tracked_files():
+        target = folder / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(ROOT / name, target)
+    return folder
+
+
+def _snakemake(folder: Path, *args: str, check: bool = True) -> str:
+    env = {**os.environ, "PYTHONPATH": str(folder)}
+    result = subprocess.run([sys.executable, "-m", "snakemake", *args], cwd=folder, env=env,
+                            capture_output=True, text=True, timeout=600)
+    if check and result.returncode != 0:
+        raise AssertionError(f"snakemake {' '.join(args)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
+    return result.stdout + result.stderr
+
+
+def _jobs(output: str) -> dict[str, int]:
+    """The dry run's job counts by rule ("Job stats"), {} when there is nothing to do."""
+    if "Nothing to be done" in output:
+        return {}
+    table = output.split("Job stats:", 1)[1].split("total", 1)[0]
+    return {rule: int(n) for rule, n in re.findall(r"^(\w+)\s+(\d+)\s*$", table, flags=re.M)}
+
+
+def _listing(folder: Path) -> dict[str, tuple[int, int]]:
+    return {p.relative_to(folder).as_posix(): (p.stat().st_size, p.stat().st_mtime_ns)
+            for p in folder.rglob("*") if p.is_file() and ".snakemake" not in p.parts}
+
+
+@pytest.mark.parametrize("target", ["medium", "converged", "converged_night3", "converged_night10"])
+def test_a_fresh_clone_of_a_finished_scale_has_nothing_to_do(clone, target):
+    before = _listing(clone)
+    output = _snakemake(clone, "-n", target)
+    assert _jobs(output) == {}, output[-2000:]
+    assert _listing(clone) == before  # wrote nothing
+
+
+def test_a_new_seed_starts_its_run_and_the_outputs_that_read_it(clone):
+    output = _snakemake(clone, "-n", "converged", "--config", 'seeds={"converged": {"B/A1-classmean": [0, 1]}}')
+    # its data set (not in the clone), training, test and commit, and what reads every run; not
+    # Figure 3 (A0 and A1 only) nor Figure 4 (the paper's models' first seeds)
+    assert _jobs(output) == {"data": 1, "train": 1, "evaluate": 1, "commit": 1, "table1": 1, "gaps": 1, "claims": 1,
+                             "converged": 1}
+
+
+def test_a_changed_setting_retrains_the_runs_it_changes(clone):
+    scales = clone / "rgbdvs" / "scales.py"
+    text = scales.read_text()
+    assert text.count("wnet_max_epochs=30,") == 1  # the converged scale's W-Net cap
+    try:
+        scales.write_text(text.replace("wnet_max_epochs=30,", "wnet_max_epochs=40,"))
+        jobs = _jobs(_snakemake(clone, "-n", "converged"))
+    finally:
+        scales.write_text(text)
+    # W-Net of both sets retrains; Figure 4 draws its weights from both test sets
+    assert jobs == {"data": 2, "train": 2, "evaluate": 2, "commit": 2, "table1": 1, "figure4": 1, "gaps": 1,
+                    "claims": 1, "converged": 1}
+
+
+def test_a_changed_source_reruns_the_jobs_that_ran_here_and_forcing_reproduces_the_committed_bytes(clone):
+    folder = clone / "results" / "converged"
+    outputs = ["table1.csv", "table1.md", "test_results.csv"]
+    committed = {name: (folder / name).read_bytes() for name in outputs}
+    _snakemake(clone, "results/converged/table1.csv", "--cores", "2", "--forcerun", "table1")
+    assert {name: (folder / name).read_bytes() for name in outputs} == committed
+    assert _jobs(_snakemake(clone, "-n", "converged")) == {}  # recorded: nothing more to do
+    source = clone / "rgbdvs" / "analysis" / "tables.py"
+    text = source.read_text()
+    try:
+        source.write_text(text + "\n# a change\n")
+        output = _snakemake(clone, "-n", "converged")
+    finally:
+        source.write_text(text)
+    # Table 1 ran here, so its recorded sources differ; the other outputs reading the module came
+    # with the clone (no record here): taken as committed
+    assert _jobs(output) == {"table1": 1, "converged": 1}, output[-2000:]

@@ -1,0 +1,100 @@
+# Table 1, Figures 3 and 4, the gaps and the claims of a scale's runs (rgbdvs.analysis.aggregate).
+
+def runs_arg(scale, tags=None):
+    return " ".join(str(t) for t in (planned_runs(scale) if tags is None else tags))
+
+
+def fps_file(scale):
+    """The scale's one-machine FPS file, where it has one: Table 1 and the claims read it."""
+    path = Path(RESULTS, scale, "fps_one_machine.csv")
+    return [ancient(str(path))] if path.is_file() else []
+
+
+def figure4_inputs(w):
+    """The first seeds' committed weights, and the test sets the samples are picked from where the
+    figure is to be drawn or the sets are here; a present figure does not wait for test sets a fresh
+    clone lacks (--forcerun figure4 there generates them in the job)."""
+    from rgbdvs.analysis.aggregate import figure4_picks, figure4_runs
+
+    tags = list(figure4_runs(planned_runs(w.scale)).values())
+    sets = sorted({s for s, _, _ in figure4_picks(sorted({t.set for t in tags}))} | {t.set for t in tags})
+    drawn = Path(AGGREGATE_OUTPUTS["figure4"](w.scale)[0]).is_file()
+    here = all(Path(data_key(w.scale, s)).is_file() for s in sets)
+    needs_data = here or not drawn or not all_committed(w.scale, tags)
+    return {"runs": run_inputs(w.scale, tags), "data": [ancient(data_key(w.scale, s)) for s in sets] if needs_data else []}
+
+
+rule table1:
+    input:
+        runs=lambda w: run_inputs(w.scale, planned_runs(w.scale)),
+        fps=lambda w: fps_file(w.scale),
+    output:
+        AGGREGATE_OUTPUTS["table1"]("{scale}"),
+    params:
+        runs=lambda w: runs_arg(w.scale),
+        code=sources(*AGGREGATE_CODE),
+    localrule: True
+    shell:
+        "{PYTHON} -m rgbdvs aggregate table1 --scale {wildcards.scale} --results {RESULTS}/{wildcards.scale} --runs {params.runs}"
+
+
+def figure3_runs(scale):
+    from rgbdvs.analysis.aggregate import figure3_runs as runs
+
+    return runs(planned_runs(scale))
+
+
+rule figure3:
+    input:
+        runs=lambda w: run_inputs(w.scale, figure3_runs(w.scale)),
+    output:
+        AGGREGATE_OUTPUTS["figure3"]("{scale}"),
+    params:
+        runs=lambda w: runs_arg(w.scale),
+        code=sources(*AGGREGATE_CODE),
+    localrule: True
+    shell:
+        "{PYTHON} -m rgbdvs aggregate figure3 --scale {wildcards.scale} --results {RESULTS}/{wildcards.scale} --runs {params.runs}"
+
+
+rule figure4:
+    input:
+        unpack(figure4_inputs),
+    output:
+        AGGREGATE_OUTPUTS["figure4"]("{scale}"),
+    params:
+        runs=lambda w: runs_arg(w.scale),
+        data=lambda w: " ".join(f"{s}={SCRATCH}/{w.scale}/data/{s}" for s in SETS),
+        code=sources(*AGGREGATE_CODE, *TRAIN_CODE),
+    threads: config["threads"]
+    shell:
+        "{PYTHON} -m rgbdvs aggregate figure4 --scale {wildcards.scale} --results {RESULTS}/{wildcards.scale} "
+        "--runs {params.runs} --data {params.data} --device {config[device]}"
+
+
+rule gaps:
+    input:
+        runs=lambda w: run_inputs(w.scale, planned_runs(w.scale)),
+    output:
+        AGGREGATE_OUTPUTS["gaps"]("{scale}"),
+    params:
+        runs=lambda w: runs_arg(w.scale),
+        code=sources(*AGGREGATE_CODE),
+    threads: config["threads"]
+    shell:
+        "{PYTHON} -m rgbdvs aggregate gaps --scale {wildcards.scale} --results {RESULTS}/{wildcards.scale} --runs {params.runs}"
+
+
+rule claims:
+    input:
+        runs=lambda w: run_inputs(w.scale, planned_runs(w.scale)),
+        table1=ancient(AGGREGATE_OUTPUTS["table1"]("{scale}")[2]),
+        fps=lambda w: fps_file(w.scale),
+    output:
+        AGGREGATE_OUTPUTS["claims"]("{scale}"),
+    params:
+        runs=lambda w: runs_arg(w.scale),
+        code=sources(*AGGREGATE_CODE),
+    threads: config["threads"]
+    shell:
+        "{PYTHON} -m rgbdvs aggregate claims --scale {wildcards.scale} --results {RESULTS}/{wildcards.scale} --runs {params.runs}"

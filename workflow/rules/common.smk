@@ -1,0 +1,161 @@
+# Paths, the plan of each scale's runs, and which inputs a job declares.
+#
+# Committed files enter the graph as sources. A committed run (results/<scale>/runs/<tag>/, whose
+# manifest matches the run's key and files: rgbdvs.committed) makes its commit job declare no
+# inputs, so nothing trains or tests it again; aggregates read committed manifests as ancient()
+# inputs, so git's checkout times start nothing. Snakemake runs no job for an input that is merely
+# missing while its output exists, so a present figure does not wait for a data set a fresh clone
+# lacks, and each scale's target names the leaves of every run still to commit (run_targets).
+#
+# Sources: a rule's params hold the sha256 of the package sources its output depends on, so a
+# changed source reruns the jobs that Snakemake ran here (the params rerun trigger); outputs that
+# came committed with the clone are taken as they are until forced (--forcerun RULE).
+import functools
+import hashlib
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(workflow.basedir).parent))  # this checkout's rgbdvs, as the jobs run it
+
+from rgbdvs import committed
+from rgbdvs.constants import ARMS, CLASSMEAN_ARMS, PAPER_MODELS
+from rgbdvs.runs import RunTag
+from rgbdvs.scales import SCALES, get_scale
+from rgbdvs.splits import SETS
+
+RESULTS, SCRATCH = config["results"], config["scratch"]
+PACKAGE = Path(workflow.basedir).parent / "rgbdvs"
+PYTHON = sys.executable
+TAG = "{set}_{model}_seed{seed}"
+
+
+wildcard_constraints:
+    scale="|".join(SCALES),
+    set="A|B",
+    model="|".join(m.replace("-", "\\-") for m in ARMS),
+    seed=r"\d+",
+    key="[0-9a-f]{8}",
+
+
+def precision(scale):
+    return config["precision"].get(scale, config["precision"]["default"])
+
+
+def planned_runs(scale_name):
+    """The runs of a scale, in the order its tables list them: sets, models (ARMS), seeds."""
+    scale = get_scale(scale_name)
+    models = PAPER_MODELS + (tuple(CLASSMEAN_ARMS) if scale.trains_classmean() else ())
+    override = config.get("seeds", {}).get(scale_name, {})
+    return [RunTag(s, m, int(seed)) for s in scale.sets for m in ARMS if m in models
+            for seed in override.get(f"{s}/{m}", override.get(m, scale.seeds_of(s, m)))]
+
+
+def tag_of(w):
+    return RunTag(w.set, w.model, int(w.seed))
+
+
+@functools.cache
+def run_key(scale, tag):
+    return committed.run_key(get_scale(scale), tag, precision(scale))
+
+
+def train_dir(scale, tag):
+    """A run's scratch folder, named by its key: a run of other settings trains in another folder."""
+    key = committed.key_hash(run_key(scale, tag))[:8]
+    return f"{SCRATCH}/{scale}/train/{tag.set}/{tag.model}/seed{tag.seed}-{key}"
+
+
+def committed_dir(scale, tag):
+    return f"{RESULTS}/{scale}/runs/{tag}"
+
+
+def manifest(scale, tag):
+    return f"{committed_dir(scale, tag)}/{committed.MANIFEST}"
+
+
+@functools.cache
+def is_committed(scale, tag):
+    found, _ = committed.check(Path(committed_dir(scale, tag)), run_key(scale, tag))
+    return found is not None
+
+
+def published(scale, tag):
+    """A run's published evaluation, for a scale that keeps no committed run folders (medium)."""
+    return f"{RESULTS}/{scale}/eval/{tag}_summary.csv"
+
+
+def keeps_no_run_folder(scale, tag):
+    """A run of a scale that publishes its evaluation but keeps no committed run folder (medium)."""
+    return not Path(committed_dir(scale, tag)).exists() and Path(published(scale, tag)).is_file()
+
+
+def run_inputs(scale, tags):
+    """What an aggregate reads of its runs: a committed run's manifest, or the published evaluation
+    of a scale that keeps no run folders, as ancient (git's file times start nothing); the manifest
+    of a run still to commit as it is, so that its commit job reruns what reads it (Snakemake
+    reruns nothing for an ancient input that a job rewrites)."""
+    def one(t):
+        if keeps_no_run_folder(scale, t):
+            return ancient(published(scale, t))
+        return ancient(manifest(scale, t)) if is_committed(scale, t) else manifest(scale, t)
+
+    return [one(t) for t in tags]
+
+
+def all_committed(scale, tags):
+    return all(is_committed(scale, t) or Path(published(scale, t)).is_file() for t in tags)
+
+
+def data_key(scale, set_name):
+    return f"{SCRATCH}/{scale}/data/{set_name}/data_key.json"
+
+
+@functools.cache
+def sources(*names):
+    """sha256 of the package sources (files or folders under rgbdvs/) an output depends on."""
+    digest = hashlib.sha256()
+    for name in names:
+        path = PACKAGE / name
+        for f in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
+            digest.update(f.relative_to(PACKAGE).as_posix().encode() + b"\0" + f.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+DATA_CODE = ("constants.py", "splits.py", "encoding.py", "events.py", "data.py", "synthetic", "cli/data.py")
+TRAIN_CODE = DATA_CODE + ("models", "losses.py", "metrics.py", "batching.py", "checkpoint.py", "rng.py",
+                          "train.py", "precision.py", "distributed.py", "scales.py", "cli/train.py")
+EVAL_CODE = TRAIN_CODE + ("evaluate.py", "cli/evaluate.py")
+
+
+AGGREGATE_OUTPUTS = {
+    "table1": lambda s: [f"{RESULTS}/{s}/table1.csv", f"{RESULTS}/{s}/table1.md", f"{RESULTS}/{s}/test_results.csv"],
+    "figure3": lambda s: [f"{RESULTS}/{s}/figure3.png"],
+    "figure4": lambda s: [f"{RESULTS}/{s}/figure4.png", f"{RESULTS}/{s}/figure4_samples.json"],
+    "gaps": lambda s: [f"{RESULTS}/{s}/gaps.csv", f"{RESULTS}/{s}/gaps.png"],
+    "claims": lambda s: [f"{RESULTS}/{s}/claims.csv", f"{RESULTS}/{s}/claims.md"],
+}
+AGGREGATE_CODE = ("runs.py", "analysis", "cli/aggregate.py")
+
+
+def has_claims(scale):
+    from rgbdvs.analysis.aggregate import has_claims as any_claims
+
+    return any_claims(planned_runs(scale))
+
+
+def run_targets(scale):
+    """Every planned run not committed as its key asks: its training, test and commit. They are
+    asked for by name because Snakemake reruns nothing for an input that is merely missing while
+    the output that reads it is present (a new seed, a changed setting)."""
+    leaves = []
+    for tag in planned_runs(scale):
+        if not is_committed(scale, tag) and not keeps_no_run_folder(scale, tag):
+            leaves += [f"{train_dir(scale, tag)}/best.pt", f"{SCRATCH}/{scale}/eval/{tag}/fps.json",
+                       manifest(scale, tag)]
+    return leaves
+
+
+def targets(scale):
+    names = config["targets"].get(scale, config["targets"]["default"])
+    return run_targets(scale) + [AGGREGATE_OUTPUTS[name](scale)[0] for name in names
+                                 if name != "claims" or has_claims(scale)]

@@ -1,0 +1,109 @@
+# One run: its data set, training, test and committed form.
+
+
+rule data:
+    output:
+        f"{SCRATCH}/{{scale}}/data/{{set}}/data_key.json",
+    params:
+        folder=lambda w, output: Path(output[0]).parent,
+        code=sources(*DATA_CODE),
+    threads: config["threads"]
+    resources:
+        mem_mb=4000,
+        runtime=60,
+    log:
+        f"{SCRATCH}/{{scale}}/logs/data_{{set}}.log",
+    shell:
+        "{PYTHON} -m rgbdvs data --scale {wildcards.scale} --set {wildcards.set} --out {params.folder} --quiet > {log} 2>&1"
+
+
+def train_runtime(w):
+    """Minutes for a training job: 1.5× the longest committed run of its model at its scale, else 24 h."""
+    from rgbdvs.runs import longest_run_minutes
+
+    minutes = longest_run_minutes(Path(RESULTS, w.scale, "runs"), w.model)
+    return int(1.5 * minutes) + 10 if minutes else 24 * 60
+
+
+def launcher(w, resources):
+    gpus = int(resources.get("gpu", 0) or 0)
+    return (f"torchrun --standalone --nproc_per_node {gpus} -m rgbdvs train --sync-bn" if gpus > 1
+            else f"{PYTHON} -m rgbdvs train")
+
+
+rule train:
+    input:
+        ancient(f"{SCRATCH}/{{scale}}/data/{{set}}/data_key.json"),
+    output:
+        best=f"{SCRATCH}/{{scale}}/train/{{set}}/{{model}}/seed{{seed}}-{{key}}/best.pt",
+        log=f"{SCRATCH}/{{scale}}/train/{{set}}/{{model}}/seed{{seed}}-{{key}}/log.csv",
+    params:
+        data=lambda w: f"{SCRATCH}/{w.scale}/data/{w.set}",
+        folder=lambda w, output: Path(output.best).parent,
+        precision=lambda w: precision(w.scale),
+        launcher=launcher,
+        settings=lambda w: committed.key_hash(run_key(w.scale, tag_of(w))),
+        code=sources(*TRAIN_CODE),
+    threads: config["threads"]
+    resources:
+        mem_mb=8000,
+        runtime=train_runtime,
+        gpu=config["gpus"],
+    log:
+        f"{SCRATCH}/{{scale}}/logs/train_{TAG}-{{key}}.log",
+    benchmark:
+        f"{SCRATCH}/{{scale}}/benchmarks/train_{TAG}-{{key}}.tsv"
+    # an interrupted job leaves last.pt (not an output): the same job resumes from it
+    shell:
+        "{params.launcher} --scale {wildcards.scale} --model {wildcards.model} --set {wildcards.set} "
+        "--seed {wildcards.seed} --precision {params.precision} --device {config[device]} "
+        "--data {params.data} --out {params.folder} --quiet > {log} 2>&1"
+
+
+rule evaluate:
+    input:
+        best=lambda w: f"{train_dir(w.scale, tag_of(w))}/best.pt",
+        data=ancient(f"{SCRATCH}/{{scale}}/data/{{set}}/data_key.json"),
+    output:
+        f"{SCRATCH}/{{scale}}/eval/{TAG}/fps.json",
+    params:
+        folder=lambda w, output: Path(output[0]).parent,
+        data=lambda w: f"{SCRATCH}/{w.scale}/data/{w.set}",
+        precision=lambda w: precision(w.scale),
+        code=sources(*EVAL_CODE),
+    threads: config["threads"]
+    resources:
+        mem_mb=4000,
+        runtime=60,
+    log:
+        f"{SCRATCH}/{{scale}}/logs/evaluate_{TAG}.log",
+    shell:
+        "{PYTHON} -m rgbdvs evaluate --scale {wildcards.scale} --run {wildcards.set}_{wildcards.model}_seed{wildcards.seed} "
+        "--checkpoint {input.best} --data {params.data} --out {params.folder} --precision {params.precision} "
+        "--device {config[device]} --quiet > {log} 2>&1"
+
+
+def commit_inputs(w):
+    """Nothing for a run committed as its key asks (a source), else its training and its test."""
+    tag = tag_of(w)
+    if is_committed(w.scale, tag):
+        return {}
+    return {"best": f"{train_dir(w.scale, tag)}/best.pt", "log": f"{train_dir(w.scale, tag)}/log.csv",
+            "eval": f"{SCRATCH}/{w.scale}/eval/{tag}/fps.json"}
+
+
+# Its one output is the manifest, written last: a failed job leaves no manifest to vouch for a mix.
+rule commit:
+    input:
+        unpack(commit_inputs),
+    output:
+        f"{RESULTS}/{{scale}}/runs/{TAG}/manifest.json",
+    params:
+        train=lambda w: train_dir(w.scale, tag_of(w)),
+        eval=lambda w: f"{SCRATCH}/{w.scale}/eval/{tag_of(w)}",
+        precision=lambda w: precision(w.scale),
+    localrule: True
+    shell:
+        "{PYTHON} -m rgbdvs commit --scale {wildcards.scale} --run {wildcards.set}_{wildcards.model}_seed{wildcards.seed} "
+        "--train-dir {params.train} --eval-dir {params.eval} --results {RESULTS}/{wildcards.scale} "
+        "--precision {params.precision} --device {config[device]}"
