@@ -13,11 +13,12 @@ precision:
 threads: 2
 gpus: 0            # GPUs of a training job; more than 1 trains through torchrun (DistributedDataParallel)
 # What each scale's target rule builds (outputs of workflow/rules/aggregates.smk). medium keeps no
-# weights, so its Figure 4 is not rebuilt; ci and medium have no claims.
+# weights, so its Figure 4 is not rebuilt; ci and medium have no claims and no sweep. The sweep's
+# outputs are made for each set that has the runs they read (workflow/rules/sweep.smk).
 targets:
   ci: [table1, figure3, figure4]
   medium: [table1, figure3, gaps]
-  default: [table1, figure3, figure4, gaps, claims]
+  default: [table1, figure3, figure4, gaps, claims, sweep, sweep_arms, dark_pair]
 # Seeds per scale that replace the scale's, keyed by model or by "<set>/<model>",
 # e.g. {ci: {A0: [0, 1], A1: [0, 1]}}.
 seeds: {}

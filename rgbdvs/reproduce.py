@@ -652,10 +652,9 @@ def _score_sweep(ctx: Context, stage: str, set_name: str, tags: Sequence[RunTag]
                  tables: tuple[Path, Path, Path, Path]) -> None:
     """Score ``tags`` on the set's sweep test set and write ``model_a`` − ``model_b`` by RGB SNR and,
     at night, by night light level (``tables``: the two CSVs and their figures)."""
+    from rgbdvs.analysis.sweep_outputs import write_pair
     from rgbdvs.checkpoint import model_from_checkpoint
     from rgbdvs.evaluate import evaluate
-    from rgbdvs.analysis.stats import load_per_sample, write_csv
-    from rgbdvs.analysis.sweep_gaps import sweep_figure, sweep_gaps
 
     plan = ctx.plan
     test, eval_dir = _sweep_test_set(ctx, set_name), plan.out / "sweep" / "eval"
@@ -674,17 +673,7 @@ def _score_sweep(ctx: Context, stage: str, set_name: str, tags: Sequence[RunTag]
 
         frame = _per_run(ctx, stage, tag, {"sweep": sweep, "precision": precision}, compute)
         write_text(path, frame.to_csv(index=False))
-    table = _rows_of(load_per_sample(eval_dir), tags)
-    snr_csv, night_csv, png, night_png = tables
-    pair = dict(model_a=model_a, model_b=model_b)
-    by_snr = sweep_gaps(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4, **pair)
-    write_csv(by_snr, snr_csv)
-    night = table[table["time_of_day"].astype(str) == "night"]
-    by_light = sweep_gaps(night, set_name=set_name, x="night_light", groups=("dvs_model",), bins=None, **pair)
-    write_csv(by_light, night_csv)
-    sweep_figure(by_snr, groups=("dvs_model", "ego"), x_label="RGB boundary contrast / noise (median of bin)",
-                 path=png)
-    sweep_figure(by_light, groups=("dvs_model",), x_label="night light (1 = the generator's night)", path=night_png)
+    write_pair(eval_dir, tags, set_name, model_a=model_a, model_b=model_b, outputs=tables)
 
 
 # --- the class-mean arms on the sweep: the thin-object gap of two models that learn thin objects -
@@ -783,7 +772,7 @@ def run_sweep_class_ablation(ctx: Context, set_name: str) -> None:
 
 
 # --- a dark scale's pair against its baseline's, scene by scene (rgbdvs.analysis.dark_pair) ---------------
-DARK_PAIR_BOOT, DARK_PAIR_SEED = 2000, 0
+from rgbdvs.analysis.sweep_outputs import DARK_PAIR_BOOT, DARK_PAIR_SEED  # noqa: E402 (in the dark-pair key)
 
 
 def _dark_pair_units(ctx: Context) -> list[str]:
@@ -833,33 +822,11 @@ def run_dark_pair(ctx: Context, set_name: str) -> None:
     both, its shift and each model's shift, by time of day (and "day": morning, noon and evening
     pooled), at night by night light (per DVS model and pooled), and by RGB SNR (DVS model × ego);
     the figure."""
-    from rgbdvs.analysis.dark_pair import by_read_noise, dark_pair_figure, read_noise_figure, scene_table, shifts
-    from rgbdvs.analysis.stats import load_per_sample, write_csv
+    from rgbdvs.analysis.sweep_outputs import write_dark_pair
 
-    tags = _sweep_runs(ctx, set_name)
-    dark = _rows_of(load_per_sample(_dark_scores(ctx, set_name)[0].parent), tags)
-    today = _rows_of(load_per_sample(_baseline_scores(ctx, set_name)[0].parent), tags)
-    scenes = scene_table(dark, today, set_name=set_name)
-    boot = dict(n_boot=DARK_PAIR_BOOT, seed=DARK_PAIR_SEED)
-    is_night = scenes["time_of_day"].astype(str) == "night"
-    night, day = scenes[is_night], scenes[~is_night]
-    # each time of day, and "day": morning, noon and evening pooled (the figure's first point)
-    pooled_day = [shifts(day, **boot).assign(time_of_day="day")] if len(day) else []
-    by_time = pd.concat([*pooled_day, shifts(scenes, groups=("time_of_day",), **boot)], ignore_index=True)
-    by_time = by_time[["time_of_day", *by_time.columns.drop("time_of_day")]]
-    pooled = shifts(night, x="night_light", **boot)
-    by_light = pd.concat([pooled.assign(dvs_model="all"), shifts(night, x="night_light", groups=("dvs_model",), **boot)],
-                         ignore_index=True)
-    by_snr = shifts(scenes, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4, **boot)
-    by_noise = by_read_noise(night, **boot)
-    time_csv, light_csv, snr_csv, noise_csv, png, noise_png = _dark_pair_outputs(ctx, set_name)
-    write_csv(by_time, time_csv)
-    write_csv(by_light[["dvs_model", *pooled.columns]], light_csv)
-    write_csv(by_snr, snr_csv)
-    write_csv(by_noise, noise_csv)
-    light = ctx.plan.scale.generator_settings().night_light
-    dark_pair_figure(by_time, pooled, dark_label=f"on nights at {light:.3g}", path=png)
-    read_noise_figure(by_noise, dark_label=f"on nights at {light:.3g}", path=noise_png)
+    write_dark_pair(_dark_scores(ctx, set_name)[0].parent, _baseline_scores(ctx, set_name)[0].parent,
+                    _sweep_runs(ctx, set_name), set_name, night_light=ctx.plan.scale.generator_settings().night_light,
+                    outputs=_dark_pair_outputs(ctx, set_name))
 
 
 # --- committed runs: a finished run stored small under results/<scale>/runs/<tag>/ ---------------

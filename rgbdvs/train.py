@@ -334,8 +334,7 @@ class _Run:
         self.best = ckpt.get("best")  # None in a last.pt written before best weights were kept there
         set_rng_state(ckpt["rng"])
         self._restore_best()
-        if self.config.progress:
-            tqdm.write(f"resuming {self.run_dir} after epoch {len(self.rows)}")
+        tqdm.write(f"resuming {self.run_dir} after epoch {len(self.rows)}")  # quiet too: a log says it resumed
 
     def _restore_best(self) -> None:
         """Rebuild a deleted (or unreadable) best.pt from the best weights kept in last.pt."""

@@ -7,8 +7,10 @@ sets file times in checkout order), and no .snakemake/ metadata.
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -67,10 +69,11 @@ def test_a_fresh_clone_of_a_finished_scale_has_nothing_to_do(clone, target):
 
 def test_a_new_seed_starts_its_run_and_the_outputs_that_read_it(clone):
     output = _snakemake(clone, "-n", "converged", "--config", 'seeds={"converged": {"B/A1-classmean": [0, 1]}}')
-    # its data set (not in the clone), training, test and commit, and what reads every run; not
-    # Figure 3 (A0 and A1 only) nor Figure 4 (the paper's models' first seeds)
+    # its data set (not in the clone), training, test and commit, and what reads every run; its
+    # sweep scores alone (the sweep set is not in the clone) and its set's class-mean pair; not
+    # Figure 3 (A0 and A1 only), Figure 4 (the paper's models' first seeds) nor the A1 − A0 sweep
     assert _jobs(output) == {"data": 1, "train": 1, "evaluate": 1, "commit": 1, "table1": 1, "gaps": 1, "claims": 1,
-                             "converged": 1}
+                             "sweep_set": 1, "sweep_score": 1, "sweep_arms": 1, "converged": 1}
 
 
 def test_a_changed_setting_retrains_the_runs_it_changes(clone):
@@ -104,3 +107,32 @@ def test_a_changed_source_reruns_the_jobs_that_ran_here_and_forcing_reproduces_t
     # Table 1 ran here, so its recorded sources differ; the other outputs reading the module came
     # with the clone (no record here): taken as committed
     assert _jobs(output) == {"table1": 1, "converged": 1}, output[-2000:]
+
+
+def test_a_stopped_training_resumes_where_it_stopped_when_its_job_runs_again(clone):
+    from rgbdvs import committed
+    from rgbdvs.checkpoint import load_checkpoint
+    from rgbdvs.runs import RunTag
+    from rgbdvs.scales import get_scale
+
+    tag = RunTag("A", "A0", 0)
+    key = committed.key_hash(committed.run_key(get_scale("ci"), tag, "fp32"))[:8]
+    folder = clone / "runs" / "ci" / "train" / "A" / "A0" / f"seed0-{key}"
+    target = f"runs/ci/train/A/A0/seed0-{key}/finished.json"
+    env = {**os.environ, "PYTHONPATH": str(clone)}
+    job = subprocess.Popen([sys.executable, "-m", "snakemake", target, "--cores", "2"], cwd=clone, env=env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 400  # the set's generation, then the first epoch
+        while not (folder / "last.pt").is_file() and job.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.killpg(job.pid, signal.SIGTERM)  # as a cluster's preemption or Ctrl-C stops it
+    finally:
+        job.wait(timeout=120)
+    stopped_after = len(load_checkpoint(folder / "last.pt")["log"])
+    assert 1 <= stopped_after < get_scale("ci").max_epochs and not (folder / "finished.json").exists()
+    _snakemake(clone, "--unlock")  # a stopped Snakemake leaves its lock on the folder
+    _snakemake(clone, target, "--cores", "2")
+    log = (clone / "runs" / "ci" / "logs" / f"train_A_A0_seed0-{key}.log").read_text()
+    assert f"after epoch {stopped_after}" in log  # resumed, not restarted
+    assert len((folder / "log.csv").read_text().strip().splitlines()) == 1 + get_scale("ci").max_epochs

@@ -7,6 +7,7 @@ jobs: 100                 # jobs queued at once
 latency-wait: 60          # shared file systems show a job's files late
 retries: 1
 keep-incomplete: true     # the package writes atomically: a failed job leaves old or new files, never half
+rerun-incomplete: true    # a preempted training job resumes from its last.pt
 default-resources:
   slurm_account: "your_account"
   slurm_partition: "your_partition"

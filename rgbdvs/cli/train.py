@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 from pathlib import Path
 
 import torch
 
-__all__ = ["add_parser", "run", "CastDataset"]
+from rgbdvs.fileio import write_text
+
+__all__ = ["add_parser", "run", "CastDataset", "FINISHED"]
+FINISHED = "finished.json"  # what a finished run's folder holds besides best.pt, log.csv and last.pt
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
@@ -138,6 +142,10 @@ def run(args: argparse.Namespace) -> int:
     if is_main:
         print(f"{result.epochs} epochs ({result.stop_reason}); best epoch {result.best_epoch}, "
               f"val TM {result.best_val_tm:.4f} -> {result.best_checkpoint}")
+        # written last: a folder with best.pt but no finished.json holds a run still to resume
+        write_text(Path(args.out) / FINISHED, json.dumps({"epochs": result.epochs, "stop_reason": result.stop_reason,
+                                                          "best_epoch": result.best_epoch,
+                                                          "best_val_tm": result.best_val_tm}, indent=1))
     if joined:
         torch.distributed.destroy_process_group()
     return 0

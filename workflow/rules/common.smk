@@ -150,12 +150,42 @@ def run_targets(scale):
     leaves = []
     for tag in planned_runs(scale):
         if not is_committed(scale, tag) and not keeps_no_run_folder(scale, tag):
-            leaves += [f"{train_dir(scale, tag)}/best.pt", f"{SCRATCH}/{scale}/eval/{tag}/fps.json",
+            leaves += [f"{train_dir(scale, tag)}/finished.json", f"{SCRATCH}/{scale}/eval/{tag}/fps.json",
                        manifest(scale, tag)]
     return leaves
 
 
+def runs_of(scale, set_name, models):
+    return [t for t in planned_runs(scale) if t.set == set_name and t.model in models]
+
+
+def sweep_scores(scale, tags):
+    """Each run's sweep scores: ancient where the run is committed (git's file times start nothing),
+    as they are where its scoring runs in this invocation."""
+    paths = [f"{RESULTS}/{scale}/sweep/eval/{t}_per_sample.csv" for t in tags]
+    return [ancient(p) if is_committed(scale, t) else p for p, t in zip(paths, tags)]
+
+
+def pair_sets(scale, models):
+    """The sets with runs of both models of a pair, where the scale has a sweep."""
+    if not get_scale(scale).sweep_samples:
+        return []
+    return [s for s in get_scale(scale).sets if all(runs_of(scale, s, (m,)) for m in models)]
+
+
+def sweep_targets(scale, names):
+    """The sweep's outputs of each set that has the runs they read (rules/sweep.smk)."""
+    out = []
+    if "sweep" in names:
+        out += [f"{RESULTS}/{scale}/sweep/{s}_gaps_snr.csv" for s in pair_sets(scale, ("A0", "A1"))]
+    if "sweep_arms" in names:
+        out += [f"{RESULTS}/{scale}/sweep/{s}_arms_gaps_snr.csv" for s in pair_sets(scale, ("A0-classmean", "A1-classmean"))]
+    if "dark_pair" in names and get_scale(scale).baseline:
+        out += [f"{RESULTS}/{scale}/sweep/{s}_dark_pair_time_of_day.csv" for s in pair_sets(scale, ("A0", "A1"))]
+    return out
+
+
 def targets(scale):
     names = config["targets"].get(scale, config["targets"]["default"])
-    return run_targets(scale) + [AGGREGATE_OUTPUTS[name](scale)[0] for name in names
-                                 if name != "claims" or has_claims(scale)]
+    return run_targets(scale) + [AGGREGATE_OUTPUTS[name](scale)[0] for name in names if name in AGGREGATE_OUTPUTS
+                                 and (name != "claims" or has_claims(scale))] + sweep_targets(scale, names)

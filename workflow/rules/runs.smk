@@ -34,12 +34,13 @@ def launcher(w, resources):
 rule train:
     input:
         ancient(f"{SCRATCH}/{{scale}}/data/{{set}}/data_key.json"),
+    # finished.json, written when the run ends: best.pt and last.pt are rewritten every epoch, so a
+    # stopped job leaves them behind and the same job resumes from last.pt
     output:
-        best=f"{SCRATCH}/{{scale}}/train/{{set}}/{{model}}/seed{{seed}}-{{key}}/best.pt",
-        log=f"{SCRATCH}/{{scale}}/train/{{set}}/{{model}}/seed{{seed}}-{{key}}/log.csv",
+        f"{SCRATCH}/{{scale}}/train/{{set}}/{{model}}/seed{{seed}}-{{key}}/finished.json",
     params:
         data=lambda w: f"{SCRATCH}/{w.scale}/data/{w.set}",
-        folder=lambda w, output: Path(output.best).parent,
+        folder=lambda w, output: Path(output[0]).parent,
         precision=lambda w: precision(w.scale),
         launcher=launcher,
         settings=lambda w: committed.key_hash(run_key(w.scale, tag_of(w))),
@@ -53,7 +54,6 @@ rule train:
         f"{SCRATCH}/{{scale}}/logs/train_{TAG}-{{key}}.log",
     benchmark:
         f"{SCRATCH}/{{scale}}/benchmarks/train_{TAG}-{{key}}.tsv"
-    # an interrupted job leaves last.pt (not an output): the same job resumes from it
     shell:
         "{params.launcher} --scale {wildcards.scale} --model {wildcards.model} --set {wildcards.set} "
         "--seed {wildcards.seed} --precision {params.precision} --device {config[device]} "
@@ -62,13 +62,14 @@ rule train:
 
 rule evaluate:
     input:
-        best=lambda w: f"{train_dir(w.scale, tag_of(w))}/best.pt",
+        finished=lambda w: f"{train_dir(w.scale, tag_of(w))}/finished.json",
         data=ancient(f"{SCRATCH}/{{scale}}/data/{{set}}/data_key.json"),
     output:
         f"{SCRATCH}/{{scale}}/eval/{TAG}/fps.json",
     params:
         folder=lambda w, output: Path(output[0]).parent,
         data=lambda w: f"{SCRATCH}/{w.scale}/data/{w.set}",
+        best=lambda w, input: Path(input.finished).parent / "best.pt",
         precision=lambda w: precision(w.scale),
         code=sources(*EVAL_CODE),
     threads: config["threads"]
@@ -79,7 +80,7 @@ rule evaluate:
         f"{SCRATCH}/{{scale}}/logs/evaluate_{TAG}.log",
     shell:
         "{PYTHON} -m rgbdvs evaluate --scale {wildcards.scale} --run {wildcards.set}_{wildcards.model}_seed{wildcards.seed} "
-        "--checkpoint {input.best} --data {params.data} --out {params.folder} --precision {params.precision} "
+        "--checkpoint {params.best} --data {params.data} --out {params.folder} --precision {params.precision} "
         "--device {config[device]} --quiet > {log} 2>&1"
 
 
@@ -88,8 +89,7 @@ def commit_inputs(w):
     tag = tag_of(w)
     if is_committed(w.scale, tag):
         return {}
-    return {"best": f"{train_dir(w.scale, tag)}/best.pt", "log": f"{train_dir(w.scale, tag)}/log.csv",
-            "eval": f"{SCRATCH}/{w.scale}/eval/{tag}/fps.json"}
+    return {"finished": f"{train_dir(w.scale, tag)}/finished.json", "eval": f"{SCRATCH}/{w.scale}/eval/{tag}/fps.json"}
 
 
 # Its one output is the manifest, written last: a failed job leaves no manifest to vouch for a mix.

@@ -1,0 +1,116 @@
+# The degradation sweep beyond the paper (rgbdvs.analysis.sweep_outputs): each run scored on its
+# set's sweep test set, one file per run (a run that joins is the only one scored), the pairs'
+# gaps by RGB SNR and night light, and a darker-night scale's pair against its baseline's.
+SWEEP_CODE = EVAL_CODE + ("analysis", "cli/sweep.py")
+
+
+rule sweep_set:
+    output:
+        f"{SCRATCH}/{{scale}}/sweep/{{set}}/sweep_key.json",
+    params:
+        folder=lambda w, output: Path(output[0]).parent,
+        code=sources(*DATA_CODE),
+    threads: config["threads"]
+    resources:
+        mem_mb=4000,
+        runtime=120,
+    log:
+        f"{SCRATCH}/{{scale}}/logs/sweep_set_{{set}}.log",
+    shell:
+        "{PYTHON} -m rgbdvs sweep set --scale {wildcards.scale} --set {wildcards.set} --sweep {params.folder} --quiet > {log} 2>&1"
+
+
+def sweep_score_inputs(w):
+    """The run, and the sweep set where it is here or the scores are to be made: a run scored
+    already does not wait for a sweep set a fresh clone lacks (a forced rescoring there makes it
+    in the job), so a new set's generation rescores no committed run."""
+    tag, key = tag_of(w), f"{SCRATCH}/{w.scale}/sweep/{w.set}/sweep_key.json"
+    scored = is_committed(w.scale, tag) and Path(sweep_scores(w.scale, [tag])[0]).is_file()
+    return {"run": run_inputs(w.scale, [tag]), "sweep": [ancient(key)] if Path(key).is_file() or not scored else []}
+
+
+rule sweep_score:
+    input:
+        unpack(sweep_score_inputs),
+    output:
+        f"{RESULTS}/{{scale}}/sweep/eval/{TAG}_per_sample.csv",
+    params:
+        sweep=lambda w: f"{SCRATCH}/{w.scale}/sweep/{w.set}",
+        precision=lambda w: precision(w.scale),
+        code=sources(*SWEEP_CODE),
+    threads: config["threads"]
+    resources:
+        mem_mb=4000,
+        runtime=120,
+        gpu=config["gpus"],
+    log:
+        f"{SCRATCH}/{{scale}}/logs/sweep_score_{TAG}.log",
+    shell:
+        "{PYTHON} -m rgbdvs sweep score --scale {wildcards.scale} --set {wildcards.set} "
+        "--run {wildcards.set}_{wildcards.model}_seed{wildcards.seed} --sweep {params.sweep} "
+        "--results {RESULTS}/{wildcards.scale} --precision {params.precision} --device {config[device]} --quiet > {log} 2>&1"
+
+
+def pair_rule_inputs(models):
+    def inputs(w):
+        tags = runs_of(w.scale, w.set, models)
+        return {"runs": run_inputs(w.scale, tags), "scores": sweep_scores(w.scale, tags)}
+
+    return inputs
+
+
+def pair_outputs(prefix):
+    return [f"{RESULTS}/{{scale}}/sweep/{{set}}_{prefix}{name}" for name in
+            ("gaps_snr.csv", "gaps_night_light.csv", "sweep.png", "sweep_night_light.png")]
+
+
+rule sweep_gaps:
+    input:
+        unpack(pair_rule_inputs(("A0", "A1"))),
+    output:
+        pair_outputs(""),
+    params:
+        runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0", "A1"))),
+        code=sources(*SWEEP_CODE),
+    localrule: True
+    shell:
+        "{PYTHON} -m rgbdvs sweep pair --scale {wildcards.scale} --set {wildcards.set} --results {RESULTS}/{wildcards.scale} "
+        "--runs {params.runs}"
+
+
+rule sweep_arms:
+    input:
+        unpack(pair_rule_inputs(("A0-classmean", "A1-classmean"))),
+    output:
+        pair_outputs("arms_"),
+    params:
+        runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0-classmean", "A1-classmean"))),
+        code=sources(*SWEEP_CODE),
+    localrule: True
+    shell:
+        "{PYTHON} -m rgbdvs sweep pair --pair arms_ --scale {wildcards.scale} --set {wildcards.set} "
+        "--results {RESULTS}/{wildcards.scale} --runs {params.runs}"
+
+
+def dark_pair_inputs(w):
+    tags = runs_of(w.scale, w.set, ("A0", "A1"))
+    baseline = get_scale(w.scale).baseline
+    return {"runs": run_inputs(w.scale, tags), "scores": sweep_scores(w.scale, tags),
+            "baseline": [ancient(p) for p in sweep_scores(baseline, tags)]}
+
+
+rule dark_pair:
+    input:
+        unpack(dark_pair_inputs),
+    output:
+        [f"{RESULTS}/{{scale}}/sweep/{{set}}_dark_pair_{what}.csv" for what in ("time_of_day", "night_light", "snr", "read_noise")],
+        f"{RESULTS}/{{scale}}/sweep/{{set}}_dark_pair.png",
+        f"{RESULTS}/{{scale}}/sweep/{{set}}_dark_pair_read_noise.png",
+    params:
+        runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0", "A1"))),
+        baseline=lambda w: f"{RESULTS}/{get_scale(w.scale).baseline}",
+        code=sources(*SWEEP_CODE),
+    threads: config["threads"]
+    shell:
+        "{PYTHON} -m rgbdvs sweep dark-pair --scale {wildcards.scale} --set {wildcards.set} "
+        "--results {RESULTS}/{wildcards.scale} --baseline-results {params.baseline} --runs {params.runs}"
