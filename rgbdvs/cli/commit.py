@@ -35,16 +35,13 @@ def commit_run(scale, tag, *, run_dir: Path, eval_dir: Path, results: Path, prec
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
-    from rgbdvs.scales import SCALES
+    from rgbdvs.cli import add_run_arguments
 
     p = sub.add_parser("commit", help="store a finished run small under results/<scale>/runs/<tag>/")
-    p.add_argument("--scale", required=True, choices=list(SCALES))
-    p.add_argument("--run", required=True, help="the run's tag, e.g. A_A1_seed0")
+    add_run_arguments(p, device_help="where it trained (recorded, in no key)")
     p.add_argument("--train-dir", required=True, help="its training folder (best.pt, log.csv)")
     p.add_argument("--eval-dir", required=True, help="its evaluation folder (python -m rgbdvs evaluate --out)")
     p.add_argument("--results", required=True, help="the scale's results folder, e.g. results/<scale>")
-    p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32")
-    p.add_argument("--device", default="cpu", help="where it trained (recorded, in no key)")
     return p
 
 

@@ -32,16 +32,13 @@ def evaluate_run(scale, tag, *, checkpoint: Path, data: Path, out: Path, precisi
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
-    from rgbdvs.scales import SCALES
+    from rgbdvs.cli import add_run_arguments
 
     p = sub.add_parser("evaluate", help="test one finished run (metrics at batch size 1, FPS)")
-    p.add_argument("--scale", required=True, choices=list(SCALES))
-    p.add_argument("--run", required=True, help="the run's tag, e.g. A_A1_seed0")
+    add_run_arguments(p)
     p.add_argument("--checkpoint", required=True, help="its best.pt")
     p.add_argument("--data", required=True, help="the set's folder in the authors' layout")
     p.add_argument("--out", required=True, help="folder for per_sample.csv, …, fps.json")
-    p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32")
-    p.add_argument("--device", default="cpu")
     p.add_argument("--quiet", action="store_true")
     return p
 
