@@ -6,12 +6,12 @@ import argparse
 import sys
 
 from rgbdvs import partial, predict
-from rgbdvs.cli import aggregate, commit, data, evaluate, sweep, train
+from rgbdvs.cli import ablate, aggregate, commit, data, evaluate, sweep, train
 from rgbdvs.scales import ENV_VAR, SCALES
 
 # verb → the module that builds its sub-parser (add_parser) and runs it (run)
 VERBS = {"data": data, "train": train, "evaluate": evaluate, "commit": commit, "aggregate": aggregate,
-         "sweep": sweep, "predict": predict, "save-partial": partial}
+         "sweep": sweep, "ablate": ablate, "predict": predict, "save-partial": partial}
 
 
 def _names(text: str) -> list[str]:

@@ -529,23 +529,11 @@ def run_ablation(ctx: Context, _: None) -> None:
     (ablation.csv), and A1's change in TM / MAE / joint IoU with a CI over its seeds, then the
     samples (ablation_ci.csv: rgbdvs.analysis.sweep_ablation.change_cis, overall and by time of day, ego
     and weather)."""
-    import pandas as pd
+    from rgbdvs.analysis.ablation_outputs import write_tables
 
-    from rgbdvs.analysis.stats import write_csv
-    from rgbdvs.analysis.sweep_ablation import ablation_table, change_cis
-
-    frames, of_a1 = [], {}
-    for tag in _ablation_runs(ctx):
-        result = _ablated(ctx, "ablation", tag, ctx.dataset(tag.set, "test"), ctx.hashes[f"data/{tag.set}"],
-                          limit=ctx.plan.scale.eval_samples)
-        frames.append(result.changes.assign(set=tag.set, model=tag.model, run_seed=tag.seed))
-        if tag.model == "A1":
-            of_a1.setdefault(tag.set, {})[tag.seed] = result
-    changes_csv, ci_csv = _ablation_outputs(ctx, None)
-    write_text(changes_csv, pd.concat(frames, ignore_index=True).to_csv(index=False))
-    cis = [change_cis(ablation_table(results, set_name=set_name), set_name=set_name, n_boot=CLAIMS_BOOT,
-                      seed=CLAIMS_SEED) for set_name, results in of_a1.items()]
-    write_csv(pd.concat(cis, ignore_index=True) if cis else pd.DataFrame(), ci_csv)
+    results = {tag: _ablated(ctx, "ablation", tag, ctx.dataset(tag.set, "test"), ctx.hashes[f"data/{tag.set}"],
+                             limit=ctx.plan.scale.eval_samples) for tag in _ablation_runs(ctx)}
+    write_tables(results, *_ablation_outputs(ctx, None), n_boot=CLAIMS_BOOT, seed=CLAIMS_SEED)
 
 
 # --- the degradation sweep beyond the paper (rgbdvs.synthetic.sweep, rgbdvs.analysis.sweep_gaps) ----------------

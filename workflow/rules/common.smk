@@ -180,6 +180,8 @@ def sweep_targets(scale, names):
         out += [f"{RESULTS}/{scale}/sweep/{s}_gaps_snr.csv" for s in pair_sets(scale, ("A0", "A1"))]
     if "sweep_arms" in names:
         out += [f"{RESULTS}/{scale}/sweep/{s}_arms_gaps_snr.csv" for s in pair_sets(scale, ("A0-classmean", "A1-classmean"))]
+    if "ablation" in names and any(t.model in ("A1", "A1-classmean") for t in planned_runs(scale)):
+        out.append(f"{RESULTS}/{scale}/ablation.csv")
     if "dark_pair" in names and get_scale(scale).baseline:
         out += [f"{RESULTS}/{scale}/sweep/{s}_dark_pair_time_of_day.csv" for s in pair_sets(scale, ("A0", "A1"))]
     return out

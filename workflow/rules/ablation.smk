@@ -1,0 +1,62 @@
+# The DVS ablation of the test set (rgbdvs.analysis.ablation_outputs): each A1 and class-mean A1
+# run ablated once, stored per run, so that a run that joins is the only one ablated; the tables
+# over every such run. The sweep's ablations still run through `python -m rgbdvs reproduce`.
+ABLATED_MODELS = ("A1", "A1-classmean")
+
+
+def ablated_runs(scale):
+    return [t for t in planned_runs(scale) if t.model in ABLATED_MODELS]
+
+
+def ablation_of(scale, tag):
+    return f"{RESULTS}/{scale}/ablation/{tag}/changes.csv"
+
+
+def ablate_inputs(w):
+    """The run, and its test set where it is here or the ablation is to be made."""
+    tag = tag_of(w)
+    done = is_committed(w.scale, tag) and Path(ablation_of(w.scale, tag)).is_file()
+    here = Path(data_key(w.scale, w.set)).is_file()
+    return {"run": run_inputs(w.scale, [tag]), "data": [ancient(data_key(w.scale, w.set))] if here or not done else []}
+
+
+rule ablate:
+    input:
+        unpack(ablate_inputs),
+    output:
+        f"{RESULTS}/{{scale}}/ablation/{TAG}/changes.csv",
+    params:
+        data=lambda w: f"{SCRATCH}/{w.scale}/data/{w.set}",
+        code=sources(*EVAL_CODE, "analysis", "cli/ablate.py"),
+    threads: config["threads"]
+    resources:
+        mem_mb=4000,
+        runtime=60,
+        gpu=config["gpus"],
+    log:
+        f"{SCRATCH}/{{scale}}/logs/ablate_{TAG}.log",
+    shell:
+        "{PYTHON} -m rgbdvs ablate run --scale {wildcards.scale} --results {RESULTS}/{wildcards.scale} "
+        "--run {wildcards.set}_{wildcards.model}_seed{wildcards.seed} --data {params.data} --device {config[device]} "
+        "--quiet > {log} 2>&1"
+
+
+def ablation_inputs(w):
+    tags = ablated_runs(w.scale)
+    return {"runs": run_inputs(w.scale, tags),
+            "ablations": [ancient(ablation_of(w.scale, t)) if is_committed(w.scale, t) else ablation_of(w.scale, t)
+                          for t in tags]}
+
+
+rule ablation:
+    input:
+        unpack(ablation_inputs),
+    output:
+        f"{RESULTS}/{{scale}}/ablation.csv",
+        f"{RESULTS}/{{scale}}/ablation_ci.csv",
+    params:
+        runs=lambda w: runs_arg(w.scale, ablated_runs(w.scale)),
+        code=sources("analysis", "cli/ablate.py"),
+    threads: config["threads"]
+    shell:
+        "{PYTHON} -m rgbdvs ablate table --scale {wildcards.scale} --results {RESULTS}/{wildcards.scale} --runs {params.runs}"
