@@ -59,10 +59,9 @@ def _listing(folder: Path) -> dict[str, tuple[int, int]]:
             for p in folder.rglob("*") if p.is_file() and ".snakemake" not in p.parts}
 
 
-@pytest.mark.parametrize("target", ["medium", "converged", "converged_night3", "converged_night10"])
-def test_a_fresh_clone_of_a_finished_scale_has_nothing_to_do(clone, target):
+def test_a_fresh_clone_of_a_finished_scale_has_nothing_to_do(clone):
     before = _listing(clone)
-    output = _snakemake(clone, "-n", target)
+    output = _snakemake(clone, "-n", "medium", "converged", "converged_night3", "converged_night10")
     assert _jobs(output) == {}, output[-2000:]
     assert _listing(clone) == before  # wrote nothing
 
@@ -112,29 +111,34 @@ def test_a_changed_source_reruns_the_jobs_that_ran_here_and_forcing_reproduces_t
 
 
 def test_a_stopped_training_resumes_where_it_stopped_when_its_job_runs_again(clone):
-    from rgbdvs import committed
     from rgbdvs.checkpoint import load_checkpoint
-    from rgbdvs.runs import RunTag
-    from rgbdvs.scales import get_scale
 
-    tag = RunTag("A", "A0", 0)
-    key = committed.key_hash(committed.run_key(get_scale("ci"), tag, "fp32"))[:8]
-    folder = clone / "runs" / "ci" / "train" / "A" / "A0" / f"seed0-{key}"
-    target = f"runs/ci/train/A/A0/seed0-{key}/finished.json"
+    scales = clone / "rgbdvs" / "scales.py"
+    text = scales.read_text()
+    small = '        sizes={"train": 16, "val": 8, "test": 8},\n        max_epochs=4,'
+    assert text.count('        sizes={"train": 48, "val": 16, "test": 16},\n        max_epochs=4,') == 1
+    scales.write_text(text.replace('        sizes={"train": 48, "val": 16, "test": 16},\n        max_epochs=4,', small))
+    target = "runs/ci/eval/A_A0_seed0/fps.json"  # its data set, training and test (a smaller ci)
     env = {**os.environ, "PYTHONPATH": str(clone)}
-    job = subprocess.Popen([sys.executable, "-m", "snakemake", target, "--cores", "2"], cwd=clone, env=env,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        deadline = time.monotonic() + 400  # the set's generation, then the first epoch
-        while not (folder / "last.pt").is_file() and job.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        os.killpg(job.pid, signal.SIGTERM)  # as a cluster's preemption or Ctrl-C stops it
+        job = subprocess.Popen([sys.executable, "-m", "snakemake", target, "--cores", "2"], cwd=clone, env=env,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        try:
+            deadline = time.monotonic() + 400  # the set's generation, then the first epoch
+            while not list(clone.glob("runs/ci/train/A/A0/seed0-*/last.pt")) and job.poll() is None \
+                    and time.monotonic() < deadline:
+                time.sleep(0.05)
+            os.killpg(job.pid, signal.SIGTERM)  # as a cluster's preemption or Ctrl-C stops it
+        finally:
+            job.wait(timeout=120)
+        (folder,) = [p.parent for p in clone.glob("runs/ci/train/A/A0/seed0-*/last.pt")]
+        stopped_after = len(load_checkpoint(folder / "last.pt")["log"])
+        assert 1 <= stopped_after < 4 and not (folder / "finished.json").exists()
+        _snakemake(clone, "--unlock")  # a stopped Snakemake leaves its lock on the folder
+        _snakemake(clone, target, "--cores", "2")
     finally:
-        job.wait(timeout=120)
-    stopped_after = len(load_checkpoint(folder / "last.pt")["log"])
-    assert 1 <= stopped_after < get_scale("ci").max_epochs and not (folder / "finished.json").exists()
-    _snakemake(clone, "--unlock")  # a stopped Snakemake leaves its lock on the folder
-    _snakemake(clone, target, "--cores", "2")
-    log = (clone / "runs" / "ci" / "logs" / f"train_A_A0_seed0-{key}.log").read_text()
+        scales.write_text(text)
+    log = (clone / "runs" / "ci" / "logs" / f"train_A_A0_{folder.name}.log").read_text()
     assert f"after epoch {stopped_after}" in log  # resumed, not restarted
-    assert len((folder / "log.csv").read_text().strip().splitlines()) == 1 + get_scale("ci").max_epochs
+    assert len((folder / "log.csv").read_text().strip().splitlines()) == 1 + 4
+    assert (clone / target).is_file()
