@@ -129,6 +129,12 @@ def test_every_committed_checkpoint_loads_with_weights_only_unchanged():
     paths = sorted((ROOT / "results").rglob("*.pt"))
     assert paths, "no committed checkpoint found under results/"
     for path in paths:
+        if path.parent.parent.name == "partial":  # an unfinished run's resume state (rgbdvs.partial)
+            from rgbdvs.checkpoint import safe_torch_load, sha256_of
+
+            state = safe_torch_load(path, path, "partial state")
+            assert state["log"] and sha256_of(path) == json.loads((path.parent / "partial.json").read_text())["sha256"]
+            continue
         compact = torch.load(path, map_location="cpu", weights_only=True)  # plain torch, no allowance
         assert compact["format"] == "rgbdvs-compact-1" and compact["model"], path
         manifest = path.parent / "manifest.json"
