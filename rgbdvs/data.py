@@ -607,3 +607,4 @@ class AuthorsLayoutDataset(Dataset):
                 out["seg"].append(torch.from_numpy(read_mask(path, size).astype(np.float32)))
         return {k: torch.stack(v) for k, v in out.items()} | {"meta": self.meta_of(i)}
 
+

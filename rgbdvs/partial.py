@@ -67,20 +67,20 @@ def read_record(folder: Path) -> dict[str, Any] | None:
     return record
 
 
-def _segment(ctx: Context, tag: RunTag, first: int, last: int) -> dict[str, Any]:
-    from rgbdvs.reproduce import committed_on
-
-    return {"epochs": [first, last], **committed_on(ctx, tag), "saved": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+def run_segments(run_dir: Path, epochs: int, machine: dict[str, Any]) -> list[dict[str, Any]]:
+    """Which machine trained which epochs of the run in ``run_dir``: the segments of the partial
+    state it was adopted from (if any), then ``machine``'s (``committed.committed_on``), up to ``epochs``."""
+    earlier = (read_record(Path(run_dir)) or {}).get("segments", [])
+    first = earlier[-1]["epochs"][1] + 1 if earlier else 1
+    mine = {"epochs": [first, epochs], **machine, "saved": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    return [*earlier, mine] if epochs >= first else list(earlier)
 
 
 def segments(ctx: Context, tag: RunTag, epochs: int) -> list[dict[str, Any]]:
-    """Which machine trained which epochs of the run in ``train_dir``: the segments of the partial
-    state it was adopted from (if any), then this machine's, up to ``epochs``."""
-    from rgbdvs.reproduce import train_dir
+    """``run_segments`` of ``tag``'s folder under runs/, this machine's segment last."""
+    from rgbdvs.reproduce import committed_on, train_dir
 
-    earlier = (read_record(train_dir(ctx, tag)) or {}).get("segments", [])
-    first = earlier[-1]["epochs"][1] + 1 if earlier else 1
-    return [*earlier, _segment(ctx, tag, first, epochs)] if epochs >= first else list(earlier)
+    return run_segments(train_dir(ctx, tag), epochs, committed_on(ctx, tag))
 
 
 def save_run(ctx: Context, tag: RunTag) -> dict[str, Any]:

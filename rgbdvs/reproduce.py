@@ -176,16 +176,6 @@ def _data_key(ctx: Context, set_name: str) -> dict[str, Any]:
     return committed.data_key(ctx.plan.scale, set_name, fingerprint)
 
 
-def _dvs_source(scale: Scale) -> dict[str, str]:
-    """The generator's DVS model for the writer ("linear", the default, stays implicit)."""
-    return {} if scale.dvs_source == "linear" else {"dvs_source": scale.dvs_source}
-
-
-def _degradation(scale: Scale) -> dict[str, Any]:
-    """The generator settings that differ from the default, for the writer."""
-    return {"degradation": changed} if (changed := committed.data_key(scale, "").get("degradation")) else {}
-
-
 def dataset_fingerprint(ctx: Context, set_name: str) -> str:
     """``validate.fingerprint_dataset`` of one set of ``--data ROOT`` (its digests cached under runs/)."""
     from rgbdvs.validate import fingerprint_dataset
@@ -225,20 +215,10 @@ def run_data(ctx: Context, set_name: str) -> None:
         raise PlanError(f"--committed-only generates no data, but set {set_name} would be read by {readers}, "
                         f"not committed for this plan; leave those stages out (--stages) or run without "
                         f"--committed-only")
-    from rgbdvs.data import write_dataset
-
-    root, key, scale = ctx.data_root(set_name), _data_key(ctx, set_name), ctx.plan.scale
-    marker = root / "reproduce_key.json"
-    if root.exists() and (not marker.is_file() or json.loads(marker.read_text()) != key):
-        _remove_set(root)  # a set of another configuration
-    root.mkdir(parents=True, exist_ok=True)
-    write_text(marker, json.dumps(key, sort_keys=True))
-    # write_dataset keeps only the stored samples whose files match its journal and generates the
-    # rest (an interrupted set resumes, a damaged sample is rewritten); the stamp is written after it
-    # returns, so it vouches only for files checked or written now.
-    write_dataset(root, set_name, sizes=dict(scale.sizes), seed=scale.data_seed, image_size=scale.image_size,
-                  workers=scale.data_workers, progress=ctx.plan.progress, **_dvs_source(scale),
-                  **({"degradation": scale.generator_settings()} if _degradation(scale) else {}))
+    # write_set keeps only the stored samples whose files match their journal and generates the
+    # rest (an interrupted set resumes, a damaged sample is rewritten); the stamp is written after
+    # it returns, so it vouches only for files checked or written now.
+    ctx.plan.scale.write_set(set_name, ctx.data_root(set_name), progress=ctx.plan.progress)
 
 
 def _train_key(ctx: Context, tag: RunTag) -> dict[str, Any]:

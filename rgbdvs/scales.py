@@ -103,6 +103,31 @@ class Scale:
                                max_epochs=self.max_epochs, **common)
         return TrainConfig(model=model, batch_size=self.batch_size, max_epochs=self.max_epochs, **common)
 
+    def write_set(self, set_name: str, root, *, progress: bool = False) -> dict:
+        """Generate this scale's set ``set_name`` under ``root`` with ``data.write_dataset``
+        (resumable: verified samples are kept) and return its key (``committed.data_key``); a set
+        of another configuration there is replaced. The key is kept in ``root/reproduce_key.json``."""
+        import json
+        import shutil
+        from pathlib import Path
+
+        from rgbdvs.committed import data_key
+        from rgbdvs.data import journal_path, write_dataset
+        from rgbdvs.fileio import write_text
+
+        root, key = Path(root), data_key(self, set_name)
+        marker = root / "reproduce_key.json"
+        if root.exists() and (not marker.is_file() or json.loads(marker.read_text()) != key):
+            shutil.rmtree(root, ignore_errors=True)
+            journal_path(root).unlink(missing_ok=True)
+        root.mkdir(parents=True, exist_ok=True)
+        write_text(marker, json.dumps(key, sort_keys=True))
+        write_dataset(root, set_name, sizes=dict(self.sizes), seed=self.data_seed, image_size=self.image_size,
+                      workers=self.data_workers, progress=progress,
+                      **({"dvs_source": self.dvs_source} if "dvs_source" in key else {}),
+                      **({"degradation": self.generator_settings()} if "degradation" in key else {}))
+        return key
+
     def generator_settings(self):
         """The scale's ``Degradation`` (today's generator where ``degradation`` is empty)."""
         from dataclasses import fields

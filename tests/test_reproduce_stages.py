@@ -8,6 +8,7 @@ import pytest
 from test_reproduce import TINY, _run, stand_ins  # noqa: F401 (fixture)
 
 from rgbdvs import reproduce
+from rgbdvs.committed import data_key
 
 
 def test_gaps_and_ablation_stages_write_their_tables(tmp_path, stand_ins):  # noqa: F811
@@ -148,7 +149,7 @@ def test_a_scale_with_generator_settings_keys_and_writes_them(tmp_path, monkeypa
     assert key["degradation"] == {"night_light": 0.1, "lamp_occlusion": True}
     assert (seen[1].night_light, seen[1].lamp_occlusion, seen[1].read_noise) == (0.1, True, 6.0)
     for name in ("ci", "medium", "converged"):  # the committed scales' data keys hold no setting
-        assert not reproduce._degradation(reproduce.get_scale(name))
+        assert "degradation" not in data_key(reproduce.get_scale(name), "A")
 
 
 def test_bad_generator_settings_of_a_scale_are_named():

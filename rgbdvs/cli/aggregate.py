@@ -34,15 +34,15 @@ def run(args: argparse.Namespace) -> int:
         from rgbdvs.committed import COMPACT_NAME
         from rgbdvs.data import AuthorsLayoutDataset
 
-        from rgbdvs.cli.data import KEY_FILE, write_scale_set
+        from rgbdvs.cli.data import key_path, write_set
 
         roots = dict(item.split("=", 1) for item in args.data)
         missing = sorted({t.set for t in tags} - set(roots))
         if missing:
             raise ValueError(f"aggregate figure4: no --data SET=ROOT for set(s) {', '.join(missing)}")
         for set_name in sorted({t.set for t in tags}):
-            if not (Path(roots[set_name]) / KEY_FILE).is_file():  # a forced redraw on a machine without the set
-                write_scale_set(scale, set_name, Path(roots[set_name]))
+            if not key_path(roots[set_name]).is_file():  # a forced redraw on a machine without the set
+                write_set(scale, set_name, Path(roots[set_name]))
         aggregate.figure4(results, tags, dataset=lambda s: AuthorsLayoutDataset(Path(roots[s]), (s, "test")),
                           checkpoint=lambda tag: load_compact(results / "runs" / str(tag) / COMPACT_NAME,
                                                               map_location=args.device),

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 
@@ -15,18 +14,13 @@ def commit_run(scale, tag, *, run_dir: Path, eval_dir: Path, results: Path, prec
     import pandas as pd
 
     from rgbdvs import committed
-    from rgbdvs.partial import read_record
+    from rgbdvs.partial import read_record, run_segments
 
     run_dir, results = Path(run_dir), Path(results)
     precision = scale.precision_of(tag.model, precision)
     machine = committed.committed_on(device, precision)
-    segments = None
-    record = read_record(run_dir)
-    if record is not None:
-        earlier, epochs = record.get("segments", []), len(pd.read_csv(run_dir / "log.csv"))
-        first = earlier[-1]["epochs"][1] + 1 if earlier else 1
-        mine = [{"epochs": [first, epochs], **machine, "saved": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}]
-        segments = [*earlier, *(mine if epochs >= first else [])]
+    segments = (run_segments(run_dir, len(pd.read_csv(run_dir / "log.csv")), machine)
+                if read_record(run_dir) is not None else None)
     folder = results / "runs" / str(tag)
     committed.write(folder, tag, run_dir=run_dir, eval_dir=Path(eval_dir),
                     key=committed.run_key(scale, tag, precision), committed_on=machine, segments=segments)

@@ -6,32 +6,20 @@ import argparse
 import json
 from pathlib import Path
 
-from rgbdvs.fileio import write_text
 
-KEY_FILE = "data_key.json"
+def key_path(root: str | Path) -> Path:
+    """``<root>.data_key.json``, written when the set is complete: beside the set, not in it, so that
+    the set's files (and every hash of them) are those of the engine's (as ``data.journal_path``)."""
+    root = Path(root)
+    return root.parent / f"{root.name}.data_key.json"
 
 
-def write_scale_set(scale, set_name: str, root: Path, *, progress: bool = False) -> dict:
-    """Generate set ``set_name`` of ``scale`` under ``root`` (resumable: verified samples are kept, a
-    set of another configuration is replaced) and write ``root/data_key.json`` last."""
-    from rgbdvs.committed import data_key
-    from rgbdvs.data import journal_path, write_dataset
-    import shutil
+def write_set(scale, set_name: str, root: Path, *, progress: bool = False) -> None:
+    """``Scale.write_set``, then its key beside the set."""
+    from rgbdvs.fileio import write_text
 
-    root, key = Path(root), data_key(scale, set_name)
-    marker = root / "reproduce_key.json"  # the key the set's samples were generated under
-    if root.exists() and (not marker.is_file() or json.loads(marker.read_text()) != key):
-        shutil.rmtree(root, ignore_errors=True)
-        journal_path(root).unlink(missing_ok=True)
-    root.mkdir(parents=True, exist_ok=True)
-    write_text(marker, json.dumps(key, sort_keys=True))
-    changed = key.get("degradation")
-    write_dataset(root, set_name, sizes=dict(scale.sizes), seed=scale.data_seed, image_size=scale.image_size,
-                  workers=scale.data_workers, progress=progress,
-                  **({"dvs_source": scale.dvs_source} if scale.dvs_source != "linear" else {}),
-                  **({"degradation": scale.generator_settings()} if changed else {}))
-    write_text(root / KEY_FILE, json.dumps(key, sort_keys=True, indent=1))
-    return key
+    key = scale.write_set(set_name, root, progress=progress)
+    write_text(key_path(root), json.dumps(key, sort_keys=True, indent=1))
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -48,5 +36,5 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from rgbdvs.scales import get_scale
 
-    write_scale_set(get_scale(args.scale), args.set, Path(args.out), progress=not args.quiet)
+    write_set(get_scale(args.scale), args.set, Path(args.out), progress=not args.quiet)
     return 0

@@ -69,11 +69,9 @@ def _data_root(args, scale, *, is_main: bool) -> Path:
     once, resumable; rank 0 generates, the others wait)."""
     if args.data is not None:
         return Path(args.data)
-    from rgbdvs.cli.data import write_scale_set
-
     root = Path("runs") / scale.name / "data" / args.set
     if is_main:
-        write_scale_set(scale, args.set, root, progress=not args.quiet)
+        scale.write_set(args.set, root, progress=not args.quiet)
     if torch.distributed.is_initialized():
         torch.distributed.barrier()
     return root

@@ -16,8 +16,7 @@ def ablate_inputs(w):
     """The run, and its test set where it is here or the ablation is to be made."""
     tag = tag_of(w)
     done = is_committed(w.scale, tag) and Path(ablation_of(w.scale, tag)).is_file()
-    here = Path(data_key(w.scale, w.set)).is_file()
-    return {"run": run_inputs(w.scale, [tag]), "data": [ancient(data_key(w.scale, w.set))] if here or not done else []}
+    return {"run": run_inputs(w.scale, [tag]), "data": scratch_inputs([data_key(w.scale, w.set)], done)}
 
 
 rule ablate:

@@ -18,10 +18,8 @@ def figure4_inputs(w):
 
     tags = list(figure4_runs(planned_runs(w.scale)).values())
     sets = sorted({s for s, _, _ in figure4_picks(sorted({t.set for t in tags}))} | {t.set for t in tags})
-    drawn = Path(AGGREGATE_OUTPUTS["figure4"](w.scale)[0]).is_file()
-    here = all(Path(data_key(w.scale, s)).is_file() for s in sets)
-    needs_data = here or not drawn or not all_committed(w.scale, tags)
-    return {"runs": run_inputs(w.scale, tags), "data": [ancient(data_key(w.scale, s)) for s in sets] if needs_data else []}
+    done = Path(AGGREGATE_OUTPUTS["figure4"](w.scale)[0]).is_file() and all_committed(w.scale, tags)
+    return {"runs": run_inputs(w.scale, tags), "data": scratch_inputs([data_key(w.scale, s) for s in sets], done)}
 
 
 rule table1:

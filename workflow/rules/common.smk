@@ -107,7 +107,14 @@ def all_committed(scale, tags):
 
 
 def data_key(scale, set_name):
-    return f"{SCRATCH}/{scale}/data/{set_name}/data_key.json"
+    return f"{SCRATCH}/{scale}/data/{set_name}.data_key.json"
+
+
+def scratch_inputs(paths, done):
+    """Scratch inputs (data or sweep sets) as a job that reads them declares them: where they are
+    here or the job is not ``done``; a done job does not wait for sets a fresh clone lacks (an
+    ancient input that is missing and made reruns what reads it)."""
+    return [ancient(p) for p in paths] if not done or all(Path(p).is_file() for p in paths) else []
 
 
 @functools.cache

@@ -3,9 +3,9 @@
 
 rule data:
     output:
-        f"{SCRATCH}/{{scale}}/data/{{set}}/data_key.json",
+        f"{SCRATCH}/{{scale}}/data/{{set}}.data_key.json",
     params:
-        folder=lambda w, output: Path(output[0]).parent,
+        folder=lambda w: f"{SCRATCH}/{w.scale}/data/{w.set}",
         code=sources(*DATA_CODE),
     threads: config["threads"]
     resources:
@@ -33,7 +33,7 @@ def launcher(w, resources):
 
 rule train:
     input:
-        ancient(f"{SCRATCH}/{{scale}}/data/{{set}}/data_key.json"),
+        ancient(f"{SCRATCH}/{{scale}}/data/{{set}}.data_key.json"),
     # finished.json, written when the run ends: best.pt and last.pt are rewritten every epoch, so a
     # stopped job leaves them behind and the same job resumes from last.pt
     output:
@@ -63,7 +63,7 @@ rule train:
 rule evaluate:
     input:
         finished=lambda w: f"{train_dir(w.scale, tag_of(w))}/finished.json",
-        data=ancient(f"{SCRATCH}/{{scale}}/data/{{set}}/data_key.json"),
+        data=ancient(f"{SCRATCH}/{{scale}}/data/{{set}}.data_key.json"),
     output:
         f"{SCRATCH}/{{scale}}/eval/{TAG}/fps.json",
     params:

@@ -26,7 +26,7 @@ def sweep_score_inputs(w):
     in the job), so a new set's generation rescores no committed run."""
     tag, key = tag_of(w), f"{SCRATCH}/{w.scale}/sweep/{w.set}/sweep_key.json"
     scored = is_committed(w.scale, tag) and Path(sweep_scores(w.scale, [tag])[0]).is_file()
-    return {"run": run_inputs(w.scale, [tag]), "sweep": [ancient(key)] if Path(key).is_file() or not scored else []}
+    return {"run": run_inputs(w.scale, [tag]), "sweep": scratch_inputs([key], scored)}
 
 
 rule sweep_score:
