@@ -136,9 +136,14 @@ def test_a_stopped_training_resumes_where_it_stopped_when_its_job_runs_again(clo
         assert 1 <= stopped_after < 4 and not (folder / "finished.json").exists()
         _snakemake(clone, "--unlock")  # a stopped Snakemake leaves its lock on the folder
         _snakemake(clone, target, "--cores", "2")
+        # once committed, the run is a source: its commit job declares no inputs from then on, and
+        # Table 1 still asks for every run it reads
+        _snakemake(clone, "results/ci/runs/A_A0_seed0/manifest.json", "--cores", "2")
+        jobs = _jobs(_snakemake(clone, "-n", "results/ci/table1.csv"))
     finally:
         scales.write_text(text)
     log = (clone / "runs" / "ci" / "logs" / f"train_A_A0_{folder.name}.log").read_text()
     assert f"after epoch {stopped_after}" in log  # resumed, not restarted
     assert len((folder / "log.csv").read_text().strip().splitlines()) == 1 + 4
     assert (clone / target).is_file()
+    assert jobs == {"data": 1, "train": 5, "evaluate": 5, "commit": 5, "table1": 1}

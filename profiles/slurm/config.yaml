@@ -8,6 +8,7 @@ latency-wait: 60          # shared file systems show a job's files late
 retries: 1
 keep-incomplete: true     # the package writes atomically: a failed job leaves old or new files, never half
 rerun-incomplete: true    # a preempted training job resumes from its last.pt
+rerun-triggers: [mtime, params, software-env, code]  # as workflow/profiles/default: a job's changing set of inputs alone reruns nothing
 default-resources:
   slurm_account: "your_account"
   slurm_partition: "your_partition"

@@ -7,3 +7,8 @@ show-failed-logs: true
 keep-incomplete: true
 # an interrupted job runs again (a training resumes from its last.pt, which is no output)
 rerun-incomplete: true
+# No rerun for a changed set of inputs alone: a run's commit job declares its training and test
+# until the run is committed, then none (a source), and an aggregate declares scratch data sets only
+# where they are here. What changes an output reruns it through params (settings, source hashes),
+# file times and the rule's code.
+rerun-triggers: [mtime, params, software-env, code]
