@@ -58,10 +58,14 @@ def portable_settings(scale, model: str, seed: int, precision: str) -> dict[str,
     return {k: v for k, v in config.items() if k not in UNBOUND_SETTINGS}
 
 
+def key_of(settings: Mapping[str, Any], scale, set_name: str, fingerprint: str | None = None) -> dict[str, Any]:
+    """A run's key from its portable training ``settings``, its set and ``scale``'s test size."""
+    return {"train": dict(settings), "data": data_key(scale, set_name, fingerprint), "eval_samples": scale.eval_samples}
+
+
 def run_key(scale, tag, precision: str, *, fingerprint: str | None = None) -> dict[str, Any]:
     """What a committed run of ``tag`` (a ``RunTag``) on ``scale`` must have been made with."""
-    return {"train": portable_settings(scale, tag.model, tag.seed, precision),
-            "data": data_key(scale, tag.set, fingerprint), "eval_samples": scale.eval_samples}
+    return key_of(portable_settings(scale, tag.model, tag.seed, precision), scale, tag.set, fingerprint)
 
 
 def committed_files() -> list[str]:

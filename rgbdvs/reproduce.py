@@ -237,7 +237,7 @@ def resume_context(scale: str | Scale, tag: RunTag, *, precision: str = "fp32", 
                    runs: str | Path = ROOT / "runs", out: str | Path = ROOT / "results") -> Context | None:
     """A Context of ``tag`` alone whose data hash is that of the set's stamp, as ``run`` would have
     it while the set's outputs match the stamp; None where the set has no stamp of this scale's
-    configuration. Reads no data (for the queue's time estimate and ``partial.save``)."""
+    configuration. Reads no data (for the queue's time estimate)."""
     plan = make_plan(scale, seeds=(tag.seed,), models=(tag.model,), sets=(tag.set,), device=device, out=out,
                      runs=runs, data_root=None, progress=False, precision=precision)
     ctx, label = Context(plan), f"data/{tag.set}"
@@ -266,7 +266,7 @@ def fresh_train(ctx: Context, tag: RunTag) -> None:
     folder = train_dir(ctx, tag)
     for path in (folder / "last.pt", folder / "best.pt", folder / "log.csv", committed_dir(ctx, tag) / MANIFEST):
         path.unlink(missing_ok=True)
-    partial.discard(ctx, tag)  # nor of a state an earlier machine saved
+    partial.discard(partial.saved_dir(ctx.plan.out, tag))  # nor of a state an earlier machine saved
 
 
 def run_train(ctx: Context, tag: RunTag) -> None:
@@ -274,7 +274,9 @@ def run_train(ctx: Context, tag: RunTag) -> None:
 
     config = ctx.plan.train_config(tag.model, tag.seed)
     config.progress = ctx.plan.progress
-    partial.adopt(ctx, tag)  # an unfinished run an earlier machine saved (rgbdvs.partial)
+    # an unfinished run an earlier machine saved (rgbdvs.partial)
+    partial.adopt(partial.saved_dir(ctx.plan.out, tag), train_dir(ctx, tag), _committed_key(ctx, tag),
+                  say=lambda line: ctx.say(f"{_label('train', tag)}: {line}"))
     train(config, ctx.dataset(tag.set, "train"), ctx.dataset(tag.set, "val"), train_dir(ctx, tag))
 
 
@@ -879,12 +881,13 @@ def commit_run(ctx: Context, tag: RunTag) -> Path:
     """Write ``tag``'s committed form from runs/ (after its evaluation): the manifest last, atomically."""
     run = train_dir(ctx, tag)
     log_epochs = len(pd.read_csv(run / "log.csv"))
-    segments = partial.segments(ctx, tag, log_epochs) if partial.read_record(run) is not None else None
+    segments = (partial.run_segments(run, log_epochs, committed_on(ctx, tag))
+                if partial.read_record(run) is not None else None)
     folder = committed_dir(ctx, tag)
     ctx.manifests[tag] = committed.write(folder, tag, run_dir=run, eval_dir=_eval_outputs(ctx, tag)[0].parent,
                                          key=_committed_key(ctx, tag), committed_on=committed_on(ctx, tag),
                                          segments=segments)
-    partial.discard(ctx, tag)
+    partial.discard(partial.saved_dir(ctx.plan.out, tag))
     return folder / MANIFEST
 
 

@@ -16,6 +16,22 @@ ENV_VAR = "RGBDVS_SCALE"
 DEFAULT_SCALE = "ci"
 
 
+SET_MARKER = "reproduce_key.json"  # in a generated set's folder: the key (committed.data_key) it is of
+
+
+def written_key(root) -> dict | None:
+    """The key (``committed.data_key``) of the generated set in folder ``root``, from its marker;
+    None where the folder holds none (not a set ``Scale.write_set`` wrote, or an unreadable marker)."""
+    import json
+    from pathlib import Path
+
+    try:
+        key = json.loads((Path(root) / SET_MARKER).read_text())
+    except (OSError, ValueError):
+        return None
+    return key if isinstance(key, dict) else None
+
+
 @dataclass(frozen=True)
 class Scale:
     name: str
@@ -106,7 +122,7 @@ class Scale:
     def write_set(self, set_name: str, root, *, progress: bool = False) -> dict:
         """Generate this scale's set ``set_name`` under ``root`` with ``data.write_dataset``
         (resumable: verified samples are kept) and return its key (``committed.data_key``); a set
-        of another configuration there is replaced. The key is kept in ``root/reproduce_key.json``."""
+        of another configuration there is replaced. The key is kept in ``root/SET_MARKER``."""
         import json
         import shutil
         from pathlib import Path
@@ -116,12 +132,12 @@ class Scale:
         from rgbdvs.fileio import write_text
 
         root, key = Path(root), data_key(self, set_name)
-        marker = root / "reproduce_key.json"
-        if root.exists() and (not marker.is_file() or json.loads(marker.read_text()) != key):
+        marker = root / SET_MARKER
+        if root.exists() and written_key(root) != key:
             shutil.rmtree(root, ignore_errors=True)
             journal_path(root).unlink(missing_ok=True)
         root.mkdir(parents=True, exist_ok=True)
-        write_text(marker, json.dumps(key, sort_keys=True))
+        write_text(marker, json.dumps(key, sort_keys=True))  # before the samples: it names what they are of
         write_dataset(root, set_name, sizes=dict(self.sizes), seed=self.data_seed, image_size=self.image_size,
                       workers=self.data_workers, progress=progress,
                       **({"dvs_source": self.dvs_source} if "dvs_source" in key else {}),

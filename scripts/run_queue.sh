@@ -10,8 +10,8 @@
 # speed of a few steps timed on this machine, and never less than its longest committed run (for a
 # run left half-done under runs/, only the epochs it has left: `pace --set --seed`); a shorter run further down the queue
 # that does fit goes first, and the queue stops when none fits.
-# A run another machine left unfinished and saved (`python -m rgbdvs save-partial`, committed under
-# results/<scale>/partial/<tag>/) is resumed from there (rgbdvs.partial); its landing commit deletes it.
+# A run another machine left unfinished, saved under results/<scale>/partial/<tag>/ (rgbdvs.partial),
+# is resumed from there; its landing commit deletes it.
 # A run's precision is the plan's, PRECISION, except where the scale sets its own
 # (rgbdvs.scales.Scale.precision_of: the converged scale trains W-Net in fp32, the converged_night
 # scales every run).

@@ -179,7 +179,7 @@ def test_the_authors_loader_refuses_wrong_rank_and_nan_weights_naming_the_file(t
 
 # --- states handed between machines, and the per-run scores cache --------------------------------
 
-def _cut_after_one_epoch(root: Path, monkeypatch) -> tuple[list, list]:
+def _cut_after_one_epoch(root: Path, monkeypatch, data: Path) -> tuple[list, list]:
     """test_partial's set-up: its stand-ins, and a run cut after its first epoch under ``root``;
     returns the epochs counter and the cut (clear both to let a run finish)."""
     import test_partial as tp
@@ -196,15 +196,24 @@ def _cut_after_one_epoch(root: Path, monkeypatch) -> tuple[list, list]:
 
     monkeypatch.setattr(tp.rgbdvs.train, "_train_epoch", counting)
     with pytest.raises(tp.Interrupted):
-        tp._run(root)
+        tp._train(root, data)
     return count, cut
 
 
-def test_a_crafted_partial_state_is_refused_by_save_and_by_adopt(tmp_path, monkeypatch, capsys):
+@pytest.fixture(scope="module")
+def partial_data(tmp_path_factory) -> Path:
+    import test_partial as tp
+
+    root = tmp_path_factory.mktemp("data") / "A"
+    tp.data_verb.write_set(tp.THREE, "A", root)
+    return root
+
+
+def test_a_crafted_partial_state_is_refused_by_save_and_by_adopt(tmp_path, monkeypatch, capsys, partial_data):
     import test_partial as tp
 
     one = tmp_path / "one"
-    count, cut = _cut_after_one_epoch(one, monkeypatch)
+    count, cut = _cut_after_one_epoch(one, monkeypatch, partial_data)
     (saved,) = tp._save(one)
     marker = tmp_path / "PWNED"
     # save-partial reads the run's last.pt: refused
@@ -226,26 +235,26 @@ def test_a_crafted_partial_state_is_refused_by_save_and_by_adopt(tmp_path, monke
     cut.clear()
     count.clear()
     capsys.readouterr()
-    tp._run(two)
+    tp._train(two, partial_data)
     out = capsys.readouterr().out
-    assert f"refused partial state {folder / 'last.pt'}" in out and f"training {tp.TAG} from scratch" in out
+    assert f"refused partial state {folder / 'last.pt'}" in out and "training from scratch" in out
     assert len(count) == 3 and not marker.exists()
 
 
-def test_an_unreadable_partial_json_is_named_and_not_used(tmp_path, monkeypatch, capsys):
+def test_an_unreadable_partial_json_is_named_and_not_used(tmp_path, monkeypatch, capsys, partial_data):
     import test_partial as tp
 
-    count, cut = _cut_after_one_epoch(tmp_path / "one", monkeypatch)
+    count, cut = _cut_after_one_epoch(tmp_path / "one", monkeypatch, partial_data)
     (saved,) = tp._save(tmp_path / "one")
     two = tp._fresh_machine(tmp_path / "one", tmp_path / "two")
     record = two / "results" / "mini3" / "partial" / str(tp.TAG) / "partial.json"
-    record.write_text('{"format": "rgbdvs-partial-run-1", "epochs": ')
+    record.write_text('{"format": "rgbdvs-partial-run-2", "epochs": ')
     cut.clear()
     count.clear()
     capsys.readouterr()
-    tp._run(two)
+    tp._train(two, partial_data)
     out = capsys.readouterr().out
-    assert f"{record} is unreadable" in out and f"training {tp.TAG} from scratch" in out and len(count) == 3
+    assert f"{record} is unreadable" in out and "training from scratch" in out and len(count) == 3
 
 
 def _ablation(root: Path):

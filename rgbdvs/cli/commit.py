@@ -10,11 +10,11 @@ from pathlib import Path
 def commit_run(scale, tag, *, run_dir: Path, eval_dir: Path, results: Path, precision: str, device: str) -> Path:
     """``committed.write`` of the run, then ``committed.publish``; returns the manifest's path.
     A run resumed from a state another machine saved (``partial.json`` in ``run_dir``) keeps which
-    machine trained which epochs."""
+    machine trained which epochs, and its saved state under ``results/partial/`` is deleted."""
     import pandas as pd
 
     from rgbdvs import committed
-    from rgbdvs.partial import read_record, run_segments
+    from rgbdvs.partial import discard, read_record, run_segments, saved_dir
 
     run_dir, results = Path(run_dir), Path(results)
     precision = scale.precision_of(tag.model, precision)
@@ -25,6 +25,7 @@ def commit_run(scale, tag, *, run_dir: Path, eval_dir: Path, results: Path, prec
     committed.write(folder, tag, run_dir=run_dir, eval_dir=Path(eval_dir),
                     key=committed.run_key(scale, tag, precision), committed_on=machine, segments=segments)
     committed.publish(folder, tag, results)
+    discard(saved_dir(results, tag))  # landed: a state saved on the way is stale
     return folder / committed.MANIFEST
 
 

@@ -60,6 +60,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="DataLoader workers (default: the scale's)")
     p.add_argument("--sync-bn", action="store_true", help="multi-process: BatchNorm over the global batch")
     p.add_argument("--out", required=True, help="run folder (log.csv, last.pt, best.pt); an existing run resumes")
+    p.add_argument("--partial", default=None, metavar="DIR",
+                   help="a saved unfinished state of this run (results/<scale>/partial/<tag>: rgbdvs.partial), "
+                        "resumed where --out holds no last.pt and its key is this run's")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -111,6 +114,21 @@ def _config(args, scale, device: str):
     return dataclasses.replace(config, **changes)
 
 
+def _adopt(args, scale, config, root: Path) -> None:
+    """``--partial DIR``: resume from the saved state there (``partial.adopt``) where it is of this
+    run's key (``committed.run_key``: the settings as given; the data: ``root`` holds the set the
+    scale generates)."""
+    from rgbdvs import committed, partial
+    from rgbdvs.scales import written_key
+
+    if written_key(root) != committed.data_key(scale, args.set):
+        print(f"--partial {args.partial}: {root} is not set {args.set} as scale {scale.name} generates it "
+              f"(saved states are of generated sets); not resumed from")
+        return
+    settings = {k: v for k, v in config.to_dict().items() if k not in committed.UNBOUND_SETTINGS}
+    partial.adopt(Path(args.partial), Path(args.out), committed.key_of(settings, scale, args.set))
+
+
 def run(args: argparse.Namespace) -> int:
     from rgbdvs.data import AuthorsLayoutDataset
     from rgbdvs.distributed import init_from_env, train_distributed
@@ -129,6 +147,10 @@ def run(args: argparse.Namespace) -> int:
     lock = RunsLock(args.out) if is_main else contextlib.nullcontext()  # one run per --out folder
     with lock:
         root = _data_root(args, scale, is_main=is_main)
+        if args.partial is not None and is_main:
+            _adopt(args, scale, config, root)
+        if joined:
+            torch.distributed.barrier()  # every rank reads the last.pt adopted or not
         config.data = _checked_data(args, root)
         dtype = DTYPES[args.dtype]
         train_set, val_set = (CastDataset(d, dtype) if dtype is not torch.float32 else d

@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(workflow.basedir).parent))  # this checkout's rgbdvs, as the jobs run it
 
-from rgbdvs import committed
+from rgbdvs import committed, partial
 from rgbdvs.constants import ARMS, CLASSMEAN_ARMS, PAPER_MODELS
 from rgbdvs.runs import RunTag
 from rgbdvs.scales import SCALES, get_scale
@@ -60,9 +60,8 @@ def run_key(scale, tag):
 
 
 def train_dir(scale, tag):
-    """A run's scratch folder, named by its key: a run of other settings trains in another folder."""
-    key = committed.key_hash(run_key(scale, tag))[:8]
-    return f"{SCRATCH}/{scale}/train/{tag.set}/{tag.model}/seed{tag.seed}-{key}"
+    """A run's scratch folder, named by its key (partial.run_folder)."""
+    return partial.run_folder(Path(SCRATCH), get_scale(scale), tag, precision(scale)).as_posix()
 
 
 def committed_dir(scale, tag):

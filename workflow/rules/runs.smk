@@ -44,6 +44,8 @@ rule train:
         precision=lambda w: precision(w.scale),
         launcher=launcher,
         settings=lambda w: committed.key_hash(run_key(w.scale, tag_of(w))),
+        # an unfinished state another machine saved and committed (rgbdvs.partial), resumed from
+        partial=lambda w: f"{RESULTS}/{w.scale}/partial/{tag_of(w)}",
         code=sources(*TRAIN_CODE),
     threads: config["threads"]
     resources:
@@ -57,7 +59,7 @@ rule train:
     shell:
         "{params.launcher} --scale {wildcards.scale} --model {wildcards.model} --set {wildcards.set} "
         "--seed {wildcards.seed} --precision {params.precision} --device {config[device]} "
-        "--data {params.data} --out {params.folder} --quiet > {log} 2>&1"
+        "--data {params.data} --out {params.folder} --partial {params.partial} --quiet > {log} 2>&1"
 
 
 rule evaluate:
