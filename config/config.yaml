@@ -18,7 +18,8 @@ gpus: 0            # GPUs of a training job; more than 1 trains through torchrun
 targets:
   ci: [table1, figure3, figure4]
   medium: [table1, figure3, gaps]
-  default: [table1, figure3, figure4, gaps, claims, ablation, sweep, sweep_arms, dark_pair]
+  default: [table1, figure3, figure4, gaps, claims, ablation, sweep, sweep_arms, sweep_ablation,
+            sweep_class_ablation, dark_pair]
 # Seeds per scale that replace the scale's, keyed by model or by "<set>/<model>",
 # e.g. {ci: {A0: [0, 1], A1: [0, 1]}}.
 seeds: {}

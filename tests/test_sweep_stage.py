@@ -282,3 +282,39 @@ def test_a_fresh_clone_scores_only_the_runs_that_join_the_committed_sweep(tmp_pa
     tampered.write_text(tampered.read_text().replace("night", "day", 1))
     assert clone("grown", (0, 1)) == grown and scored() == 9  # that run alone, scored again
     assert clone("grown", (0, 1), force=["sweep"]) == grown and scored() == 13
+
+
+def _sweep_verb(argv: list[str]) -> None:
+    import argparse
+
+    from rgbdvs.cli import sweep as verb
+
+    verb.run(verb.add_parser(argparse.ArgumentParser().add_subparsers()).parse_args(argv))
+
+
+@pytest.mark.parametrize("scale, stage, model, tables", [
+    (SWEPT, "sweep_ablation", "A1", ("A_dvs_ablation_snr.csv", "A_dvs_ablation_night_light.csv")),
+    (ARMED, "sweep_class_ablation", "A1-classmean", ("A_classmean_dvs_ablation.csv",)),
+])
+def test_the_workflow_verbs_write_the_stages_sweep_ablation_tables(tmp_path, stand_ins, monkeypatch,  # noqa: F811
+                                                                    scale, stage, model, tables):
+    """`sweep ablate` per run, then `sweep ablation` (the workflow's sweep_ablate and sweep_ablation
+    rules) on the stage's committed runs and sweep set: the stage's tables, byte for byte."""
+    from rgbdvs.scales import SCALES
+
+    monkeypatch.setitem(SCALES, scale.name, scale)
+    _fake_sweep(monkeypatch, [])
+    _run(tmp_path, scale=scale, sets=("A",), stages=[stage, "evaluate"])  # evaluate commits the runs
+    results = tmp_path / "results" / scale.name
+    out = results / "sweep"
+    (sweep_root,) = {p.parent for p in (tmp_path / "runs").rglob("sweep.json")}
+    runs = sorted(p.parent.name for p in (results / "runs").glob(f"A_{model}_seed*/manifest.json"))
+    assert runs, "the stage committed no run of the model"
+    verbs = tmp_path / "verbs"
+    shutil.copytree(results / "runs", verbs / "runs")
+    common = ["--scale", scale.name, "--set", "A", "--results", str(verbs), "--ablations", str(tmp_path / "ablations")]
+    for tag in runs:
+        _sweep_verb(["ablate", *common, "--run", tag, "--sweep", str(sweep_root), "--quiet"])
+    _sweep_verb(["ablation", *common, "--model", model, "--runs", *runs])
+    for name in tables:
+        assert (verbs / "sweep" / name).read_bytes() == (out / name).read_bytes(), name

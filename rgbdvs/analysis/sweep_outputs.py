@@ -1,6 +1,7 @@
 """The sweep's outputs from per-run scores: one run scored on a set's sweep test set
-(``score_run``), a pair's gaps by RGB SNR and by night light (``write_pair``), and a darker-night
-scale's pair against its baseline's, scene by scene (``write_dark_pair``).
+(``score_run``), a pair's gaps by RGB SNR and by night light (``write_pair``), a darker-night
+scale's pair against its baseline's, scene by scene (``write_dark_pair``), and one run's DVS
+ablation on the sweep set (``ablate_run``) with the tables over the runs (``write_ablation``).
 
 A run's sweep scores are one file, ``results/<scale>/sweep/eval/<tag>_per_sample.csv``, so a run
 that joins is the only one scored.
@@ -110,3 +111,77 @@ def write_dark_pair(dark_eval: Path, baseline_eval: Path, tags: Sequence[RunTag]
     write_csv(by_noise, noise_csv)
     dark_pair_figure(by_time, pooled, dark_label=f"on nights at {night_light:.3g}", path=png)
     read_noise_figure(by_noise, dark_label=f"on nights at {night_light:.3g}", path=noise_png)
+
+
+# Each run's DVS ablation on its set's sweep test set, kept per run in the scratch folder (about
+# 1.2 MB of per-sample tables a run: not committed), and the ablated models' tables over the runs.
+# the models ablated, and the prefix of their sets' file names
+SWEEP_ABLATIONS = {"A1": "dvs_ablation", CLASSMEAN_ARM: "classmean_dvs_ablation"}
+
+
+def ablation_modes(model: str) -> tuple[str, ...]:
+    """The ablations a model's sweep runs go through: the three of A1 (zero, swap, swap_matched),
+    the two of the class-mean arm (zero, swap_matched)."""
+    from rgbdvs.analysis.ablation import ABLATIONS
+    from rgbdvs.analysis.sweep_class_ablation import ARM_ABLATIONS
+
+    if model not in SWEEP_ABLATIONS:
+        raise KeyError(f"no sweep ablation of {model!r}; ablated models: {', '.join(SWEEP_ABLATIONS)}")
+    return ARM_ABLATIONS if model == CLASSMEAN_ARM else ABLATIONS
+
+
+def ablation_outputs(folder: Path, set_name: str, model: str) -> list[Path]:
+    """The set's tables and figures of ``model``'s sweep ablation (``write_ablation``)."""
+    folder, prefix = Path(folder), SWEEP_ABLATIONS[model]
+    if model == CLASSMEAN_ARM:
+        return [folder / f"{set_name}_{prefix}.csv", folder / f"{set_name}_{prefix}.png"]
+    return [folder / f"{set_name}_{prefix}_snr.csv", folder / f"{set_name}_{prefix}_night_light.csv",
+            *(folder / f"{set_name}_{prefix}_{mode}.png" for mode in ablation_modes(model))]
+
+
+def ablate_run(checkpoint: dict, sweep_root: Path, set_name: str, tag: RunTag, folder: Path, *,
+               device: str = "cpu", progress: bool = False) -> None:
+    """``tag``'s best weights (``checkpoint``) on the set's sweep test set intact and under each of
+    its model's ablations (``ablation.ablate_dvs``, donors drawn from the run's seed), stored in
+    ``folder`` (``ablation_outputs.save``)."""
+    from rgbdvs.analysis import ablation_outputs as per_run
+    from rgbdvs.analysis.ablation import ablate_dvs
+    from rgbdvs.checkpoint import model_from_checkpoint
+    from rgbdvs.data import AuthorsLayoutDataset
+
+    test = AuthorsLayoutDataset(Path(sweep_root), (set_name, "test"))
+    model = model_from_checkpoint(checkpoint, device=device)
+    per_run.save(ablate_dvs(model, test, modes=ablation_modes(tag.model), seed=tag.seed, device=device,
+                            progress=progress), folder)
+
+
+def write_ablation(ablations: Path, tags: Sequence[RunTag], set_name: str, model: str, *,
+                   outputs: Sequence[Path]) -> None:
+    """``model``'s sweep ablation over its runs ``tags`` (their folders under ``ablations``):
+    A1's change by RGB SNR (DVS model × ego) and, at night, by night light, a figure per ablation;
+    the class-mean arm's per-class IoU change by day and night light, and its figure."""
+    from rgbdvs.analysis import ablation_outputs as per_run
+    from rgbdvs.analysis.stats import write_csv
+
+    modes = ablation_modes(model)
+    results = {t.seed: per_run.load(Path(ablations) / str(t), modes) for t in tags if t.model == model}
+    if model == CLASSMEAN_ARM:
+        from rgbdvs.analysis.sweep_class_ablation import class_ablation_figure, class_ablation_table
+
+        table = class_ablation_table(results, set_name=set_name, model=model)
+        csv, png = outputs
+        write_csv(table, csv)
+        class_ablation_figure(table, path=png)
+        return
+    from rgbdvs.analysis.sweep_ablation import ablation_changes, ablation_table
+    from rgbdvs.analysis.sweep_gaps import sweep_figure
+
+    table = ablation_table(results, set_name=set_name)
+    snr_csv, night_csv, *pngs = outputs
+    by_snr = ablation_changes(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
+    write_csv(by_snr, snr_csv)
+    night = table[table["time_of_day"].astype(str) == "night"]
+    write_csv(ablation_changes(night, set_name=set_name, x="night_light", groups=("dvs_model",), bins=None), night_csv)
+    for mode, png in zip(modes, pngs):
+        sweep_figure(by_snr[by_snr["mode"] == mode], groups=("dvs_model", "ego"), path=png,
+                     x_label="RGB boundary contrast / noise (median of bin)")

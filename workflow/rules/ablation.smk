@@ -1,6 +1,6 @@
 # The DVS ablation of the test set (rgbdvs.analysis.ablation_outputs): each A1 and class-mean A1
 # run ablated once, stored per run, so that a run that joins is the only one ablated; the tables
-# over every such run. The sweep's ablations still run through `python -m rgbdvs reproduce`.
+# over every such run. The sweep's ablations: rules/sweep.smk.
 ABLATED_MODELS = ("A1", "A1-classmean")
 
 

@@ -18,7 +18,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(workflow.basedir).parent))  # this checkout's rgbdvs, as the jobs run it
 
 from rgbdvs import committed, partial
-from rgbdvs.constants import ARMS, CLASSMEAN_ARMS, PAPER_MODELS
+from rgbdvs.analysis.sweep_outputs import ablation_outputs
+from rgbdvs.constants import ARMS, CLASSMEAN_ARM, CLASSMEAN_ARMS, PAPER_MODELS
 from rgbdvs.runs import RunTag
 from rgbdvs.scales import SCALES, get_scale
 from rgbdvs.splits import SETS
@@ -188,6 +189,11 @@ def sweep_targets(scale, names):
         out += [f"{RESULTS}/{scale}/sweep/{s}_arms_gaps_snr.csv" for s in pair_sets(scale, ("A0-classmean", "A1-classmean"))]
     if "ablation" in names and any(t.model in ("A1", "A1-classmean") for t in planned_runs(scale)):
         out.append(f"{RESULTS}/{scale}/ablation.csv")
+    if "sweep_ablation" in names:
+        out += [str(ablation_outputs(f"{RESULTS}/{scale}/sweep", s, "A1")[0]) for s in pair_sets(scale, ("A1",))]
+    if "sweep_class_ablation" in names:
+        out += [str(ablation_outputs(f"{RESULTS}/{scale}/sweep", s, CLASSMEAN_ARM)[0])
+                for s in pair_sets(scale, (CLASSMEAN_ARM,))]
     if "dark_pair" in names and get_scale(scale).baseline:
         out += [f"{RESULTS}/{scale}/sweep/{s}_dark_pair_time_of_day.csv" for s in pair_sets(scale, ("A0", "A1"))]
     return out

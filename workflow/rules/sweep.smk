@@ -114,3 +114,70 @@ rule dark_pair:
     shell:
         "{PYTHON} -m rgbdvs sweep dark-pair --scale {wildcards.scale} --set {wildcards.set} "
         "--results {RESULTS}/{wildcards.scale} --baseline-results {params.baseline} --runs {params.runs}"
+
+
+# The sweep's DVS ablations: A1 and the class-mean A1 arm on the sweep set intact and with their
+# DVS changed, one scratch folder per run (not committed: about 1.2 MB of tables a run), and each
+# model's tables over its runs. A committed table does not wait for the scratch folders a fresh
+# clone lacks; a run that joins has all of its set's runs ablated again.
+def sweep_ablation_of(scale, tag):
+    return f"{SCRATCH}/{scale}/sweep/ablation/{tag}/changes.csv"
+
+
+def sweep_ablate_inputs(w):
+    """The run, and the sweep set unless its model's table is there and reads committed runs only
+    (then nothing asks for the ablation, and a sweep set made for another job starts none)."""
+    tag, key = tag_of(w), f"{SCRATCH}/{w.scale}/sweep/{w.set}/sweep_key.json"
+    table = ablation_outputs(f"{RESULTS}/{w.scale}/sweep", w.set, w.model)[0]
+    done = Path(table).is_file() and all_committed(w.scale, runs_of(w.scale, w.set, (w.model,)))
+    return {"run": run_inputs(w.scale, [tag]), "sweep": scratch_inputs([key], done)}
+
+
+rule sweep_ablate:
+    input:
+        unpack(sweep_ablate_inputs),
+    output:
+        f"{SCRATCH}/{{scale}}/sweep/ablation/{TAG}/changes.csv",
+    params:
+        sweep=lambda w: f"{SCRATCH}/{w.scale}/sweep/{w.set}",
+        ablations=lambda w: f"{SCRATCH}/{w.scale}/sweep/ablation",
+        code=sources(*SWEEP_CODE),
+    threads: config["threads"]
+    resources:
+        mem_mb=4000,
+        runtime=180,
+        gpu=config["gpus"],
+    log:
+        f"{SCRATCH}/{{scale}}/logs/sweep_ablate_{TAG}.log",
+    shell:
+        "{PYTHON} -m rgbdvs sweep ablate --scale {wildcards.scale} --set {wildcards.set} "
+        "--run {wildcards.set}_{wildcards.model}_seed{wildcards.seed} --sweep {params.sweep} "
+        "--results {RESULTS}/{wildcards.scale} --ablations {params.ablations} --device {config[device]} --quiet > {log} 2>&1"
+
+
+def sweep_ablation_rule(model):
+    def inputs(w):
+        tags = runs_of(w.scale, w.set, (model,))
+        return {"runs": run_inputs(w.scale, tags), "ablations": [sweep_ablation_of(w.scale, t) for t in tags]}
+
+    return inputs
+
+
+for _model, _name in (("A1", "sweep_ablation"), (CLASSMEAN_ARM, "sweep_class_ablation")):
+
+    rule:
+        name:
+            _name
+        input:
+            unpack(sweep_ablation_rule(_model)),
+        output:
+            [str(p) for p in ablation_outputs(f"{RESULTS}/{{scale}}/sweep", "{set}", _model)],
+        params:
+            runs=lambda w, model=_model: runs_arg(w.scale, runs_of(w.scale, w.set, (model,))),
+            ablations=lambda w: f"{SCRATCH}/{w.scale}/sweep/ablation",
+            model=_model,
+            code=sources(*SWEEP_CODE),
+        threads: config["threads"]
+        shell:
+            "{PYTHON} -m rgbdvs sweep ablation --scale {wildcards.scale} --set {wildcards.set} --model {params.model} "
+            "--results {RESULTS}/{wildcards.scale} --ablations {params.ablations} --runs {params.runs}"
