@@ -3,6 +3,10 @@
 results: results   # results/<scale>/: what the report cites (committed runs, tables, figures)
 scratch: runs      # runs/<scale>/: data sets, full checkpoints, evaluations (not committed)
 device: cpu        # cpu or cuda
+# A dataset in the authors' layout (their CARLA release: TrSet, Tr1, ...) to train and test on
+# instead of the synthetic sets, with folders of its own for its results and scratch, e.g.
+#   --config data_root=path/to/dataset results=results_carla scratch=runs_carla
+data_root: null
 # The precision asked for per scale (a scale's own wins: W-Net trains in fp32 at converged,
 # every run of the darker-night scales too); the committed runs were made with these.
 precision:

@@ -134,10 +134,11 @@ def discard(folder: Path) -> None:
 _RUN_FOLDER = re.compile(r"seed(\d+)-([0-9a-f]{8})")
 
 
-def run_folder(runs: Path, scale: Scale, tag: RunTag, precision: str) -> Path:
+def run_folder(runs: Path, scale: Scale, tag: RunTag, precision: str, *, fingerprint: str | None = None) -> Path:
     """Where the workflow trains ``tag`` (``runs/<scale>/train/<set>/<model>/seed<N>-<key8>``), named
-    by its run key: a run of other settings trains in another folder, and this one resumes there."""
-    key8 = committed.key_hash(committed.run_key(scale, tag, precision))[:8]
+    by its run key (``fingerprint``: of a given set's content): a run of other settings trains in
+    another folder, and this one resumes there."""
+    key8 = committed.key_hash(committed.run_key(scale, tag, precision, fingerprint=fingerprint))[:8]
     return Path(runs) / scale.name / "train" / tag.set / tag.model / f"seed{tag.seed}-{key8}"
 
 

@@ -4,6 +4,7 @@ The copy holds the checkout's tracked files written in path order, as a fresh cl
 sets file times in checkout order), and no .snakemake/ metadata.
 """
 
+import json
 import os
 import re
 import shutil
@@ -148,3 +149,16 @@ def test_a_stopped_training_resumes_where_it_stopped_when_its_job_runs_again(clo
     assert len((folder / "log.csv").read_text().strip().splitlines()) == 1 + 4
     assert (clone / target).is_file()
     assert jobs == {"data": 1, "train": 5, "evaluate": 5, "commit": 5, "table1": 1}
+
+
+def test_a_dataset_in_the_authors_layout_trains_tests_and_commits_keyed_by_its_content(clone):
+    given = ("--config", "data_root=data_stub", "results=results_stub", "scratch=runs_stub")
+    target = "results_stub/ci/runs/A_A0_seed0/manifest.json"
+    _snakemake(clone, target, "--cores", "2", *given)
+    key = json.loads((clone / "runs_stub" / "ci" / "data" / "A.data_key.json").read_text())
+    assert set(key) == {"set", "fingerprint"}  # checked and keyed by its content, nothing generated
+    assert json.loads((clone / target).read_text())["key"]["data"] == key
+    assert not (clone / "runs_stub" / "ci" / "data" / "A").exists()
+    assert _jobs(_snakemake(clone, "-n", target, *given)) == {}  # committed: a source
+    refused = _snakemake(clone, "-n", target, "--config", "data_root=data_stub", check=False)
+    assert "give its own results and scratch folders" in refused  # results/ and runs/ are the synthetic runs'

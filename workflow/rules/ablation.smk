@@ -25,7 +25,7 @@ rule ablate:
     output:
         f"{RESULTS}/{{scale}}/ablation/{TAG}/changes.csv",
     params:
-        data=lambda w: f"{SCRATCH}/{w.scale}/data/{w.set}",
+        data=lambda w: data_folder(w.scale, w.set),
         code=sources(*EVAL_CODE, "analysis", "cli/ablate.py"),
     threads: config["threads"]
     resources:

@@ -62,7 +62,7 @@ rule figure4:
         AGGREGATE_OUTPUTS["figure4"]("{scale}"),
     params:
         runs=lambda w: runs_arg(w.scale),
-        data=lambda w: " ".join(f"{s}={SCRATCH}/{w.scale}/data/{s}" for s in SETS),
+        data=lambda w: " ".join(f"{s}={data_folder(w.scale, s)}" for s in SETS),
         code=sources(*AGGREGATE_CODE, *TRAIN_CODE),
     threads: config["threads"]
     shell:

@@ -15,6 +15,8 @@ import hashlib
 import sys
 from pathlib import Path
 
+from snakemake.exceptions import WorkflowError
+
 sys.path.insert(0, str(Path(workflow.basedir).parent))  # this checkout's rgbdvs, as the jobs run it
 
 from rgbdvs import committed, partial
@@ -25,6 +27,14 @@ from rgbdvs.scales import SCALES, get_scale
 from rgbdvs.splits import SETS
 
 RESULTS, SCRATCH = config["results"], config["scratch"]
+DATA_ROOT = config.get("data_root") or None
+if DATA_ROOT is not None:
+    if not Path(DATA_ROOT).is_dir():
+        raise WorkflowError(f"data_root={DATA_ROOT}: no such folder")
+    if "results" == RESULTS or "runs" == SCRATCH:
+        raise WorkflowError(f"data_root={DATA_ROOT}: give its own results and scratch folders (results/ and runs/ "
+                            f"hold the synthetic runs), e.g. --config data_root={DATA_ROOT} results=results_carla "
+                            f"scratch=runs_carla")
 PACKAGE = Path(workflow.basedir).parent / "rgbdvs"
 PYTHON = sys.executable
 TAG = "{set}_{model}_seed{seed}"
@@ -56,13 +66,30 @@ def tag_of(w):
 
 
 @functools.cache
+def fingerprint(set_name):
+    """The content hash of set ``set_name`` of data_root (validate.fingerprint_dataset; its file
+    digests cached in the scratch folder), None for the synthetic sets (keyed by their settings)."""
+    if DATA_ROOT is None:
+        return None
+    from rgbdvs.validate import fingerprint_dataset
+
+    return fingerprint_dataset(Path(DATA_ROOT), sets=(set_name,), cache_dir=Path(SCRATCH) / "fingerprints")
+
+
+@functools.cache
 def run_key(scale, tag):
-    return committed.run_key(get_scale(scale), tag, precision(scale))
+    return committed.run_key(get_scale(scale), tag, precision(scale), fingerprint=fingerprint(tag.set))
 
 
 def train_dir(scale, tag):
     """A run's scratch folder, named by its key (partial.run_folder)."""
-    return partial.run_folder(Path(SCRATCH), get_scale(scale), tag, precision(scale)).as_posix()
+    return partial.run_folder(Path(SCRATCH), get_scale(scale), tag, precision(scale),
+                              fingerprint=fingerprint(tag.set)).as_posix()
+
+
+def data_folder(scale, set_name):
+    """Where a job reads set ``set_name``: data_root, else the scale's generated set."""
+    return DATA_ROOT if DATA_ROOT is not None else f"{SCRATCH}/{scale}/data/{set_name}"
 
 
 def committed_dir(scale, tag):
@@ -174,8 +201,8 @@ def sweep_scores(scale, tags):
 
 
 def pair_sets(scale, models):
-    """The sets with runs of both models of a pair, where the scale has a sweep."""
-    if not get_scale(scale).sweep_samples:
+    """The sets with runs of both models of a pair, where the scale has a sweep (of synthetic data)."""
+    if not get_scale(scale).sweep_samples or DATA_ROOT is not None:
         return []
     return [s for s in get_scale(scale).sets if all(runs_of(scale, s, (m,)) for m in models)]
 

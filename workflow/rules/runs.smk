@@ -6,6 +6,8 @@ rule data:
         f"{SCRATCH}/{{scale}}/data/{{set}}.data_key.json",
     params:
         folder=lambda w: f"{SCRATCH}/{w.scale}/data/{w.set}",
+        # data_root: checked (every file, all problems at once) and keyed by its content
+        given=f"--given {DATA_ROOT} --fingerprints {SCRATCH}/fingerprints" if DATA_ROOT is not None else "",
         code=sources(*DATA_CODE),
     threads: config["threads"]
     resources:
@@ -14,7 +16,8 @@ rule data:
     log:
         f"{SCRATCH}/{{scale}}/logs/data_{{set}}.log",
     shell:
-        "{PYTHON} -m rgbdvs data --scale {wildcards.scale} --set {wildcards.set} --out {params.folder} --quiet > {log} 2>&1"
+        "{PYTHON} -m rgbdvs data --scale {wildcards.scale} --set {wildcards.set} --out {params.folder} {params.given} "
+        "--quiet > {log} 2>&1"
 
 
 def train_runtime(w):
@@ -39,13 +42,13 @@ rule train:
     output:
         f"{SCRATCH}/{{scale}}/train/{{set}}/{{model}}/seed{{seed}}-{{key}}/finished.json",
     params:
-        data=lambda w: f"{SCRATCH}/{w.scale}/data/{w.set}",
+        data=lambda w: data_folder(w.scale, w.set),
         folder=lambda w, output: Path(output[0]).parent,
         precision=lambda w: precision(w.scale),
         launcher=launcher,
         settings=lambda w: committed.key_hash(run_key(w.scale, tag_of(w))),
         # an unfinished state another machine saved and committed (rgbdvs.partial), resumed from
-        partial=lambda w: f"{RESULTS}/{w.scale}/partial/{tag_of(w)}",
+        partial=lambda w: f"--partial {RESULTS}/{w.scale}/partial/{tag_of(w)}" if DATA_ROOT is None else "",
         code=sources(*TRAIN_CODE),
     threads: config["threads"]
     resources:
@@ -59,7 +62,7 @@ rule train:
     shell:
         "{params.launcher} --scale {wildcards.scale} --model {wildcards.model} --set {wildcards.set} "
         "--seed {wildcards.seed} --precision {params.precision} --device {config[device]} "
-        "--data {params.data} --out {params.folder} --partial {params.partial} --quiet > {log} 2>&1"
+        "--data {params.data} --out {params.folder} {params.partial} --quiet > {log} 2>&1"
 
 
 rule evaluate:
@@ -70,7 +73,7 @@ rule evaluate:
         f"{SCRATCH}/{{scale}}/eval/{TAG}/fps.json",
     params:
         folder=lambda w, output: Path(output[0]).parent,
-        data=lambda w: f"{SCRATCH}/{w.scale}/data/{w.set}",
+        data=lambda w: data_folder(w.scale, w.set),
         best=lambda w, input: Path(input.finished).parent / "best.pt",
         precision=lambda w: precision(w.scale),
         code=sources(*EVAL_CODE),
@@ -104,8 +107,9 @@ rule commit:
         train=lambda w: train_dir(w.scale, tag_of(w)),
         eval=lambda w: f"{SCRATCH}/{w.scale}/eval/{tag_of(w)}",
         precision=lambda w: precision(w.scale),
+        given=lambda w: f"--data-key {data_key(w.scale, w.set)}" if DATA_ROOT is not None else "",
     localrule: True
     shell:
         "{PYTHON} -m rgbdvs commit --scale {wildcards.scale} --run {wildcards.set}_{wildcards.model}_seed{wildcards.seed} "
         "--train-dir {params.train} --eval-dir {params.eval} --results {RESULTS}/{wildcards.scale} "
-        "--precision {params.precision} --device {config[device]}"
+        "--precision {params.precision} --device {config[device]} {params.given}"
