@@ -7,7 +7,7 @@ Each layout (``processes × threads``, their product the machine's cores) starts
 together; each times ``--steps`` training steps (forward, the paper's two losses, backward, SGD)
 after two warm-up steps (benchmark_models.training_step), in the precision the converged queue
 trains in. Printed: seconds a step in each process and the samples per second of all processes
-together. Run it with nothing else on the machine (pause the queue: ``touch scripts/PAUSE``).
+together. Run it with nothing else on the machine (no training beside it).
 """
 from __future__ import annotations
 

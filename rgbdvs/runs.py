@@ -132,8 +132,7 @@ def committed_runs(runs_dir: str | Path) -> list[RunTag]:
 def longest_run_minutes(runs_dir: str | Path, model: str | None = None) -> float | None:
     """The longest training, in minutes (sum of its log's epoch ``seconds``), among the committed runs
     of ``model`` (None: of any model) under ``runs_dir`` (``results/<scale>/runs``); None when there is
-    none. The queue (``scripts/run_queue.sh``) uses it to start no run that might not finish before
-    its stop time."""
+    none. The workflow's training jobs ask a cluster for 1.5 times as long."""
     minutes = [float(log["seconds"].sum()) / 60 for log in committed_logs(runs_dir, model).values()]
     return max(minutes) if minutes else None
 
@@ -145,9 +144,10 @@ def committed_logs(runs_dir: str | Path, model: str | None = None) -> dict[RunTa
 
 
 def stopping_note(manifest: Mapping[str, Any]) -> str:
-    """How a committed run ended, from its ``manifest.json`` (``reproduce.commit_run``'s): its
-    learning-rate schedule, and whether the early stop or the epoch cap ended it. The queue's commit
-    message says this, so a run the cap stopped is not called trained to the paper's rule."""
+    """How a committed run ended, from its ``manifest.json`` (``committed.write``'s): its
+    learning-rate schedule, and whether the early stop or the epoch cap ended it. The commit verb
+    prints it for the run's git commit message, so a run the cap stopped is not called trained to
+    the paper's rule."""
     from rgbdvs.train import stop_reason
 
     train, epochs, best = manifest["key"]["train"], int(manifest["epochs"]), int(manifest["best_epoch"])

@@ -45,14 +45,14 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rgbdvs.runs import RunTag
+    import json
+
+    from rgbdvs.runs import RunTag, stopping_note
     from rgbdvs.scales import get_scale
 
     tag = RunTag.parse(args.run)
     fingerprint = None
     if args.data_key is not None:
-        import json
-
         key = json.loads(Path(args.data_key).read_text())
         if key.get("set") != tag.set or "fingerprint" not in key:
             raise ValueError(f"--data-key {args.data_key} is not a given set {tag.set}'s key (set {key.get('set')!r}, "
@@ -61,5 +61,5 @@ def run(args: argparse.Namespace) -> int:
     path = commit_run(get_scale(args.scale), tag, run_dir=Path(args.train_dir), eval_dir=Path(args.eval_dir),
                       results=Path(args.results), precision=args.precision, device=args.device,
                       fingerprint=fingerprint)
-    print(f"committed {args.run}: {path}")
+    print(f"committed {args.run}: {path} ({stopping_note(json.loads(path.read_text()))})")
     return 0
