@@ -192,7 +192,7 @@ def _dataset(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from rgbdvs.reproduce import check_device
+    from rgbdvs.device import check_device
 
     check_device(args.device)  # "no CUDA device", not a checkpoint error
     model = load_any_checkpoint(args.checkpoint, device=args.device)

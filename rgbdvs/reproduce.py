@@ -67,6 +67,7 @@ import pandas as pd
 import torch
 
 from rgbdvs import committed, partial, provenance
+from rgbdvs.device import check_device
 from rgbdvs.analysis import aggregate
 from rgbdvs.analysis.aggregate import CLAIMS_BOOT, CLAIMS_SEED, FIGURE3_MODELS, FIGURE4_SAMPLES, GAP_PAIRS
 from rgbdvs.committed import COMPACT_NAME, EVAL_TABLES, MANIFEST, CommittedRunError
@@ -1350,23 +1351,6 @@ def _check_names(what: str, names: Sequence[str] | None, allowed: Sequence[str],
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:
         raise ValueError(f"{what} {duplicates} given more than once")
-
-
-def check_device(device: str | None) -> None:
-    """Refuse a device this torch build cannot use (before any work, not after the data stage)."""
-    if device is None:
-        return
-    try:
-        kind = torch.device(device).type
-    except (RuntimeError, TypeError) as exc:
-        raise ValueError(f"unknown device {device!r} ({exc}); allowed: cpu, cuda, cuda:N, mps") from exc
-    if kind == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {device!r}: no CUDA device (torch.cuda.is_available() is False in this torch "
-                         "build); use --device cpu")
-    if kind == "mps" and not (hasattr(torch.backends, "mps") and torch.backends.mps.is_available()):
-        raise ValueError(f"device {device!r}: MPS is not available here; use --device cpu")
-    if kind not in ("cpu", "cuda", "mps"):
-        raise ValueError(f"device {device!r}: allowed: cpu, cuda, cuda:N, mps")
 
 
 def check_arguments(*, seeds: Sequence[int] | None = None, models: Sequence[str] | None = None,

@@ -133,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     from rgbdvs.data import AuthorsLayoutDataset
     from rgbdvs.distributed import init_from_env, train_distributed
     from rgbdvs.locking import RunsLock
-    from rgbdvs.reproduce import check_device
+    from rgbdvs.device import check_device
     from rgbdvs.scales import get_scale
     from rgbdvs.train import train
 
