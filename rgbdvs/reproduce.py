@@ -693,24 +693,13 @@ def _sweep_ablation_outputs(ctx: Context, set_name: str) -> list[Path]:
 def run_sweep_ablation(ctx: Context, set_name: str) -> None:
     """Every A1 run of the set on the sweep set intact, with its DVS zeroed, swapped and swapped
     with a donor of the same kind; the change by RGB SNR (DVS model × ego) and, at night, by night
-    light; a figure per ablation."""
-    from rgbdvs.analysis.ablation import ABLATIONS
-    from rgbdvs.analysis.stats import write_csv
-    from rgbdvs.analysis.sweep_ablation import ablation_changes, ablation_table
-    from rgbdvs.analysis.sweep_gaps import sweep_figure
+    light; a figure per ablation (``sweep_outputs.write_ablation_tables``)."""
+    from rgbdvs.analysis.sweep_outputs import write_ablation_tables
 
     test = _sweep_test_set(ctx, set_name)
     sweep = _sweep_recipe(ctx, set_name)
     results = {tag.seed: _ablated(ctx, "sweep_ablation", tag, test, sweep) for tag in _set_runs(ctx, set_name, ("A1",))}
-    table = ablation_table(results, set_name=set_name)
-    snr_csv, night_csv, *pngs = _sweep_ablation_outputs(ctx, set_name)
-    by_snr = ablation_changes(table, set_name=set_name, x="boundary_cnr", groups=("dvs_model", "ego"), bins=4)
-    write_csv(by_snr, snr_csv)
-    night = table[table["time_of_day"].astype(str) == "night"]
-    write_csv(ablation_changes(night, set_name=set_name, x="night_light", groups=("dvs_model",), bins=None), night_csv)
-    for mode, png in zip(ABLATIONS, pngs):
-        sweep_figure(by_snr[by_snr["mode"] == mode], groups=("dvs_model", "ego"), path=png,
-                     x_label="RGB boundary contrast / noise (median of bin)")
+    write_ablation_tables(results, set_name, "A1", outputs=_sweep_ablation_outputs(ctx, set_name))
 
 
 # --- do the events carry the thin classes as the night darkens? (rgbdvs.analysis.sweep_class_ablation) ----
@@ -729,17 +718,14 @@ def _sweep_class_outputs(ctx: Context, set_name: str) -> list[Path]:
 def run_sweep_class_ablation(ctx: Context, set_name: str) -> None:
     """The class-mean A1 arm on the sweep set intact, with its DVS zeroed and with a matched donor's:
     each class's IoU change by day and at each night light level, per DVS model, and its figure."""
-    from rgbdvs.analysis.stats import write_csv
-    from rgbdvs.analysis.sweep_class_ablation import ARM_ABLATIONS, class_ablation_figure, class_ablation_table
+    from rgbdvs.analysis.sweep_class_ablation import ARM_ABLATIONS
+    from rgbdvs.analysis.sweep_outputs import write_ablation_tables
 
     test = _sweep_test_set(ctx, set_name)
     sweep = _sweep_recipe(ctx, set_name)
     results = {tag.seed: _ablated(ctx, "sweep_class_ablation", tag, test, sweep, modes=ARM_ABLATIONS)
                for tag in _set_runs(ctx, set_name, (CLASSMEAN_ARM,))}
-    table = class_ablation_table(results, set_name=set_name, model=CLASSMEAN_ARM)
-    csv, png = _sweep_class_outputs(ctx, set_name)
-    write_csv(table, csv)
-    class_ablation_figure(table, path=png)
+    write_ablation_tables(results, set_name, CLASSMEAN_ARM, outputs=_sweep_class_outputs(ctx, set_name))
 
 
 # --- a dark scale's pair against its baseline's, scene by scene (rgbdvs.analysis.dark_pair) ---------------

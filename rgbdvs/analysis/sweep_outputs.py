@@ -10,13 +10,16 @@ that joins is the only one scored.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import pandas as pd
 
 from rgbdvs.constants import CLASSMEAN_ARM
 from rgbdvs.fileio import write_text
 from rgbdvs.runs import RunTag
+
+if TYPE_CHECKING:
+    from rgbdvs.analysis.ablation import AblationResult
 
 # (prefix of the file names, model A, model B): A − B, the paper's claim direction
 SWEEP_PAIRS = {"": ("A1", "A0"), "arms_": (CLASSMEAN_ARM, "A0-classmean")}
@@ -161,10 +164,18 @@ def write_ablation(ablations: Path, tags: Sequence[RunTag], set_name: str, model
     A1's change by RGB SNR (DVS model × ego) and, at night, by night light, a figure per ablation;
     the class-mean arm's per-class IoU change by day and night light, and its figure."""
     from rgbdvs.analysis import ablation_outputs as per_run
-    from rgbdvs.analysis.stats import write_csv
 
     modes = ablation_modes(model)
     results = {t.seed: per_run.load(Path(ablations) / str(t), modes) for t in tags if t.model == model}
+    write_ablation_tables(results, set_name, model, outputs=outputs)
+
+
+def write_ablation_tables(results: Mapping[int, AblationResult], set_name: str, model: str, *,
+                          outputs: Sequence[Path]) -> None:
+    """``write_ablation``'s tables and figures from ``model``'s ablations by training seed."""
+    from rgbdvs.analysis.stats import write_csv
+
+    modes = ablation_modes(model)
     if model == CLASSMEAN_ARM:
         from rgbdvs.analysis.sweep_class_ablation import class_ablation_figure, class_ablation_table
 
