@@ -52,10 +52,14 @@ def data_key(scale, set_name: str, fingerprint: str | None = None) -> dict[str, 
     return key
 
 
+def portable(config) -> dict[str, Any]:
+    """The settings of a ``TrainConfig`` that bind its run on every machine."""
+    return {k: v for k, v in config.to_dict().items() if k not in UNBOUND_SETTINGS}
+
+
 def portable_settings(scale, model: str, seed: int, precision: str) -> dict[str, Any]:
     """A run's training settings that bind it on every machine (``Scale.train_config``)."""
-    config = scale.train_config(model, seed, precision=precision).to_dict()
-    return {k: v for k, v in config.items() if k not in UNBOUND_SETTINGS}
+    return portable(scale.train_config(model, seed, precision=precision))
 
 
 def key_of(settings: Mapping[str, Any], scale, set_name: str, fingerprint: str | None = None) -> dict[str, Any]:

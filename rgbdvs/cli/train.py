@@ -125,8 +125,7 @@ def _adopt(args, scale, config, root: Path) -> None:
         print(f"--partial {args.partial}: {root} is not set {args.set} as scale {scale.name} generates it "
               f"(saved states are of generated sets); not resumed from")
         return
-    settings = {k: v for k, v in config.to_dict().items() if k not in committed.UNBOUND_SETTINGS}
-    partial.adopt(Path(args.partial), Path(args.out), committed.key_of(settings, scale, args.set))
+    partial.adopt(Path(args.partial), Path(args.out), committed.key_of(committed.portable(config), scale, args.set))
 
 
 def run(args: argparse.Namespace) -> int:
