@@ -15,12 +15,16 @@ def key_path(root: str | Path) -> Path:
     return root.parent / f"{root.name}.data_key.json"
 
 
-def write_set(scale, set_name: str, root: Path, *, progress: bool = False) -> None:
-    """``Scale.write_set``, then its key beside the set."""
+def write_key(root: Path, key: dict) -> None:
+    """The set's key, as the workflow's data rule leaves it (``key_path``)."""
     from rgbdvs.fileio import write_text
 
-    key = scale.write_set(set_name, root, progress=progress)
     write_text(key_path(root), json.dumps(key, sort_keys=True, indent=1))
+
+
+def write_set(scale, set_name: str, root: Path, *, progress: bool = False) -> None:
+    """``Scale.write_set``, then its key beside the set."""
+    write_key(root, scale.write_set(set_name, root, progress=progress))
 
 
 def check_given(scale, set_name: str, root: Path, out: Path, *, cache_dir: Path | None = None) -> dict:
@@ -28,12 +32,11 @@ def check_given(scale, set_name: str, root: Path, out: Path, *, cache_dir: Path 
     naming its file), then its key (``committed.data_key`` of its content fingerprint; file digests
     cached in ``cache_dir``) written beside ``out``, as a generated set's is; returns the key."""
     from rgbdvs.committed import data_key
-    from rgbdvs.fileio import write_text
     from rgbdvs.validate import fingerprint_dataset, raise_if_problems, validate_dataset
 
     raise_if_problems(validate_dataset(root, sets=(set_name,)), root=root)
     key = data_key(scale, set_name, fingerprint_dataset(root, sets=(set_name,), cache_dir=cache_dir))
-    write_text(key_path(out), json.dumps(key, sort_keys=True, indent=1))
+    write_key(out, key)
     return key
 
 
