@@ -54,7 +54,7 @@ def measure(root: Path, n: int, sets, splits, cache_dir: Path) -> None:
     kw = dict(sets=sets, splits=splits)
     timed("validate decode=True", n, lambda: validate_dataset(root, **kw))
     timed("validate decode=False", n, lambda: validate_dataset(root, decode=False, **kw))
-    timed("fingerprint, no cache", n, lambda: fingerprint_dataset(root, use_cache=False, **kw))
+    timed("fingerprint, no cache", n, lambda: fingerprint_dataset(root, **kw))
     time.sleep(2.1)  # files written just now are too recent to cache (validate._RACY_S)
     timed("fingerprint, filling the cache", n, lambda: fingerprint_dataset(root, cache_dir=cache_dir, **kw))
     timed("fingerprint, cached", n, lambda: fingerprint_dataset(root, cache_dir=cache_dir, **kw))

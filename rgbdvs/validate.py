@@ -163,10 +163,8 @@ def dataset_files(root: str | Path, sets=("A", "B"), splits=SPLITS) -> list[Path
     return [Path(root) / rel for rel in _relative_files(Path(root), sets, splits)]
 
 
-def _default_cache(root: Path, cache_dir: str | Path | None) -> Path:
+def _cache_path(root: Path, cache_dir: str | Path) -> Path:
     root = root.resolve()
-    if cache_dir is None:
-        return root.parent / f".{root.name}.fingerprints.json"
     tag = hashlib.blake2b(str(root).encode(), digest_size=4).hexdigest()
     return Path(cache_dir) / f"{root.name}-{tag}.fingerprints.json"
 
@@ -219,18 +217,19 @@ def _digest(path: str, rel: str, cache: dict, now: float) -> tuple[int, str]:
 
 
 def fingerprint_dataset(root: str | Path, sets=("A", "B"), splits=SPLITS, *,
-                        cache_dir: str | Path | None = None, use_cache: bool = True) -> str:
+                        cache_dir: str | Path | None = None) -> str:
     """Hex content fingerprint of the dataset at `root`: equal for equal bytes, wherever it lies.
 
-    Hashes each file's bytes (blake2b) keyed by its path relative to `root`. Digests are cached
-    per file in `<root's parent>/.<root name>.fingerprints.json` (or in `cache_dir`), keyed by
-    size, mtime, ctime and inode, so an unchanged dataset costs one stat per file. Files changed
+    Hashes each file's bytes (blake2b) keyed by its path relative to `root`. With `cache_dir`,
+    digests are cached per file in `cache_dir/<root name>-<path hash>.fingerprints.json`, keyed by
+    size, mtime, ctime and inode, so an unchanged dataset costs one stat per file (nothing is
+    written without it: a dataset's folder may be the user's, or read-only). Files changed
     in the last 2 s are hashed but not cached (a rewrite within one mtime tick could hide).
     """
     root = Path(root).resolve()
     files = _relative_files(root, sets, splits)
-    cache_path = _default_cache(root, cache_dir)
-    cache = _load_cache(cache_path) if use_cache else {}
+    cache_path = _cache_path(root, cache_dir) if cache_dir is not None else None
+    cache = _load_cache(cache_path) if cache_path is not None else {}
     before = dict(cache)
     now = time.time()
     h = hashlib.blake2b(digest_size=16)
@@ -238,6 +237,6 @@ def fingerprint_dataset(root: str | Path, sets=("A", "B"), splits=SPLITS, *,
     for rel in files:
         size, digest = _digest(f"{root}/{rel}", rel, cache, now)
         h.update(f"{rel}\t{size}\t{digest}\n".encode())
-    if use_cache and cache != before:
+    if cache_path is not None and cache != before:
         _save_cache(cache_path, cache)
     return h.hexdigest()

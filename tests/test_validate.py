@@ -95,15 +95,16 @@ def test_fingerprint_covers_index_tables_and_every_sample_file(root):
 def test_fingerprint_is_of_content_not_place(root, tmp_path):
     other = tmp_path / "elsewhere" / "copy"
     shutil.copytree(STUB, other)
-    assert fingerprint_dataset(root) == fingerprint_dataset(other) == fingerprint_dataset(STUB, use_cache=False)
+    assert fingerprint_dataset(root) == fingerprint_dataset(other) == fingerprint_dataset(STUB)
     assert fingerprint_dataset(root, sets=("A",)) != fingerprint_dataset(root)
 
 
-def test_a_same_size_change_with_restored_mtime_changes_the_fingerprint(root, cached):
-    first = fingerprint_dataset(root)
+def test_a_same_size_change_with_restored_mtime_changes_the_fingerprint(root, cached, tmp_path):
+    cache = tmp_path / "cache"
+    first = fingerprint_dataset(root, cache_dir=cache)
     assert len(cached) == len(dataset_files(root))
     cached.clear()
-    assert fingerprint_dataset(root) == first and cached == []  # all from the cache: no file read
+    assert fingerprint_dataset(root, cache_dir=cache) == first and cached == []  # all from the cache: no file read
     path = root / "TeSet" / "segmentation_f_min" / "1000000_64.npy"
     st = path.stat()
     mask = np.load(path)
@@ -111,12 +112,12 @@ def test_a_same_size_change_with_restored_mtime_changes_the_fingerprint(root, ca
     np.save(path, mask)
     os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))  # as cp -p / rsync -t would leave it
     assert path.stat().st_size == st.st_size and path.stat().st_mtime_ns == st.st_mtime_ns
-    changed = fingerprint_dataset(root)
+    changed = fingerprint_dataset(root, cache_dir=cache)
     assert changed != first and cached == [path.resolve()]  # only the changed file was read again
-    assert changed == fingerprint_dataset(root, use_cache=False)
+    assert changed == fingerprint_dataset(root)
     mask[0, 0, 0] ^= 1
     np.save(path, mask)
-    assert fingerprint_dataset(root) == first
+    assert fingerprint_dataset(root, cache_dir=cache) == first
 
 
 def test_yaml_and_missing_files_change_the_fingerprint(root):
@@ -133,17 +134,17 @@ def test_yaml_and_missing_files_change_the_fingerprint(root):
     assert len(fingerprint_dataset(root)) == 32
 
 
-def test_cache_location_and_a_damaged_cache(root, tmp_path, cached):
-    default = root.parent / f".{root.name}.fingerprints.json"
+def test_the_cache_is_written_only_where_asked_and_a_damaged_one_is_hashed_again(root, tmp_path, cached):
+    before = sorted(p.name for p in root.parent.iterdir())
     first = fingerprint_dataset(root)
-    assert json.loads(default.read_text())["version"] == validate.FINGERPRINT_VERSION
+    assert sorted(p.name for p in root.parent.iterdir()) == before  # nothing beside the dataset
     cache_dir = tmp_path / "cache"
-    cache_dir.mkdir()
     assert fingerprint_dataset(root, cache_dir=cache_dir) == first
-    assert len(list(cache_dir.glob("data-*.fingerprints.json"))) == 1
-    default.write_text("{not json")
+    (path,) = cache_dir.glob("data-*.fingerprints.json")
+    assert json.loads(path.read_text())["version"] == validate.FINGERPRINT_VERSION
+    path.write_text("{not json")
     cached.clear()
-    assert fingerprint_dataset(root) == first and len(cached) == len(dataset_files(root))
+    assert fingerprint_dataset(root, cache_dir=cache_dir) == first and len(cached) == len(dataset_files(root))
 
 
 def test_a_bad_metadata_row_is_named_by_reader_and_validator(root):
