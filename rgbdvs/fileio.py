@@ -61,3 +61,19 @@ def write_text(path: str | Path, text: str) -> Path:
 def copy_file(source: str | Path, dest: str | Path) -> Path:
     """``shutil.copyfile``, atomically (a kill mid-copy leaves the old ``dest`` or none)."""
     return atomic_write(dest, lambda tmp: shutil.copyfile(source, tmp))
+
+
+def read_table(path: str | Path, columns=()):
+    """The CSV table at ``path`` (a ``pandas.DataFrame``) holding at least ``columns``; anything
+    else (not text, not a table, a column missing) is a ValueError naming the file."""
+    import pandas as pd
+
+    path = Path(path)
+    try:
+        frame = pd.read_csv(path)
+    except (UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise ValueError(f"{path}: not a CSV table ({type(exc).__name__}: {str(exc)[:200]})") from None
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise ValueError(f"{path}: no column(s) {', '.join(missing)} (it has {', '.join(map(str, frame.columns[:12]))})")
+    return frame

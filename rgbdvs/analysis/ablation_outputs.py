@@ -15,7 +15,8 @@ from typing import Mapping
 import pandas as pd
 
 from rgbdvs.analysis.ablation import ABLATIONS, AblationResult
-from rgbdvs.fileio import write_text
+from rgbdvs.analysis.stats import PER_SAMPLE_COLUMNS
+from rgbdvs.fileio import read_table, write_text
 from rgbdvs.runs import RunTag
 
 CHANGES = "changes.csv"
@@ -33,9 +34,9 @@ def save(result: AblationResult, folder: Path) -> None:
 def load(folder: Path, modes=ABLATIONS) -> AblationResult:
     """What ``save`` wrote, as the tables read it (each evaluation's per-sample table)."""
     folder = Path(folder)
-    table = lambda name: SimpleNamespace(per_sample=pd.read_csv(folder / f"{name}_per_sample.csv"))  # noqa: E731
+    table = lambda name: SimpleNamespace(per_sample=read_table(folder / f"{name}_per_sample.csv", PER_SAMPLE_COLUMNS))  # noqa: E731
     return AblationResult(intact=table("intact"), ablated={mode: table(mode) for mode in modes},
-                          changes=pd.read_csv(folder / CHANGES))
+                          changes=read_table(folder / CHANGES, ("mode", "metric", "change")))
 
 
 def write_tables(results: Mapping[RunTag, AblationResult], changes_csv: Path, ci_csv: Path, *,

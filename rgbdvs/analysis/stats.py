@@ -55,6 +55,7 @@ import numpy as np
 import pandas as pd
 
 from rgbdvs.constants import CLASSES
+from rgbdvs.fileio import read_table
 
 __all__ = ["CONDITIONS", "DIRECTIONS", "VERDICTS", "Draws", "compare_pairs", "draw", "exploratory_gaps",
            "load_per_sample", "night_day_contrast", "paired_bootstrap", "per_seed_values", "run_rows",
@@ -65,6 +66,7 @@ DIRECTIONS = ("negative", "positive")  # the sign of A − B that the paper clai
 VERDICTS = ("held", "refuted", "undecided")
 LOWER_IS_BETTER = {"tm": True, "mae": True}  # every IoU: higher is better
 SAMPLE_KEY = "index"
+PER_SAMPLE_COLUMNS = (SAMPLE_KEY, "tm")  # what every per-sample table holds (evaluate writes more)
 _FILE = re.compile(r"^(?P<set>[^_]+)_(?P<model>.+)_seed(?P<run_seed>\d+)_per_sample$")
 
 
@@ -79,7 +81,7 @@ def load_per_sample(directory: str | Path) -> pd.DataFrame:
         match = _FILE.match(path.stem)
         if match is None:
             raise ValueError(f"load_per_sample: {path} is not named <set>_<model>_seed<k>_per_sample.csv")
-        frame = pd.read_csv(path)
+        frame = read_table(path, PER_SAMPLE_COLUMNS)
         if "set" in frame and not (frame["set"].astype(str) == match["set"]).all():
             raise ValueError(f"load_per_sample: {path} holds rows of set(s) "
                              f"{sorted(frame['set'].astype(str).unique())}, its name says {match['set']!r}")
