@@ -106,7 +106,7 @@ def test_speed_claims_from_runs_decide_on_the_machine_both_models_were_timed_on(
 
 
 def test_table1_keeps_each_fps_cell_to_one_machine_and_names_the_rest():
-    from rgbdvs.analysis.tables import table1, to_markdown
+    from rgbdvs.analysis.tables import OUR_FPS, table1, to_markdown
 
     runs = pd.DataFrame([{"dataset": "test_A", "model": "A1", "seed": seed, "tm": 0.2, "mae": 0.1, "iou": 0.9,
                           "tm_var": 0.0, "mae_var": 0.0, "iou_var": 0.0, "fps": fps, "fps_device": device}
@@ -124,10 +124,9 @@ def test_table1_keeps_each_fps_cell_to_one_machine_and_names_the_rest():
         "except W-Net (test A) on c; runs timed on other machines are left out of their cell: "
         "A1 (test A): 1 run at 20.0 FPS on a; the paper's are on an RTX 3090.")
     older = table1(two).drop(columns=["fps_runs", "fps_elsewhere"])  # a table1.csv without those columns
-    assert to_markdown(older).splitlines()[-1].endswith("(see provenance.json), the paper's on an RTX 3090.")
+    assert to_markdown(older).splitlines()[-1].endswith(f"{OUR_FPS}, the paper's on an RTX 3090.")
     one = table1(runs[runs["fps_device"] == "b"])  # one machine, nothing left out: the plain sentence
-    assert to_markdown(one).splitlines()[-1].endswith("Our FPS is measured on this run's device (see provenance.json), "
-                                                      "the paper's on an RTX 3090.")
+    assert to_markdown(one).splitlines()[-1].endswith(f"{OUR_FPS}, the paper's on an RTX 3090.")
 
 
 def test_paper_tm_gaps_are_table_1s():

@@ -21,6 +21,8 @@ from rgbdvs.splits import SETS, dataset_label
 # Our metric name → the paper's column name in paper_table1.csv.
 COLUMNS = {"tm": "tm", "mae": "depth_mae", "iou": "seg_iou"}
 IDENTITY_TOLERANCE = 1e-9
+# where a table's FPS come from when neither one measurement nor a list of machines says it
+OUR_FPS = "Our FPS is measured on the machine that tested each run (fps_device in table1.csv)"
 
 
 def paper_table1() -> pd.DataFrame:
@@ -156,14 +158,12 @@ def to_markdown(table: pd.DataFrame, *, title: str = "Table 1: model performance
     seeds = sorted(set(table["n_seeds"]))
     lines += ["", "± is the variance over per-sample test results (mean over seeds); "
               f"sd is the standard deviation of the test mean across seeds (seeds per row: {', '.join(map(str, seeds))}). "
-              "Our FPS is measured on this run's device (see provenance.json), the paper's on an RTX 3090."]
+              f"{OUR_FPS}, the paper's on an RTX 3090."]
     if fps_source is not None and "fps_runs" in table and table["fps_device"].nunique() == 1 \
             and table["fps_elsewhere"].isna().all():
-        lines[-1] = lines[-1].replace("Our FPS is measured on this run's device (see provenance.json)",
-                                      f"Our FPS: {fps_source}")
+        lines[-1] = lines[-1].replace(OUR_FPS, f"Our FPS: {fps_source}")
     elif "fps_runs" in table and (table["fps_device"].nunique() > 1 or table["fps_elsewhere"].notna().any()):
-        lines[-1] = lines[-1].replace("Our FPS is measured on this run's device (see provenance.json), the paper's",
-                                      _fps_note(table) + "; the paper's are")
+        lines[-1] = lines[-1].replace(f"{OUR_FPS}, the paper's", _fps_note(table) + "; the paper's are")
     return "\n".join(lines) + "\n"
 
 
