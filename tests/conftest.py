@@ -1,7 +1,7 @@
 """Fixtures shared by the test modules."""
 
 import pytest
-from standins import TinyNet
+from standins import TinyNet, install_fake_data, install_models, install_scales
 
 from rgbdvs.models import MODEL_REGISTRY
 
@@ -10,3 +10,19 @@ from rgbdvs.models import MODEL_REGISTRY
 def tiny_model(monkeypatch):
     """The stand-in model under the name "tiny" (``standins.tiny_config``), for this test only."""
     monkeypatch.setitem(MODEL_REGISTRY, "tiny", TinyNet)
+
+
+@pytest.fixture
+def stand_ins(monkeypatch):
+    """Fake data, the tiny models under the real names and the TINY scale; the list of sets written."""
+    install_models(monkeypatch)
+    install_scales(monkeypatch)
+    return install_fake_data(monkeypatch)
+
+
+@pytest.fixture
+def tiny_models(monkeypatch):
+    """The tiny models under the real names and the TINY scale, on real (tiny) generated sets: what
+    the verbs of ``pipeline.Machine`` run on."""
+    install_models(monkeypatch)
+    install_scales(monkeypatch)

@@ -1,13 +1,18 @@
 """Tiny stand-ins for the real models and data, shared by the training, evaluation and
-reproduce tests: a per-view 1×1-conv net with the models' dict interface, and random samples
-in the sample format."""
+workflow-verb tests: a per-view 1×1-conv net with the models' dict interface, random samples in
+the sample format, a tiny scale, and a fake ``rgbdvs.data`` that serves random samples."""
 
 from __future__ import annotations
+
+import json
+import sys
+import types
 
 import torch
 from torch import nn
 from torch.utils.data import Dataset
 
+from rgbdvs.scales import Scale
 from rgbdvs.train import TrainConfig
 
 TIME_OF_DAY = ("morning", "noon", "evening", "night")
@@ -62,3 +67,53 @@ def tiny_config(**overrides) -> TrainConfig:
     settings = dict(model="tiny", batch_size=4, max_epochs=3, progress=False, seed=0)
     settings.update(overrides)
     return TrainConfig(**settings)
+
+
+# 6 + 4 + 4 samples of 8 px a set, two epochs, one seed: every job of a scale in seconds
+TINY = Scale(name="tiny", image_size=8, sizes={"train": 6, "val": 4, "test": 4}, max_epochs=2, seeds=(0,),
+             wnet_width=0.1, wnet_max_epochs=1, batch_size=3, fps_warmup=1, fps_repeats=2)
+SEEDS = {(s, split): i for i, (s, split) in enumerate((s, p) for s in "AB" for p in ("train", "val", "test"))}
+
+
+def install_models(monkeypatch) -> None:
+    """The tiny models under the real names (A0, A1, W-Net; the class-mean arms build A0 and A1)."""
+    from rgbdvs.models import MODEL_REGISTRY
+
+    monkeypatch.setitem(MODEL_REGISTRY, "A0", lambda: TinyNet(use_dvs=False))
+    monkeypatch.setitem(MODEL_REGISTRY, "A1", lambda: TinyNet())
+    monkeypatch.setitem(MODEL_REGISTRY, "W-Net", lambda width: TinyNet(hidden=2))
+
+
+def install_fake_data(monkeypatch) -> list[str]:
+    """A fake ``rgbdvs.data``: a set is its sizes, and serves ``RandomSamples``; returns the list
+    of sets written, one entry a set, in order. (The verbs check a set's files, so they take the
+    real generator's tiny sets instead.)"""
+    from rgbdvs import data as real_data
+
+    written: list[str] = []
+
+    def write_dataset(root, set_name, *, sizes, seed, image_size, workers, progress, **settings):
+        root.mkdir(parents=True, exist_ok=True)
+        (root / "sizes.json").write_text(json.dumps({"sizes": sizes, "image_size": image_size}))
+        written.append(set_name)
+
+    class AuthorsLayoutDataset(RandomSamples):
+        def __init__(self, root, folder):
+            set_name, split = folder
+            info = json.loads((root / "sizes.json").read_text())
+            super().__init__(info["sizes"][split], size=info["image_size"], seed=SEEDS[set_name, split])
+
+    fake = types.ModuleType("rgbdvs.data")
+    fake.write_dataset, fake.AuthorsLayoutDataset = write_dataset, AuthorsLayoutDataset
+    fake.journal_path = real_data.journal_path
+    fake.dataset_meta = real_data.dataset_meta  # reads the stand-ins' metadata alike
+    monkeypatch.setitem(sys.modules, "rgbdvs.data", fake)
+    return written
+
+
+def install_scales(monkeypatch, *scales: Scale) -> None:
+    """``scales`` (default: TINY) among the named ones, as ``--scale`` takes them."""
+    from rgbdvs.scales import SCALES
+
+    for scale in scales or (TINY,):
+        monkeypatch.setitem(SCALES, scale.name, scale)

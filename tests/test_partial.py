@@ -3,13 +3,12 @@
 The run trains through ``python -m rgbdvs train`` (in this process) as the workflow's train rule
 calls it: its folder named by its key (``partial.run_folder``), ``--partial`` at its saved state.
 A generated set of 4 + 2 + 2 samples of 16 px, a 1×1-conv stand-in under A0's name, three epochs,
-so that a run can be cut after its first. "A fresh machine" is a new folder that receives only
-``results/``, as a fresh clone receives what was committed.
+so that a run can be cut after its first. "A fresh machine" is a new folder (``pipeline.Machine``)
+that receives only ``results/``, as a fresh clone receives what was committed, and the same set.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import subprocess
@@ -19,18 +18,15 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
-from standins import TinyNet
+from pipeline import Machine
+from standins import install_models, install_scales
 
 import rgbdvs.train
 from rgbdvs import partial
 from rgbdvs.checkpoint import load_checkpoint
-from rgbdvs.cli import commit as commit_verb
 from rgbdvs.cli import data as data_verb
-from rgbdvs.cli import evaluate as evaluate_verb
-from rgbdvs.cli import train as train_verb
-from rgbdvs.models import MODEL_REGISTRY
 from rgbdvs.runs import RunTag
-from rgbdvs.scales import SCALES, Scale
+from rgbdvs.scales import SET_MARKER, Scale
 
 THREE = Scale(name="mini3", image_size=16, sizes={"train": 4, "val": 2, "test": 2}, max_epochs=3, seeds=(0,),
               wnet_width=0.1, wnet_max_epochs=1, batch_size=2, fps_warmup=1, fps_repeats=1)
@@ -40,12 +36,6 @@ ROOT = Path(__file__).resolve().parents[1]
 
 class Interrupted(Exception):
     pass
-
-
-def install_stand_ins(setitem) -> None:
-    """The tiny scale among the named ones, and the 1×1-conv stand-in under A0's name."""
-    setitem(SCALES, THREE.name, THREE)
-    setitem(MODEL_REGISTRY, "A0", lambda: TinyNet(use_dvs=False))
 
 
 @pytest.fixture(scope="module")
@@ -73,54 +63,37 @@ def epochs(monkeypatch):
 
 
 @pytest.fixture(autouse=True)
-def stand_ins(monkeypatch):
-    install_stand_ins(monkeypatch.setitem)
+def three_stand_ins(monkeypatch):
+    """The tiny scale among the named ones, and the 1×1-conv stand-ins under the models' names."""
+    install_models(monkeypatch)
+    install_scales(monkeypatch, THREE)
 
 
-def _verb(module, argv: list[str]) -> int:
-    parser = argparse.ArgumentParser()
-    return module.run(module.add_parser(parser.add_subparsers()).parse_args(argv))
+def machine(root: Path, data: Path, *, results_of: Machine | None = None) -> Machine:
+    """Machine ``root`` with set A as ``data`` where its jobs read it, and the ``results/`` that
+    ``results_of`` committed (as a fresh clone receives them), if given."""
+    new = Machine(root, THREE)
+    shutil.copytree(data, new.data("A"))
+    if results_of is not None:
+        shutil.copytree(results_of.results, new.results)
+    return new
 
 
-def _results(root: Path) -> Path:
-    return root / "results" / THREE.name
-
-
-def _train_dir(root: Path) -> Path:
-    return partial.run_folder(root / "runs", THREE, TAG, "fp32")
-
-
-def _train(root: Path, data: Path) -> None:
-    """The workflow's train job for TAG on machine ``root``."""
-    _verb(train_verb, ["--scale", THREE.name, "--model", TAG.model, "--set", TAG.set, "--seed", str(TAG.seed),
-                       "--device", "cpu", "--data", str(data), "--out", str(_train_dir(root)),
-                       "--partial", str(partial.saved_dir(_results(root), TAG)), "--quiet"])
-
-
-def _commit(root: Path, data: Path) -> dict:
+def _commit(m: Machine) -> dict:
     """Its evaluate and commit jobs; returns the committed manifest."""
-    eval_dir = root / "runs" / THREE.name / "eval" / str(TAG)
-    _verb(evaluate_verb, ["--scale", THREE.name, "--run", str(TAG), "--checkpoint", str(_train_dir(root) / "best.pt"),
-                          "--data", str(data), "--out", str(eval_dir), "--device", "cpu", "--quiet"])
-    _verb(commit_verb, ["--scale", THREE.name, "--run", str(TAG), "--train-dir", str(_train_dir(root)),
-                        "--eval-dir", str(eval_dir), "--results", str(_results(root)), "--device", "cpu"])
-    return json.loads((_results(root) / "runs" / str(TAG) / "manifest.json").read_text())
+    m.evaluate(TAG)
+    return json.loads((m.commit(TAG) / "manifest.json").read_text())
 
 
-def _save(root: Path) -> list[Path]:
-    return partial.save(THREE, precision="fp32", device="cpu", runs=root / "runs", out=root / "results")
+def _save(m: Machine) -> list[Path]:
+    return partial.save(THREE, precision="fp32", device="cpu", runs=m.root / "runs", out=m.root / "results")
 
 
-def _fresh_machine(source: Path, dest: Path) -> Path:
-    shutil.copytree(source / "results", dest / "results")
-    return dest
-
-
-def _cut_after_one(root: Path, data: Path, epochs) -> None:
+def _cut_after_one(m: Machine, epochs) -> None:
     count, cut = epochs
     cut[:] = [1]
     with pytest.raises(Interrupted):
-        _train(root, data)
+        m.train(TAG)
     cut.clear()
     count.clear()
 
@@ -131,35 +104,38 @@ def _log(folder: Path) -> pd.DataFrame:
 
 def test_a_saved_run_finishes_on_a_fresh_machine_as_it_would_have_uninterrupted(tmp_path, data_set, epochs):
     count, _ = epochs
-    _train(tmp_path / "whole", data_set)
+    whole = machine(tmp_path / "whole", data_set)
+    whole.train(TAG)
     assert len(count) == 3
     count.clear()
 
-    _cut_after_one(tmp_path / "one", data_set, epochs)
-    (saved,) = _save(tmp_path / "one")
+    one = machine(tmp_path / "one", data_set)
+    _cut_after_one(one, epochs)
+    (saved,) = _save(one)
     record = json.loads((saved / "partial.json").read_text())
     assert saved == tmp_path / "one" / "results" / "mini3" / "partial" / str(TAG)
     assert record["epochs"] == 1 and record["best_epoch"] == 1 and [s["epochs"] for s in record["segments"]] == [[1, 1]]
     assert len(pd.read_csv(saved / "log.csv")) == 1
 
-    two = _fresh_machine(tmp_path / "one", tmp_path / "two")
-    _train(two, data_set)
+    two = machine(tmp_path / "two", data_set, results_of=one)
+    two.train(TAG)
     assert len(count) == 2  # epochs 2 and 3 only
-    pd.testing.assert_frame_equal(_log(_train_dir(two)), _log(_train_dir(tmp_path / "whole")))
-    ours, theirs = (load_checkpoint(_train_dir(r) / "best.pt")["model"] for r in (two, tmp_path / "whole"))
+    pd.testing.assert_frame_equal(_log(two.train_dir(TAG)), _log(whole.train_dir(TAG)))
+    ours, theirs = (load_checkpoint(m.train_dir(TAG) / "best.pt")["model"] for m in (two, whole))
     assert all(torch.equal(ours[k], theirs[k]) for k in theirs)
-    manifest = _commit(two, data_set)
+    manifest = _commit(two)
     assert [s["epochs"] for s in manifest["segments"]] == [[1, 1], [2, 3]] and manifest["epochs"] == 3
-    assert not (two / "results" / "mini3" / "partial" / str(TAG)).exists()  # landed: the partial state is gone
+    assert not partial.saved_dir(two.results, TAG).exists()  # landed: the partial state is gone
 
 
 def test_a_run_saved_twice_keeps_every_segment(tmp_path, data_set, epochs):
-    _cut_after_one(tmp_path / "one", data_set, epochs)
-    _save(tmp_path / "one")
-    two = _fresh_machine(tmp_path / "one", tmp_path / "two")
+    one = machine(tmp_path / "one", data_set)
+    _cut_after_one(one, epochs)
+    _save(one)
+    two = machine(tmp_path / "two", data_set, results_of=one)
     epochs[1][:] = [1]  # one more epoch there, then cut again
     with pytest.raises(Interrupted):
-        _train(two, data_set)
+        two.train(TAG)
     epochs[1].clear()
     (saved,) = _save(two)
     record = json.loads((saved / "partial.json").read_text())
@@ -167,20 +143,22 @@ def test_a_run_saved_twice_keeps_every_segment(tmp_path, data_set, epochs):
 
 
 def test_nothing_to_save_where_no_run_is_unfinished(tmp_path, data_set, epochs):
-    assert _save(tmp_path) == []  # no runs/ at all
-    _train(tmp_path, data_set)
-    assert _save(tmp_path) == []  # finished (finished.json)
-    (_train_dir(tmp_path) / "finished.json").unlink()
-    _commit(tmp_path, data_set)
-    assert _save(tmp_path) == []  # committed
-    assert not (_results(tmp_path) / "partial").exists()
+    m = machine(tmp_path, data_set)
+    assert _save(m) == []  # no runs/ at all
+    m.train(TAG)
+    assert _save(m) == []  # finished (finished.json)
+    (m.train_dir(TAG) / "finished.json").unlink()
+    _commit(m)
+    assert _save(m) == []  # committed
+    assert not (m.results / "partial").exists()
 
 
 def test_a_run_of_other_settings_is_not_saved_as_this_one(tmp_path, data_set, epochs):
-    _cut_after_one(tmp_path, data_set, epochs)
-    other = _train_dir(tmp_path).with_name(f"seed{TAG.seed}-{'0' * 8}")  # its folder under another key
-    _train_dir(tmp_path).rename(other)
-    assert _save(tmp_path) == []
+    m = machine(tmp_path, data_set)
+    _cut_after_one(m, epochs)
+    other = m.train_dir(TAG).with_name(f"seed{TAG.seed}-{'0' * 8}")  # its folder under another key
+    m.train_dir(TAG).rename(other)
+    assert _save(m) == []
 
 
 @pytest.mark.parametrize("damage, message", [
@@ -191,33 +169,37 @@ def test_a_run_of_other_settings_is_not_saved_as_this_one(tmp_path, data_set, ep
      "does not match"),
 ])
 def test_a_partial_state_of_another_key_or_damaged_is_not_adopted(tmp_path, data_set, epochs, capsys, damage, message):
-    _cut_after_one(tmp_path / "one", data_set, epochs)
-    _save(tmp_path / "one")
-    two = _fresh_machine(tmp_path / "one", tmp_path / "two")
-    damage(two / "results" / "mini3" / "partial" / str(TAG))
+    one = machine(tmp_path / "one", data_set)
+    _cut_after_one(one, epochs)
+    _save(one)
+    two = machine(tmp_path / "two", data_set, results_of=one)
+    damage(partial.saved_dir(two.results, TAG))
     capsys.readouterr()
-    _train(two, data_set)
+    two.train(TAG)
     assert len(epochs[0]) == 3  # from scratch
     out = capsys.readouterr().out
     assert message in out and "training from scratch" in out
 
 
 def test_a_state_is_not_adopted_into_a_run_on_another_set(tmp_path, data_set, epochs, capsys):
-    _cut_after_one(tmp_path / "one", data_set, epochs)
-    _save(tmp_path / "one")
-    two = _fresh_machine(tmp_path / "one", tmp_path / "two")
+    one = machine(tmp_path / "one", data_set)
+    _cut_after_one(one, epochs)
+    _save(one)
     given = shutil.copytree(data_set, tmp_path / "given" / "A")
-    (given / "reproduce_key.json").unlink()  # a set in the authors' layout, not one the scale generated
+    (given / SET_MARKER).unlink()  # a set in the authors' layout, not one the scale generated
+    two = machine(tmp_path / "two", given, results_of=one)
     capsys.readouterr()
-    _train(two, given)
-    assert len(epochs[0]) == 3 and f"{given} is not set A as scale mini3 generates it" in capsys.readouterr().out
+    two.train(TAG)
+    out = capsys.readouterr().out
+    assert len(epochs[0]) == 3 and f"{two.data('A')} is not set A as scale mini3 generates it" in out
 
 
 def test_a_run_with_its_own_last_pt_ignores_the_partial_state(tmp_path, data_set, epochs, capsys):
-    _cut_after_one(tmp_path, data_set, epochs)
-    _save(tmp_path)
+    m = machine(tmp_path, data_set)
+    _cut_after_one(m, epochs)
+    _save(m)
     capsys.readouterr()
-    _train(tmp_path, data_set)
+    m.train(TAG)
     assert len(epochs[0]) == 2 and "resuming from the partial run" not in capsys.readouterr().out
 
 
