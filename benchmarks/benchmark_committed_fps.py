@@ -12,7 +12,7 @@ alike) and each run's FPS is the median of its rounds. The machine is named by i
 its kernel features (AVX2 / AVX512-BF16 / AMX: ``precision.cpu_kernel_flags``), and bf16's kernels
 (``precision.bf16_kernels``) are recorded. The input is a random sample of the scale's shape: a
 convolutional network's time does not depend on the pixel values. With ``--out`` the table is
-written as ``fps_one_machine.csv`` (read by the table1 and claims stages) and ``fps_one_machine.md``.
+written as ``fps_one_machine.csv`` (read by the table1 and claims rules) and ``fps_one_machine.md``.
 """
 
 from __future__ import annotations

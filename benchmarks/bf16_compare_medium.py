@@ -2,8 +2,9 @@
 
     python benchmarks/bf16_compare_medium.py [results/medium] [results/bf16/medium]
 
-fp32: the committed medium runs (results/medium); bf16: `reproduce --scale medium --precision bf16
---sets A --out results/bf16` (results/bf16/medium). Same data (data seed 0 of the same generator),
+fp32: the committed medium runs (results/medium); bf16: the medium scale's set-A runs trained in bf16
+(`snakemake --cores 2 medium --config results=results/bf16 "precision={medium: bf16, default: fp32}"`, set A's
+runs; results/bf16/medium). Same data (data seed 0 of the same generator),
 same seeds and schedule; only the precision differs. Writes results/bf16_check/medium.csv:
 per model, each precision's mean ± seed sd of test TM, and the bf16 − fp32 difference with a 95 % CI
 from rgbdvs.analysis.stats' hierarchical bootstrap (training seeds resampled per precision, the 200 test

@@ -10,7 +10,7 @@ Two parts, both printed as numbers:
    samples of its set in fp32, in bf16 with torch's kernels and in bf16 emulated: per-sample TM,
    MAE and IoU differences between the three, and against the evaluation committed with the run
    (bf16 on an AMX Xeon, from its float32 weights). Needs the set under runs/converged/data/
-   (``python -m rgbdvs reproduce --scale converged --stages data``).
+   (``snakemake --cores 2 runs/converged/data/A.data_key.json``, or ``B``).
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def checkpoint_check(tag: str, samples: int) -> None:
     data = ROOT / "runs" / "converged" / "data" / tag[0]
     if not data.is_dir():
         raise SystemExit(f"{data} is missing: "
-                         f"python -m rgbdvs reproduce --scale converged --sets {tag[0]} --stages data")
+                         f"snakemake --cores 2 runs/converged/data/{tag[0]}.data_key.json")
     dataset = AuthorsLayoutDataset(data, (tag[0], "test"))
     model = model_from_checkpoint(load_compact(run / "best.compact.pt"))
     committed = pd.read_csv(run / "eval" / "per_sample.csv")[["tm", "mae", "iou"]].to_numpy()[:samples]

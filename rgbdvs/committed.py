@@ -126,11 +126,6 @@ def check(folder: Path, key: Mapping[str, Any]) -> tuple[dict[str, Any] | None, 
     return manifest, None
 
 
-def content_hash(manifest: Mapping[str, Any], stage: str) -> str:
-    """What later steps key on for a committed run: the sha256 of its files (the same on every machine)."""
-    return key_hash({"committed": stage, "files": {k: v["sha256"] for k, v in sorted(manifest["files"].items())}})
-
-
 def write(folder: Path, tag, *, run_dir: Path, eval_dir: Path, key: Mapping[str, Any],
           committed_on: Mapping[str, Any], segments: list | None = None) -> dict[str, Any]:
     """Store the finished run of ``run_dir`` (``best.pt``, ``log.csv``) and its evaluation in

@@ -166,7 +166,7 @@ def warn_if_not_committed_bytes(path: str | Path) -> str | None:
     try:
         recorded = json.loads(manifest.read_text())["files"][path.name]["sha256"]
     except (OSError, ValueError, KeyError, TypeError):
-        return None  # not a committed run's file (a damaged manifest is reproduce's to report)
+        return None  # not a committed run's file (a damaged manifest is the workflow's to report: committed.check)
     found = sha256_of(path)
     if found == recorded:
         return None

@@ -1,4 +1,4 @@
-"""Names and files of the runs a reproduction makes: the run tag, and reading results back.
+"""Names and files of a scale's runs: the run tag, and reading results back.
 
 A run is one (set, model, seed); its tag ``A_A1_seed0`` names its log (``logs/<tag>.csv``) and
 its evaluation files (``eval/<tag>_<kind>.csv``) under ``results/<scale>/``. ``RunTag`` builds
@@ -18,7 +18,6 @@ import pandas as pd
 from rgbdvs.scales import get_scale
 from rgbdvs.splits import SETS, dataset_label
 
-ROOT = Path(__file__).resolve().parents[1]
 _TAG = re.compile(r"^(?P<set>[^_]+)_(?P<model>[^_]+)_seed(?P<seed>\d+)$")
 _EVAL_STEM = re.compile(r"^(?P<tag>[^_]+_[^_]+_seed\d+)_(?P<kind>[a-z_]+)$")
 
@@ -73,7 +72,7 @@ def group_logs(logs: Mapping[RunTag, Any], models: Iterable[str] | None = None) 
 
 @dataclass
 class Results:
-    """What a reproduction left in ``results/<scale>/``: read-only, no training."""
+    """What a scale's finished runs left in ``results/<scale>/``: read-only, no training."""
 
     scale: str
     path: Path
@@ -81,7 +80,6 @@ class Results:
     test_results: pd.DataFrame | None
     logs: dict[RunTag, pd.DataFrame]
     eval: dict[str, pd.DataFrame]  # file stem (e.g. "A_A1_seed0_per_sample") → table
-    provenance: dict[str, Any] | None
 
     def eval_tables(self, kind: str, *, set_name: str | None = None,
                     model: str | None = None) -> dict[RunTag, pd.DataFrame]:
@@ -98,17 +96,16 @@ def _csv(path: Path) -> pd.DataFrame | None:
     return pd.read_csv(path) if path.exists() else None
 
 
-def load_results(scale: str | None = None, *, out: str | Path = ROOT / "results") -> Results:
-    """Load ``results/<scale>/`` as written by ``rgbdvs.reproduce.run``; raise if nothing is there yet."""
+def load_results(scale: str | None, *, out: str | Path) -> Results:
+    """Load ``<out>/<scale>/`` (e.g. ``results/ci``) as the workflow wrote it; raise if nothing is there yet."""
     name = get_scale(scale).name
     path = Path(out) / name
     if not path.exists():
-        raise FileNotFoundError(f"no results for scale {name!r} in {path}; run `python -m rgbdvs reproduce --scale {name}`")
+        raise FileNotFoundError(f"no results for scale {name!r} in {path}; run `snakemake --cores 2 {name}`")
     logs = {RunTag.parse(p.stem): pd.read_csv(p) for p in sorted((path / "logs").glob("*.csv"))}
     evals = {p.stem: pd.read_csv(p) for p in sorted((path / "eval").glob("*.csv"))}
-    prov = path / "provenance.json"
     return Results(scale=name, path=path, table1=_csv(path / "table1.csv"), test_results=_csv(path / "test_results.csv"),
-                   logs=logs, eval=evals, provenance=json.loads(prov.read_text()) if prov.exists() else None)
+                   logs=logs, eval=evals)
 
 
 def collect_test_results(eval_dir: Path, runs: Sequence[RunTag]) -> pd.DataFrame:

@@ -58,14 +58,14 @@ class Scale:
     # Seeds of the extra A0 and A1 arms trained with the class-mean Dice ("paper_classmean"); () = none.
     # A dict gives each "<set>/<arm>" its own seeds (the arms whose seeds are landing one by one).
     classmean_seeds: tuple[int, ...] | dict[str, tuple[int, ...]] = ()
-    # Samples of the degradation sweep test set per set (rgbdvs.synthetic.sweep; reproduce's "sweep" stage
-    # evaluates every A0/A1 run on it); 0 = no sweep.
+    # Samples of the degradation sweep test set per set (rgbdvs.synthetic.sweep; the workflow's sweep
+    # rules score every A0/A1 run on it); 0 = no sweep.
     sweep_samples: int = 0
     # Generator settings of the scale's own data (rgbdvs.synthetic.degradation.Degradation fields, e.g.
     # {"night_light": 0.1} to train on darker nights); {} = today's. In the data key when not empty.
     degradation: dict = field(default_factory=dict)
     # The scale whose runs of the same models and seeds this one's are set against, scene by scene
-    # on their shared sweep set (reproduce's "dark_pair" stage; the dark scales: "converged"); None = none.
+    # on their shared sweep set (the dark_pair rule; the dark scales: "converged"); None = none.
     baseline: str | None = None
     sets: tuple[str, ...] = ("A", "B")  # the sets it trains on (rgbdvs.splits.SETS)
 

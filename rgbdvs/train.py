@@ -73,7 +73,7 @@ class TrainConfig:
     progress: bool = True  # tqdm bars and one line per epoch
     precision: str = "fp32"  # "fp32" | "bf16" (autocast; float32 weights, losses, metrics: rgbdvs.precision)
     # The data trained on, {"set": ..., "fingerprint": ...} (``train --data``/``--set``): a resumption on
-    # other data is refused. None: not recorded (reproduce names each run folder by its data's content).
+    # other data is refused. None: not recorded (the workflow names each run folder by its key).
     data: dict[str, str] | None = None
 
     def __post_init__(self) -> None:
@@ -347,7 +347,7 @@ class _Run:
         if self.best is None:
             raise FileNotFoundError(
                 f"{self.best_path} is missing or unreadable and {self.last_path} does not keep the best weights "
-                f"(an older run); retrain from scratch (reproduce --force train, or remove {self.run_dir})")
+                f"(an older run); retrain from scratch (remove {self.run_dir})")
         save_checkpoint({**self.best, "config": self.config.to_dict()}, self.best_path)
         if self.config.progress:
             tqdm.write(f"rebuilt {self.best_path} (epoch {self.best['epoch']}) from {self.last_path}")

@@ -165,7 +165,7 @@ for r in plan.itertuples():
     print(f"| {r.set}, {r.quantity} | {num(r.estimate)} | {r.seeds_a1} / {r.seeds_a0} | {r.sd_a1:.3f} / {r.sd_a0:.3f} "
           f"| {r.half_width_now:.3f} | {r.half_width_planned:.3f} | {pct(r.power_now)} | {paper} |")
 
-# REPORT.md Section 4.2: A1's TM change with its DVS ablated on the sweep set (sweep_ablation stage), CARLA's DVS
+# REPORT.md Section 4.2: A1's TM change with its DVS ablated on the sweep set (sweep_ablation rule), CARLA's DVS
 for s in "AB":
     path = Path(f"{base}/sweep/{s}_dvs_ablation_snr.csv")
     if not path.is_file():
@@ -182,7 +182,7 @@ for s in "AB":
     for (mode, model), rows in night[night.dvs_model.isin(["carla", "linear"])].groupby(["mode", "dvs_model"], sort=False):
         print(f"set {s} at night, {mode}, {model} DVS, light 1 / ⅓ / ⅒: " + ", ".join(ci(r) for r in rows.itertuples()))
 
-# REPORT.md Section 4.3: the class-mean A1 arm's per-class IoU change on the sweep set (sweep_class_ablation stage)
+# REPORT.md Section 4.3: the class-mean A1 arm's per-class IoU change on the sweep set (sweep_class_ablation rule)
 for s in "AB":
     path = Path(f"{base}/sweep/{s}_classmean_dvs_ablation.csv")
     if not path.is_file():
@@ -202,7 +202,7 @@ for s in "AB":
                 parts.append(f"{z.intact:.3f}; {num(z.change)} / {num(m.change)} [{num(m.ci_low)}, {num(m.ci_high)}]")
             print(f"| {condition} ({int(cell.n_samples.iloc[0])}) | " + " | ".join(parts) + " |")
 
-# REPORT.md Section 4.3: the class-mean arms' A1 − A0 gap on the sweep set (sweep_arms stage), once both are committed
+# REPORT.md Section 4.3: the class-mean arms' A1 − A0 gap on the sweep set (sweep_arms rule), once both are committed
 for s in "AB":
     path = Path(f"{base}/sweep/{s}_arms_gaps_night_light.csv")
     if not path.is_file():
@@ -219,7 +219,7 @@ for s in "AB":
         by_light = night[(night.metric == metric) & (night.dvs_model == "carla")].sort_values("x_mid", ascending=False)
         print(f"| {label}, moving ego | " + " | ".join(ci(r) for r in [*by_cnr.itertuples(), *by_light.itertuples()]) + " |")
 
-# REPORT.md Section 4.4, "Trained in the dark": each darker-night scale whose dark_pair stage is committed
+# REPORT.md Section 4.4, "Trained in the dark": each darker-night scale whose dark_pair tables are committed
 for scale_dir in sorted(Path("results").glob("converged_night*")):
     prefix = scale_dir / "sweep" / "A_dark_pair"
     if not Path(f"{prefix}_time_of_day.csv").is_file():

@@ -27,7 +27,7 @@ def _results(*, tm, fps, seed_std=0.0, night_tm=None, pole=(0.2, 0.3), seeds=(0,
                 evals[f"{s}_{m}_seed{seed}_per_class"] = pd.DataFrame(
                     {"class": CLASSES, "iou_pooled": [iou, 0.9, 0.5, 0.6, 0.3, iou]})
     return Results(scale="test", path=Path("."), table1=pd.DataFrame(rows), test_results=None,
-                   logs={}, eval=evals, provenance=None)
+                   logs={}, eval=evals)
 
 
 def _verdicts(results):

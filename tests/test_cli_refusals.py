@@ -1,12 +1,11 @@
 """``train`` and ``predict`` refuse bad input before any work, with one message and an exit code
-(2 bad input, 3 a held folder, 1 a failed write), never a traceback: a resumption on other data,
-zero or non-finite numbers, a missing CUDA device, a bad validation file, a second run on one
-``--out``, a frame folder given as a data set; and ``predict`` leaves no partial output behind.
+(2 bad input, 1 a failed write), never a traceback: a resumption on other data, zero or
+non-finite numbers, a missing CUDA device, a bad validation file, a frame folder given as a data
+set; and ``predict`` leaves no partial output behind.
 """
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import resource
 import shutil
@@ -20,11 +19,9 @@ import pytest
 import torch
 
 from rgbdvs.__main__ import main
-from rgbdvs.locking import RunsLock
 
 ROOT = Path(__file__).resolve().parents[1]
 STUB = ROOT / "data_stub"
-CTX = multiprocessing.get_context("fork")
 
 
 def _train(out: Path, *extra: str, data: Path = STUB) -> list[str]:
@@ -92,26 +89,6 @@ def test_train_validates_the_data_before_the_first_epoch(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "1 bad dataset file(s)" in err and f"{bad}: truncated PNG" in err
     assert not (tmp_path / "run" / "log.csv").exists()
-
-
-def _hold(folder, held, release):
-    with RunsLock(folder):
-        held.set()
-        release.wait(60)
-
-
-def test_a_second_train_on_one_out_folder_is_refused_naming_the_first(tmp_path, capsys):
-    out, held, release = tmp_path / "run", CTX.Event(), CTX.Event()
-    holder = CTX.Process(target=_hold, args=(out, held, release))
-    holder.start()
-    try:
-        assert held.wait(20)
-        assert main(_train(out, "--epochs", "1")) == 3
-    finally:
-        release.set()
-        holder.join(20)
-    assert f"held by another run: pid {holder.pid}" in capsys.readouterr().err
-    assert not (out / "log.csv").exists()
 
 
 def test_predict_on_a_frame_folder_given_as_data_points_to_images(tmp_path, capsys):

@@ -1,94 +1,106 @@
-"""Committed runs as the pipeline reads them: ``--committed-only`` trains nothing and generates no
-data (it refuses, naming the run and the key field or file that does not match), a committed run
-folder without a readable manifest is an error naming it, and ``predict`` warns when a committed
-checkpoint is not the file its manifest records.
+"""Committed runs as the workflow reads them (``committed.check``): a run counts as done only under
+the key it was committed with, each refusal naming the key field or the file that does not match; a
+committed run folder without a readable manifest is an error naming it; and ``predict`` warns when
+a committed checkpoint is not the file its manifest records.
+
+The committed runs are those of set A's A0 and A1 of the TINY scale, made once by the workflow's
+jobs (``pipeline.Machine``); a test that damages one works on a copy.
 """
 
 from __future__ import annotations
 
-import json
+import re
 import shutil
+from dataclasses import replace
 
 import pytest
-import torch
-from test_reproduce import _run, stand_ins  # noqa: F401 (fixture)
+from pipeline import Machine
+from standins import TINY, install_models, install_scales
 
-from rgbdvs import reproduce
+from rgbdvs import committed
 from rgbdvs.__main__ import main
+from rgbdvs.checkpoint import load_checkpoint, save_compact
+from rgbdvs.cli.train import FINISHED
+from rgbdvs.runs import RunTag
+
+TAG = RunTag("A", "A1", 0)
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory) -> Machine:
+    """A machine that made and committed set A's A0 and A1 of seed 0 (runs/ and results/)."""
+    machine = Machine(tmp_path_factory.mktemp("machine"), TINY)
+    with pytest.MonkeyPatch.context() as patch:
+        install_models(patch)
+        install_scales(patch)
+        machine.write_data("A")
+        for tag in (RunTag("A", "A0", 0), TAG):
+            machine.train(tag)
+            machine.evaluate(tag)
+            machine.commit(tag)
+    return machine
 
 
 @pytest.fixture
-def clone(tmp_path, stand_ins):  # noqa: F811
-    """A fresh clone holding set A's committed A0 and A1 of seed 0 (results/ only)."""
-    _run(tmp_path, models=("A0", "A1"), sets=("A",), stages=("table1",))
-    shutil.rmtree(tmp_path / "runs")
-    stand_ins.clear()
-    return tmp_path
+def machine(made, tmp_path, tiny_models) -> Machine:
+    """A copy of ``made``'s folders, to damage."""
+    shutil.copytree(made.root, tmp_path, dirs_exist_ok=True)
+    return Machine(tmp_path, TINY)
 
 
-def _nothing_ran(root, stand_ins) -> bool:  # noqa: F811
-    return stand_ins == [] and not (root / "runs" / "tiny" / "train").exists()
+def _folder(machine: Machine):
+    return machine.results / "runs" / str(TAG)
 
 
-def test_committed_only_refuses_a_run_committed_under_another_setting_naming_the_field(clone, stand_ins):  # noqa: F811
-    with pytest.raises(reproduce.PlanError, match=r"A_A0_seed0: .*A_A0_seed0 is of another configuration: "
-                                                  r"train\.precision: committed 'fp32', here 'bf16'") as caught:
-        _run(clone, committed_only=True, stages=("table1",), precision="bf16")
-    assert "A_A1_seed0" in str(caught.value) and _nothing_ran(clone, stand_ins)
+@pytest.mark.parametrize("scale, precision, field", [
+    (TINY, "bf16", "train.precision: committed 'fp32', here 'bf16'"),
+    (replace(TINY, max_epochs=3), "fp32", "train.max_epochs: committed 2, here 3"),
+    (replace(TINY, data_seed=1), "fp32", "data.seed: committed 0, here 1"),
+], ids=["precision", "epochs", "data"])
+def test_a_run_committed_under_another_setting_is_not_done_and_the_field_is_named(made, scale, precision, field):
+    folder = _folder(made)
+    manifest, why = committed.check(folder, committed.run_key(TINY, TAG, "fp32"))
+    assert (manifest["tag"], why) == (str(TAG), None)
+    assert committed.check(folder, committed.run_key(scale, TAG, precision)) == (
+        None, f"{folder} is of another configuration: {field}")
 
 
-def test_committed_only_refuses_a_run_whose_file_does_not_match_naming_it(clone, stand_ins):  # noqa: F811
-    log = clone / "results" / "tiny" / "runs" / "A_A1_seed0" / "log.csv"
-    log.write_text(log.read_text().replace("0.", "1.", 1))  # one edited number
-    with pytest.raises(reproduce.PlanError, match=f"A_A1_seed0: {log} is missing or does not match"):
-        _run(clone, committed_only=True, stages=("table1",))
-    assert _nothing_ran(clone, stand_ins)
+@pytest.mark.parametrize("name, damage", [
+    ("log.csv", lambda f: f.write_text(f.read_text().replace("0.", "1.", 1))),  # one edited number
+    ("eval/summary.csv", lambda f: f.unlink()),
+    (committed.COMPACT_NAME, lambda f: f.write_bytes(f.read_bytes()[:-10])),
+], ids=["edited", "deleted", "truncated"])
+def test_a_committed_file_that_does_not_match_its_manifest_is_named(machine, name, damage):
+    folder = _folder(machine)
+    damage(folder / name)
+    assert committed.check(folder, committed.run_key(TINY, TAG, "fp32")) == (
+        None, f"{folder / name} is missing or does not match {folder / committed.MANIFEST}")
 
 
-def test_committed_only_generates_no_data_for_a_stage_that_would_read_it(clone, stand_ins):  # noqa: F811
-    with pytest.raises(reproduce.PlanError, match="generates no data, but set A would be read by ablation"):
-        _run(clone, committed_only=True, stages=("ablation",))
-    assert _nothing_ran(clone, stand_ins)
-    result = _run(clone, committed_only=True, stages=("table1",))  # what reads only runs goes on
-    assert {r.source for r in result.stages if r.name.startswith(("train/", "evaluate/"))} == {"committed"}
-    assert _nothing_ran(clone, stand_ins)
-
-
-@pytest.mark.parametrize("damage", ["delete", "truncate"])
-@pytest.mark.parametrize("committed_only", [True, False])
-def test_a_committed_run_folder_without_a_readable_manifest_is_named(clone, stand_ins, damage, committed_only):  # noqa: F811
-    folder = clone / "results" / "tiny" / "runs" / "A_A1_seed0"
-    manifest = folder / "manifest.json"
-    manifest.unlink() if damage == "delete" else manifest.write_text(manifest.read_text()[:40])
-    table = (clone / "results" / "tiny" / "table1.csv").read_bytes()
-    with pytest.raises(reproduce.CommittedRunError, match=f"committed run folder {folder}"):
-        _run(clone, committed_only=committed_only, models=("A0", "A1"), sets=("A",), stages=("table1",))
-    assert (clone / "results" / "tiny" / "table1.csv").read_bytes() == table and _nothing_ran(clone, stand_ins)
-
-
-def test_the_cli_names_a_committed_folder_without_manifest_and_exits_2(tmp_path, capsys):
-    folder = tmp_path / "out" / "ci" / "runs" / "A_A1_seed0"
-    folder.mkdir(parents=True)
-    (folder / "log.csv").write_text("epoch\n1\n")
-    code = main(["reproduce", "--scale", "ci", "--committed-only", "--out", str(tmp_path / "out"),
-                 "--runs", str(tmp_path / "runs"), "--quiet"])
+@pytest.mark.parametrize("damage, problem", [
+    (lambda f: f.unlink(), "has no manifest.json"),
+    (lambda f: f.write_text(f.read_text()[:40]), "manifest.json is unreadable"),
+], ids=["deleted", "truncated"])
+def test_a_committed_run_folder_without_a_readable_manifest_is_named(machine, capsys, damage, problem):
+    folder = _folder(machine)
+    damage(folder / committed.MANIFEST)
+    with pytest.raises(committed.CommittedRunError, match=f"committed run folder {re.escape(str(folder))}.*{problem}"):
+        committed.check(folder, committed.run_key(TINY, TAG, "fp32"))
+    # save-partial checks the committed folder of each unfinished run it would save: it stops there
+    (machine.train_dir(TAG) / FINISHED).unlink()
+    argv = ["save-partial", "--scale", TINY.name, "--runs", str(machine.root / "runs"),
+            "--out", str(machine.root / "results")]
+    assert main(argv) == 2
     err = capsys.readouterr().err
-    assert code == 2 and err.startswith(f"python -m rgbdvs reproduce: committed run folder {folder} has no manifest.json")
+    assert err.startswith(f"python -m rgbdvs save-partial: committed run folder {folder}") and problem in err
+    assert not (machine.results / "partial").exists()
 
 
-def test_predict_warns_when_a_committed_checkpoint_is_not_the_file_its_manifest_records(tmp_path, capsys):
-    from test_predict import STUB, rgbdvs_checkpoint
-
-    from rgbdvs.checkpoint import load_checkpoint, save_compact
-
-    rgbdvs_checkpoint(tmp_path / "best.pt")
-    run = tmp_path / "runs" / "A_A1_seed0"
-    digest = save_compact(load_checkpoint(tmp_path / "best.pt"), run / "best.compact.pt")
-    argv = ["predict", "--checkpoint", str(run / "best.compact.pt"), "--data", str(STUB), "--out",
-            str(tmp_path / "pred"), "--quiet"]
-    for recorded, warned in ((digest, False), ("0" * 64, True)):
-        (run / "manifest.json").write_text(json.dumps({"files": {"best.compact.pt": {"sha256": recorded}}}))
-        assert main(argv) == 0
-        err = capsys.readouterr().err
-        assert (f"warning: {run / 'best.compact.pt'} is not the file its run committed" in err) == warned, err
-    assert torch.load(run / "best.compact.pt", weights_only=True)["format"] == "rgbdvs-compact-1"
+def test_predict_warns_when_a_committed_checkpoint_is_not_the_file_its_manifest_records(machine, capsys):
+    compact = _folder(machine) / committed.COMPACT_NAME
+    argv = ["predict", "--checkpoint", str(compact), "--data", str(machine.data("A")), "--out",
+            str(machine.root / "predictions"), "--quiet"]
+    assert main(argv) == 0 and "warning" not in capsys.readouterr().err  # the committed file
+    save_compact(load_checkpoint(machine.train_dir(TAG) / "best.pt"), compact, metadata={"tag": "saved again"})
+    assert main(argv) == 0
+    assert f"warning: {compact} is not the file its run committed" in capsys.readouterr().err

@@ -1,9 +1,9 @@
-"""What the data stage vouches for, and what a reader of a data set refuses.
+"""What the data verb vouches for, and what a reader of a data set refuses.
 
-A generated set that fails its stamp's check is regenerated sample by sample before a new stamp is
-written; the index reader refuses YAML aliases and quotes only a bounded prefix of a bad value; an
-unreadable file (a symlink loop) is a named problem, not a crash; ``--data`` that is not a folder is
-a usage error.
+A generated set with a sample that does not match its journal has that sample alone regenerated before
+its key is written again; the index reader refuses YAML aliases and quotes only a bounded prefix of
+a bad value; an unreadable file (a symlink loop) is a named problem, not a crash; a ``--data`` (or
+``--given``) that is not a folder is an input error naming it.
 """
 
 from __future__ import annotations
@@ -11,14 +11,16 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from pipeline import Machine
+from standins import install_scales
 
-from rgbdvs import reproduce
+from rgbdvs.__main__ import main
+from rgbdvs.cli.data import key_path
+from rgbdvs.committed import data_key
 from rgbdvs.data import DataFileError, read_index
 from rgbdvs.scales import Scale
 from rgbdvs.validate import fingerprint_dataset, validate_dataset
@@ -28,11 +30,6 @@ STUB = ROOT / "data_stub"
 # The real generator, as small as it goes: one set, 2 + 1 + 1 samples of 8 px.
 SMALL = Scale(name="small", image_size=8, sizes={"train": 2, "val": 1, "test": 1}, max_epochs=1, seeds=(0,),
               wnet_width=0.1, wnet_max_epochs=1, batch_size=2, fps_warmup=1, fps_repeats=1, data_workers=0)
-
-
-def _data_stage(root: Path):
-    return reproduce.run(SMALL, out=root / "results", runs=root / "runs", device="cpu", progress=False,
-                         verbose=True, command=["test"], models=("A0",), sets=("A",), stages=["data"])
 
 
 def _flip_one_cell(path: Path) -> None:
@@ -46,22 +43,21 @@ def _flip_one_cell(path: Path) -> None:
     assert path.stat().st_size == st.st_size
 
 
-def test_a_damaged_sample_is_regenerated_before_the_set_is_stamped_again(tmp_path, capsys):
-    _data_stage(tmp_path)
-    root = tmp_path / "runs" / "small" / "data" / "A"
+def test_a_damaged_sample_is_regenerated_before_the_set_is_keyed_again(tmp_path, monkeypatch):
+    install_scales(monkeypatch, SMALL)
+    machine = Machine(tmp_path, SMALL)
+    root = machine.write_data("A")
     mask = root / "TrSet" / "segmentation_l_min" / "1000001_8.npy"
-    good = mask.read_bytes()
+    kept = root / "VaSet" / "depth_ri" / "2000000.png"  # another sample's file
+    good, kept_time = mask.read_bytes(), kept.stat().st_mtime_ns
     _flip_one_cell(mask)
     assert validate_dataset(root, sets=("A",)) == []  # no check of the file itself can see it
-    capsys.readouterr()
-    _data_stage(tmp_path)
-    said = capsys.readouterr().out
-    assert f"{root} is not what its stamp records; running the stage again" in said
+    key_path(root).unlink()
+    machine.write_data("A")
     assert mask.read_bytes() == good  # rewritten, not vouched for as it was
-    again = _data_stage(tmp_path)
-    assert [r.cached for r in again.stages] == [True]
-    stamp = json.loads((tmp_path / "runs" / "small" / "stages" / "data__A.json").read_text())
-    assert stamp["outputs"][str(root)]["files"]["TrSet/segmentation_l_min/1000001_8.npy"]["size"] == len(good)
+    assert kept.stat().st_mtime_ns == kept_time  # the intact samples are kept
+    assert json.loads(key_path(root).read_text()) == data_key(SMALL, "A")
+    assert key_path(root).stat().st_mtime_ns >= mask.stat().st_mtime_ns  # keyed once the sample is regenerated
 
 
 def test_write_dataset_keeps_only_samples_that_match_its_journal(tmp_path):
@@ -121,26 +117,34 @@ def test_a_bad_value_is_quoted_by_a_bounded_prefix(stub, value):
     assert str(yml) in message and "characters)" in message and len(message) < 400
 
 
-def test_a_symlink_loop_in_a_data_set_is_a_named_problem(stub, tmp_path):
+def test_a_symlink_loop_in_a_data_set_is_a_named_problem(stub, tmp_path, capsys):
     looped = stub / "TeSet" / "rgb_f" / "2000000.png"  # set A's test split
     looped.unlink()
     os.symlink(looped, looped)  # a link to itself: ELOOP on every open
     fingerprint_dataset(stub, sets=("A",), cache_dir=tmp_path)  # no raw OSError
     problems = validate_dataset(stub, sets=("A",))
     assert [p.path for p in problems] == [looped] and "Too many levels of symbolic links" in problems[0].what
-    proc = subprocess.run([sys.executable, "-m", "rgbdvs", "reproduce", "--scale", "ci", "--sets", "A", "--quiet",
-                           "--data", str(stub), "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")],
-                          capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
-    assert f"{looped}: could not read image file: Too many levels of symbolic links" in proc.stderr
-
-
-def test_reproduce_data_that_is_not_a_folder_is_a_usage_error(tmp_path, capsys):
-    from rgbdvs.__main__ import main
-
-    with pytest.raises(SystemExit) as exit_:
-        main(["reproduce", "--scale", "ci", "--data", str(tmp_path / "nonexistent"), "--runs", str(tmp_path / "r"),
-              "--out", str(tmp_path / "o")])
+    out = tmp_path / "given" / "A"
+    assert main(["data", "--scale", "ci", "--set", "A", "--given", str(stub), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert exit_.value.code == 2 and "usage: python -m rgbdvs reproduce" in err
-    assert f"--data {tmp_path / 'nonexistent'}: no such folder" in err
+    assert err.startswith(f"python -m rgbdvs data: 1 bad dataset file(s) in {stub}") and not key_path(out).exists()
+    assert f"{looped}: could not read image file: Too many levels of symbolic links" in err
+
+
+RUN = ["--scale", "ci", "--run", "A_A1_seed0", "--checkpoint", "best.pt"]
+
+
+@pytest.mark.parametrize("verb, argv, problem", [
+    ("train", ["--scale", "ci", "--set", "A", "--data", "{path}"], "{path}: dataset root is not a folder"),
+    ("evaluate", [*RUN, "--data", "{path}"], "{path}/Te2/data_infon.yml: missing dataset YAML"),
+    ("data", ["--scale", "ci", "--set", "A", "--given", "{path}"], "{path}: dataset root is not a folder"),
+])
+@pytest.mark.parametrize("what", ["missing", "a file"])
+def test_data_that_is_not_a_folder_is_an_input_error_naming_it(tmp_path, capsys, verb, argv, problem, what):
+    path = tmp_path / "set"
+    if what == "a file":
+        path.write_text("not a set")
+    assert main([verb, *(a.format(path=path) for a in argv), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"python -m rgbdvs {verb}: ") and problem.format(path=path) in err
+    assert list(tmp_path.iterdir()) == ([path] if what == "a file" else [])  # nothing written

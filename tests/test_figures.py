@@ -123,7 +123,7 @@ CONVERGED = Path(__file__).resolve().parents[1] / "results" / "converged"
 
 def test_figure4_from_committed_weights_redraws_the_committed_figure():
     # The picked samples regenerated and the float16 weights back in float32 give the PNG the
-    # figure4 stage saved, but for pixels that rounding can flip: the committed W-Net rows were drawn
+    # figure4 rule saved, but for pixels that rounding can flip: the committed W-Net rows were drawn
     # from its full float32 weights, on the machine that trained it (0.5 % of the pixels differ there).
     figure = figures.figure4_from_committed(CONVERGED)
     assert figures.differing_pixels(figure, CONVERGED / "figure4.png") < 0.01

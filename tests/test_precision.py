@@ -1,15 +1,25 @@
-"""rgbdvs.precision: bf16 autocast with float32 master weights; fp32 leaves everything alone."""
+"""rgbdvs.precision: bf16 autocast with float32 master weights; fp32 leaves everything alone. And the
+precision each run of a scale trains and is tested in (``Scale.precision_of``), which its key records."""
 
 from __future__ import annotations
 
+import json
 import warnings
+from dataclasses import replace
+from pathlib import Path
 
 import pytest
 import torch
+from pipeline import Machine
+from standins import TINY, install_scales
 from torch import nn
 
-from rgbdvs import precision
+from rgbdvs import partial, precision
+from rgbdvs.__main__ import parser
+from rgbdvs.committed import run_key
 from rgbdvs.models import build_model
+from rgbdvs.runs import RunTag
+from rgbdvs.scales import get_scale
 from rgbdvs.train import TrainConfig
 
 
@@ -125,81 +135,73 @@ def test_bf16_training_run_records_precision_and_keeps_float32_checkpoints(tmp_p
     assert result.log["train_total"].notna().all() and result.log["val_tm"].notna().all()
 
 
-def test_reproduce_precision_reaches_every_train_config_and_the_cache_key():
-    from rgbdvs.reproduce import Context, Plan, _train_key
-    from rgbdvs.runs import RunTag
-    from rgbdvs.scales import get_scale
-
-    def key(p, model):
-        ctx = Context(Plan(scale=get_scale("ci"), seeds=(0,), wnet_seeds=(0,), models=("A0", "A1", "W-Net"),
-                           sets=("A",), device="cpu", runs=None, out=None, precision=p))
-        ctx.hashes["data/A"] = "data-hash"
-        return ctx.plan.train_config(model, 0), _train_key(ctx, RunTag("A", model, 0))
-
-    for model in ("A0", "A1", "W-Net"):
-        (fp32, fp32_key), (bf16, bf16_key) = key("fp32", model), key("bf16", model)
-        assert (fp32.precision, bf16.precision) == ("fp32", "bf16")
-        assert fp32_key != bf16_key
-        assert fp32_key["train"].pop("precision") == "fp32" and bf16_key["train"].pop("precision") == "bf16"
-        assert fp32_key == bf16_key  # precision is the only difference
+@pytest.mark.parametrize("model", ["A0", "A1", "W-Net"])
+def test_the_precision_asked_reaches_the_train_config_and_the_run_key(model):
+    scale, tag = get_scale("ci"), RunTag("A", model, 0)
+    assert [scale.train_config(model, 0, precision=p).precision for p in ("fp32", "bf16")] == ["fp32", "bf16"]
+    fp32, bf16 = (run_key(scale, tag, p) for p in ("fp32", "bf16"))
+    assert partial.run_folder(Path("runs"), scale, tag, "fp32") != partial.run_folder(Path("runs"), scale, tag, "bf16")
+    assert (fp32["train"].pop("precision"), bf16["train"].pop("precision")) == ("fp32", "bf16")
+    assert fp32 == bf16  # precision is the only difference
 
 
-def test_a_scale_may_fix_w_nets_precision_whatever_the_plans():
-    from rgbdvs.reproduce import Context, Plan, _eval_key
-    from rgbdvs.runs import RunTag
-    from rgbdvs.scales import get_scale
-
-    def plan(p):
-        return Plan(scale=get_scale("converged"), seeds=(0,), wnet_seeds=(0,), models=("A1", "W-Net"), sets=("A",),
-                    device="cpu", runs=None, out=None, precision=p)
-
-    assert get_scale("converged").wnet_precision == "fp32" and get_scale("ci").wnet_precision is None
+def test_a_scale_may_fix_w_nets_precision_whatever_is_asked():
+    converged, wnet, a1 = get_scale("converged"), RunTag("A", "W-Net", 0), RunTag("A", "A1", 0)
+    assert converged.wnet_precision == "fp32" and get_scale("ci").wnet_precision is None
     for p in ("fp32", "bf16"):
-        assert plan(p).train_config("W-Net", 0).precision == "fp32"
-        assert plan(p).train_config("A1", 0).precision == p
-    ctx = Context(plan("bf16"))
-    ctx.hashes.update({"data/A": "d", "train/A/W-Net/seed0": "w", "train/A/A1/seed0": "a"})
-    assert "precision" not in _eval_key(ctx, RunTag("A", "W-Net", 0))  # tested in fp32: an fp32 key has no precision field
-    assert _eval_key(ctx, RunTag("A", "A1", 0))["precision"] == "bf16"
-    with pytest.raises(ValueError, match="wnet_precision"):
-        from dataclasses import replace
-        replace(get_scale("ci"), wnet_precision="fp16")
+        assert converged.precision_of("W-Net", p) == converged.train_config("W-Net", 0, precision=p).precision == "fp32"
+        assert converged.precision_of("A1", p) == converged.train_config("A1", 0, precision=p).precision == p
+    assert run_key(converged, wnet, "bf16") == run_key(converged, wnet, "fp32")  # one run, whatever is asked
+    assert run_key(converged, a1, "bf16") != run_key(converged, a1, "fp32")
 
 
-def test_the_darker_night_scales_train_and_test_every_run_in_fp32_whatever_the_plans():
-    from dataclasses import replace
-
-    from rgbdvs.reproduce import Context, Plan, _eval_key, _scored_precision
-    from rgbdvs.runs import RunTag
-    from rgbdvs.scales import get_scale
-
-    def plan(scale, p):
-        return Plan(scale=get_scale(scale), seeds=(0,), wnet_seeds=(), models=("A0", "A1"), sets=("A",),
-                    device="cpu", runs=None, out=None, precision=p)
-
+@pytest.mark.parametrize("name", ["converged_night3", "converged_night10"])
+@pytest.mark.parametrize("model", ["A0", "A1"])
+def test_the_darker_night_scales_train_and_test_every_run_in_fp32_whatever_is_asked(name, model):
+    dark, converged, tag = get_scale(name), get_scale("converged"), RunTag("A", model, 0)
     for p in ("fp32", "bf16"):
-        for model in ("A0", "A1"):
-            assert plan("converged_night10", p).train_config(model, 0).precision == "fp32"
-            assert plan("converged", p).train_config(model, 0).precision == p  # the converged scale: the plan's
-    ctx = Context(plan("converged_night3", "bf16"))
-    ctx.hashes.update({"data/A": "d", "train/A/A1/seed0": "a"})
-    assert "precision" not in _eval_key(ctx, RunTag("A", "A1", 0))  # fp32: an fp32 key has no precision field
-    assert _scored_precision(ctx, ("A0", "A1")) == "fp32"
-    assert _scored_precision(Context(plan("converged", "bf16")), ("A0", "A1")) == "bf16"  # its committed keys
-    with pytest.raises(ValueError, match="A1, W-Net are tested in different precisions"):
-        _scored_precision(Context(plan("converged", "bf16")), ("A1", "W-Net"))
-    with pytest.raises(ValueError, match="precision must be None, 'fp32' or 'bf16', got 'fp16'"):
-        replace(get_scale("ci"), precision="fp16")
+        assert dark.precision_of(model, p) == dark.train_config(model, 0, precision=p).precision == "fp32"
+        assert converged.precision_of(model, p) == p  # their baseline scale: the precision asked
+    assert run_key(dark, tag, "bf16") == run_key(dark, tag, "fp32")
 
 
-def test_cli_passes_precision():
-    from rgbdvs.__main__ import parser
+@pytest.mark.parametrize("field", ["precision", "wnet_precision"])
+def test_a_scales_precision_must_be_none_or_a_known_one(field):
+    with pytest.raises(ValueError, match=f"Scale 'ci': {field} must be None, 'fp32' or 'bf16', got 'fp16'"):
+        replace(get_scale("ci"), **{field: "fp16"})
 
-    args = parser().parse_args(["reproduce", "--precision", "bf16"])
-    assert args.precision == "bf16"
-    assert parser().parse_args(["reproduce"]).precision == "fp32"
+
+RUN = ["--scale", "ci", "--run", "A_A1_seed0"]
+VERB_ARGUMENTS = {"train": ["--out", "o"], "evaluate": [*RUN, "--checkpoint", "c", "--data", "d", "--out", "o"],
+                  "commit": [*RUN, "--train-dir", "t", "--eval-dir", "e", "--results", "r"]}
+
+
+@pytest.mark.parametrize("verb", sorted(VERB_ARGUMENTS))
+def test_the_run_verbs_take_fp32_or_bf16_and_default_to_fp32(verb):
+    def parse(*precision):
+        return parser().parse_args([verb, *VERB_ARGUMENTS[verb], *precision])
+
+    assert parse("--precision", "bf16").precision == "bf16" and parse().precision == "fp32"
     with pytest.raises(SystemExit):
-        parser().parse_args(["reproduce", "--precision", "fp16"])
+        parse("--precision", "fp16")
+
+
+@pytest.mark.filterwarnings("ignore:precision 'bf16' on cpu")  # native kernels on a CPU without fast bf16
+def test_the_verbs_train_test_and_commit_each_run_in_its_scales_precision(tmp_path, tiny_models, monkeypatch):
+    """bf16 asked of a scale that fixes W-Net's precision: A1 trains, is timed and is committed in
+    bf16, W-Net in fp32, each committed under the key of what it was made with."""
+    scale = replace(TINY, name="tiny_wnet_fp32", wnet_precision="fp32")
+    install_scales(monkeypatch, scale)
+    machine = Machine(tmp_path, scale, precision="bf16")
+    machine.write_data("A")
+    for tag, made_in in ((RunTag("A", "A1", 0), "bf16"), (RunTag("A", "W-Net", 0), "fp32")):
+        machine.train(tag)
+        machine.evaluate(tag)
+        manifest = json.loads((machine.commit(tag) / "manifest.json").read_text())
+        assert torch.load(machine.train_dir(tag) / "best.pt", weights_only=True)["config"]["precision"] == made_in
+        assert json.loads((machine.eval_dir(tag) / "fps.json").read_text())["precision"] == made_in
+        assert manifest["key"] == json.loads(json.dumps(run_key(scale, tag, "bf16")))
+        assert manifest["key"]["train"]["precision"] == manifest["committed_on"]["precision"] == made_in
 
 
 # --- bf16 by float32 kernels (precision.Bf16Operands) --------------------------------------------

@@ -1,7 +1,7 @@
 """No loader runs code from a file: a crafted pickle (an object whose ``__reduce__`` calls
-``os.system``) is refused by every reader of weights, resume states and caches, nothing in it runs,
-and the refusal names the file. What the package saves reads back with ``weights_only=True``, the
-committed checkpoints under results/ included.
+``os.system``) is refused by every reader of weights, resume states and per-run scores, nothing in
+it runs, and a reader of weights or states names the file. What the package saves reads back with
+``weights_only=True``, the committed checkpoints under results/ included.
 """
 
 from __future__ import annotations
@@ -14,14 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from standins import RandomSamples, tiny_config
+from pipeline import Machine
+from standins import TINY, RandomSamples, install_models, install_scales, tiny_config
 from test_authors import WIDTHS, AuthorsNet, randomized
-
-from test_reproduce import stand_ins  # noqa: F401 (fixture)
 
 from rgbdvs.__main__ import main
 from rgbdvs.checkpoint import load_checkpoint, load_compact, read_torch_file
 from rgbdvs.models.authors import load_authors_checkpoint
+from rgbdvs.runs import RunTag
 
 ROOT = Path(__file__).resolve().parents[1]
 STUB = ROOT / "data_stub"
@@ -177,14 +177,15 @@ def test_the_authors_loader_refuses_wrong_rank_and_nan_weights_naming_the_file(t
     assert load_authors_checkpoint(path).modalities == ("rgb",)  # the same file, intact, loads
 
 
-# --- states handed between machines, and the per-run scores cache --------------------------------
+# --- states handed between machines, and per-run scores -----------------------------------------
 
-def _cut_after_one_epoch(root: Path, monkeypatch, data: Path) -> tuple[list, list]:
-    """test_partial's set-up: its stand-ins, and a run cut after its first epoch under ``root``;
-    returns the epochs counter and the cut (clear both to let a run finish)."""
+def _cut_after_one_epoch(root: Path, monkeypatch, data: Path):
+    """test_partial's set-up: its stand-ins, and a run cut after its first epoch on machine ``root``;
+    returns the machine, the epochs counter and the cut (clear both to let a run finish)."""
     import test_partial as tp
 
-    tp.install_stand_ins(monkeypatch.setitem)
+    install_models(monkeypatch)
+    install_scales(monkeypatch, tp.THREE)
     count, cut = [], [1]
     real = tp.rgbdvs.train._train_epoch
 
@@ -195,9 +196,10 @@ def _cut_after_one_epoch(root: Path, monkeypatch, data: Path) -> tuple[list, lis
         return real(*args, **kwargs)
 
     monkeypatch.setattr(tp.rgbdvs.train, "_train_epoch", counting)
+    one = tp.machine(root, data)
     with pytest.raises(tp.Interrupted):
-        tp._train(root, data)
-    return count, cut
+        one.train(tp.TAG)
+    return one, count, cut
 
 
 @pytest.fixture(scope="module")
@@ -212,20 +214,19 @@ def partial_data(tmp_path_factory) -> Path:
 def test_a_crafted_partial_state_is_refused_by_save_and_by_adopt(tmp_path, monkeypatch, capsys, partial_data):
     import test_partial as tp
 
-    one = tmp_path / "one"
-    count, cut = _cut_after_one_epoch(one, monkeypatch, partial_data)
+    one, count, cut = _cut_after_one_epoch(tmp_path / "one", monkeypatch, partial_data)
     (saved,) = tp._save(one)
     marker = tmp_path / "PWNED"
     # save-partial reads the run's last.pt: refused
-    state = tp._train_dir(one) / "last.pt"
+    state = one.train_dir(tp.TAG) / "last.pt"
     good = state.read_bytes()
     crafted(state, marker)
     with pytest.raises(ValueError, match=f"refused resume state {state}"):
         tp._save(one)
     state.write_bytes(good)
     # a committed partial state with a matching sha256 is named and not adopted
-    two = tp._fresh_machine(one, tmp_path / "two")
-    folder = two / "results" / "mini3" / "partial" / str(tp.TAG)
+    two = tp.machine(tmp_path / "two", partial_data, results_of=one)
+    folder = two.results / "partial" / str(tp.TAG)
     crafted(folder / "last.pt", marker)
     record = json.loads((folder / "partial.json").read_text())
     from rgbdvs.checkpoint import sha256_of
@@ -235,7 +236,7 @@ def test_a_crafted_partial_state_is_refused_by_save_and_by_adopt(tmp_path, monke
     cut.clear()
     count.clear()
     capsys.readouterr()
-    tp._train(two, partial_data)
+    two.train(tp.TAG)
     out = capsys.readouterr().out
     assert f"refused partial state {folder / 'last.pt'}" in out and "training from scratch" in out
     assert len(count) == 3 and not marker.exists()
@@ -244,44 +245,48 @@ def test_a_crafted_partial_state_is_refused_by_save_and_by_adopt(tmp_path, monke
 def test_an_unreadable_partial_json_is_named_and_not_used(tmp_path, monkeypatch, capsys, partial_data):
     import test_partial as tp
 
-    count, cut = _cut_after_one_epoch(tmp_path / "one", monkeypatch, partial_data)
-    (saved,) = tp._save(tmp_path / "one")
-    two = tp._fresh_machine(tmp_path / "one", tmp_path / "two")
-    record = two / "results" / "mini3" / "partial" / str(tp.TAG) / "partial.json"
+    one, count, cut = _cut_after_one_epoch(tmp_path / "one", monkeypatch, partial_data)
+    (saved,) = tp._save(one)
+    two = tp.machine(tmp_path / "two", partial_data, results_of=one)
+    record = two.results / "partial" / str(tp.TAG) / "partial.json"
     record.write_text('{"format": "rgbdvs-partial-run-2", "epochs": ')
     cut.clear()
     count.clear()
     capsys.readouterr()
-    tp._train(two, partial_data)
+    two.train(tp.TAG)
     out = capsys.readouterr().out
     assert f"{record} is unreadable" in out and "training from scratch" in out and len(count) == 3
 
 
-def _ablation(root: Path):
-    from rgbdvs import reproduce
-    from test_reproduce import TINY
-
-    return reproduce.run(TINY, out=root / "results", runs=root / "runs", device="cpu", progress=False, verbose=True,
-                         command=["test"], models=("A1",), sets=("A",), stages=["ablation"])
-
-
-def test_a_crafted_per_run_scores_file_is_not_loaded_and_is_computed_again(tmp_path, stand_ins, capsys):
-    _ablation(tmp_path)
-    out, runs = tmp_path / "results" / "tiny", tmp_path / "runs" / "tiny"
-    (scores,) = (runs / "per_run" / "ablation").glob("*.pkl")
-    intact = (out / "ablation.csv").read_bytes()
-
-    def rerun() -> str:  # the stage runs again (no stamp, no record, no output) and meets the cache
-        for stale in (out / "ablation.csv", out / "stages" / "ablation.json", runs / "stages" / "ablation.json"):
-            stale.unlink(missing_ok=True)
-        capsys.readouterr()
-        _ablation(tmp_path)
-        return capsys.readouterr().out
-
+def test_a_crafted_per_run_scores_file_is_not_loaded(tmp_path, tiny_models, capsys):
+    """A run's DVS ablation is kept as CSV files (``ablation_outputs``), read as text: a pickle put
+    in their place is an error, and nothing in it runs."""
+    tag = RunTag("A", "A1", 0)
+    machine = Machine(tmp_path, TINY)
+    machine.run_scale([tag], aggregates=())
+    results = str(machine.results)
+    table = ["ablate", "table", "--scale", TINY.name, "--results", results, "--runs", str(tag)]
+    assert main(["ablate", "run", "--scale", TINY.name, "--results", results, "--run", str(tag),
+                 "--data", str(machine.data("A")), "--quiet"]) == 0
+    assert main(table) == 0
+    scores = machine.results / "ablation" / str(tag) / "intact_per_sample.csv"
+    intact, ablation = scores.read_bytes(), (machine.results / "ablation.csv").read_bytes()
     marker = tmp_path / "PWNED"
     scores.write_bytes(pickle.dumps(Payload(marker)))
-    said = rerun()
-    assert f"{scores} names posix.system" in said and "computing A_A1_seed0's scores again" in said
-    assert not marker.exists() and (out / "ablation.csv").read_bytes() == intact
-    assert "A_A1_seed0's scores from per_run" in rerun()  # the file written again is one the cache reads
-    assert (out / "ablation.csv").read_bytes() == intact
+    capsys.readouterr()
+    assert main(table) == 2
+    assert capsys.readouterr().err.startswith("python -m rgbdvs ablate: ")
+    assert not marker.exists() and (machine.results / "ablation.csv").read_bytes() == ablation
+    scores.write_bytes(intact)
+    assert main(table) == 0 and (machine.results / "ablation.csv").read_bytes() == ablation
+
+
+def test_a_crafted_sweep_scores_file_is_not_loaded(tmp_path, capsys):
+    """A run's sweep scores are one CSV file, read as text: a pickle in its place is an error."""
+    marker, runs = tmp_path / "PWNED", ["A_A0_seed0", "A_A1_seed0"]
+    (tmp_path / "sweep" / "eval").mkdir(parents=True)
+    for tag in runs:
+        (tmp_path / "sweep" / "eval" / f"{tag}_per_sample.csv").write_bytes(pickle.dumps(Payload(marker)))
+    assert main(["sweep", "pair", "--scale", "ci", "--set", "A", "--results", str(tmp_path), "--runs", *runs]) == 2
+    assert capsys.readouterr().err.startswith("python -m rgbdvs sweep: ")
+    assert not marker.exists() and not list((tmp_path / "sweep").glob("*.*"))  # no table written

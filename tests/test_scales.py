@@ -1,7 +1,16 @@
-"""Named scales: the DVS source per scale, the converged scale's rules, the budget estimate."""
+"""Named scales: the DVS source per scale, the converged scale's rules, the budget estimate, the
+darker-night scales' data and sweep keys."""
+
+import json
+import sys
+import types
+from dataclasses import asdict
 
 import pytest
+from pipeline import verb
 
+from rgbdvs.cli import sweep
+from rgbdvs.committed import data_key
 from rgbdvs.scales import SCALES, Scale, plan_budget
 
 
@@ -34,41 +43,27 @@ def test_plan_budget_hand_worked(capsys):
         plan_budget(s, 0.0, 5.0)
 
 
+def sweep_key(scale, folder, monkeypatch) -> tuple[bytes, list[tuple]]:
+    """The sweep key file ``sweep set`` writes for ``scale``'s set A, and the generator's calls."""
+    calls = []
+    fake = types.ModuleType("rgbdvs.synthetic.sweep")
+    fake.write_sweep_set = lambda root, set_name, n, **settings: calls.append((set_name, n, settings))
+    monkeypatch.setitem(sys.modules, "rgbdvs.synthetic.sweep", fake)
+    verb(sweep, ["set", "--scale", scale.name, "--set", "A", "--sweep", str(folder), "--quiet"])
+    return (folder / sweep.KEY_FILE).read_bytes(), calls
+
+
 @pytest.mark.parametrize("name, night_light", [("converged_night3", 1 / 3), ("converged_night10", 0.1)])
-def test_the_darker_scales_are_the_converged_one_with_darker_nights_and_its_sweep_set(tmp_path, name, night_light):
-    from dataclasses import asdict
-
-    from rgbdvs import reproduce
-
+def test_the_darker_scales_are_the_converged_one_with_darker_nights_and_its_sweep_set(tmp_path, monkeypatch, name,
+                                                                                      night_light):
     dark, base = SCALES[name], SCALES["converged"]
     differ = {k for k, v in asdict(dark).items() if asdict(base)[k] != v}
     assert differ == {"name", "seeds", "wnet_seeds", "classmean_seeds", "degradation", "precision", "baseline", "sets"}
     assert dark.baseline == "converged" and base.baseline is None
     assert dark.precision == "fp32" and base.precision is None  # the pair's precision on any machine
     assert dark.generator_settings().night_light == night_light and dark.seeds == (0,)
-
-    def sweep_key(scale):
-        plan = reproduce.make_plan(scale, seeds=None, models=("A0", "A1"), sets=("A",), device="cpu",
-                                   out=tmp_path, runs=tmp_path, data_root=None, progress=False)
-        ctx = reproduce.Context(plan)
-        ctx.hashes = {reproduce._label("train", t): "x" for t in plan.run_list()}
-        return reproduce._sweep_key(ctx, "A")["sweep"], reproduce._data_key(ctx, "A")
-
-    (dark_sweep, dark_data), (base_sweep, base_data) = sweep_key(dark), sweep_key(base)
+    assert dark.sets == ("A",) and not dark.trains_classmean()
+    assert data_key(dark, "A") == {**data_key(base, "A"), "degradation": {"night_light": night_light}}
+    dark_sweep, base_sweep = (sweep_key(s, tmp_path / s.name, monkeypatch) for s in (dark, base))
     assert dark_sweep == base_sweep  # the same sweep test scenes: the two scales' gaps pair
-    assert dark_data == {**base_data, "degradation": {"night_light": night_light}}
-
-
-@pytest.mark.parametrize("models, seeds, shown_models, shown", [
-    (("A0", "A1"), (0,), ("A0", "A1"), ""),  # the queue's command, a dark scale
-    (("A0", "A1", "W-Net"), (0,), ("A0", "A1", "W-Net"), " (W-Net (0,))"),
-    (("A1",), None, ("A1",), ""),
-    (None, None, ("A0", "A1"), "")])  # the default models: W-Net has no seed on a dark scale
-def test_the_scale_line_names_w_nets_seeds_only_where_w_net_runs(tmp_path, models, seeds, shown_models, shown):
-    from rgbdvs import reproduce
-
-    plan = reproduce.make_plan("converged_night10", seeds=seeds, models=models, sets=("A",), device="cpu",
-                               out=tmp_path, runs=tmp_path, data_root=None, progress=False)
-    assert reproduce.scale_line(plan, ["data", "train"]) == (
-        f"scale converged_night10: sets ('A',), models {shown_models}, seeds (0,){shown}, device cpu; "
-        "stages ['data', 'train']")
+    assert json.loads(base_sweep[0]) == {"set": "A", "n": base.sweep_samples, "seed": 0, "image_size": 96}

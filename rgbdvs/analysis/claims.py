@@ -25,7 +25,7 @@ refuted where Welch's interval lies wholly outside it. The speed claims keep poi
 FPS measured on one machine. The ``basis`` line says how every run's training ended (early
 stop or the epoch cap), counted per model group (``training_ledger``, ``basis_line``).
 
-`check_claims(results)` (descriptive, used by notebook 05) turns what `reproduce` wrote (Table 1 rows, per-class IoU, the
+`check_claims(results)` (descriptive, used by notebook 05) turns a scale's results (Table 1 rows, per-class IoU, the
 breakdown by condition) into one row per claim: the paper's evidence, ours, and a verdict.
 A verdict is "held" or "did not hold" from the numbers alone; where seeds give a spread, a
 gap smaller than that spread is called "held, within seed spread" so that a one-seed

@@ -199,7 +199,7 @@ def figure4(
 def _figure4_of_picks(picked: Mapping[str, Mapping[str, Any]], tags: Sequence[Any], models: Sequence[str],
                       sample_of, model_of, *, device: str | torch.device, where: str) -> Figure:
     """Figure 4 of the ``picked`` samples (title → {"set", "index"}), each predicted by the lowest
-    seed among ``tags`` of each of ``models`` trained on that sample's set, as the figure4 stage does."""
+    seed among ``tags`` of each of ``models`` trained on that sample's set, as the figure4 rule does."""
     tags = sorted(tags)
     samples, per_model = [], {m: [] for m in models}
     for title, entry in picked.items():
@@ -211,24 +211,6 @@ def _figure4_of_picks(picked: Mapping[str, Mapping[str, Any]], tags: Sequence[An
                 raise KeyError(f"{where}: no {model} run of set {set_name} in {sorted(map(str, tags))}")
             per_model[model].append(model_of(runs[0]))
     return figure4(per_model, samples, device=device)
-
-
-def figure4_from_run(paths: Mapping[str, Any], picked: Mapping[str, Mapping[str, Any]], *,
-                     models: Sequence[str] | None = None, device: str | torch.device = "cpu") -> Figure:
-    """Figure 4 rebuilt from a reproduction's outputs: ``paths`` as ``reproduce.run(...).paths``
-    (``"data"``: set → dataset root, ``"train"``: run tag → run folder holding ``best.pt``),
-    ``picked`` as ``figure4_samples.json`` (title → {"set", "index"}). Each sample is predicted
-    by the first seed of each model trained on that sample's set, as the figure4 stage does."""
-    from rgbdvs.checkpoint import model_from_checkpoint
-    from rgbdvs.data import AuthorsLayoutDataset
-    from rgbdvs.runs import RunTag
-
-    tags = [RunTag.parse(t) for t in paths["train"]]
-    names = list(models) if models is not None else list(dict.fromkeys(t.model for t in sorted(tags)))
-    return _figure4_of_picks(
-        picked, tags, names, device=device, where="figure4_from_run",
-        sample_of=lambda set_name, i, _: AuthorsLayoutDataset(paths["data"][set_name], (set_name, "test"))[i],
-        model_of=lambda tag: model_from_checkpoint(Path(paths["train"][str(tag)]) / "best.pt", device=device))
 
 
 # What names a generated sample and its conditions (floats such as ego_speed are rounded when stored).
@@ -254,7 +236,7 @@ def figure4_from_committed(results: str | Path, *, device: str | torch.device = 
     scale = get_scale(results.name)
     picks_path = results / "figure4_samples.json"
     if not picks_path.is_file():
-        raise FileNotFoundError(f"figure4_from_committed: {picks_path} is missing (the figure4 stage writes it)")
+        raise FileNotFoundError(f"figure4_from_committed: {picks_path} is missing (the figure4 rule writes it)")
     picked = json.loads(picks_path.read_text())
     tags = [t for t in committed_runs(results / "runs") if (results / "runs" / str(t) / "best.compact.pt").is_file()]
     sets = {entry["set"] for entry in picked.values()}

@@ -8,7 +8,6 @@ Data: ``--data ROOT`` (authors' layout, set A or B) or synthetic samples sized b
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 from pathlib import Path
 
@@ -86,7 +85,7 @@ def _checked_data(args, root: Path) -> dict[str, str]:
     from rgbdvs.validate import fingerprint_dataset, raise_if_problems, validate_dataset
 
     splits = ("train", "val")
-    if args.data is not None:  # a generated set is vouched for by its stage stamp
+    if args.data is not None:  # a set this verb generates is checked as data.write_dataset writes it
         raise_if_problems(validate_dataset(root, sets=(args.set,), splits=splits), root=root)
     return {"set": args.set, "fingerprint": fingerprint_dataset(root, sets=(args.set,), splits=splits,
                                                                 cache_dir=Path(args.out))}
@@ -131,7 +130,6 @@ def _adopt(args, scale, config, root: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     from rgbdvs.data import AuthorsLayoutDataset
     from rgbdvs.distributed import init_from_env, train_distributed
-    from rgbdvs.locking import RunsLock
     from rgbdvs.device import check_device
     from rgbdvs.scales import get_scale
     from rgbdvs.train import train
@@ -143,21 +141,19 @@ def run(args: argparse.Namespace) -> int:
     joined, device = init_from_env(args.device)
     is_main = not joined or torch.distributed.get_rank() == 0
     config = _config(args, scale, device)
-    lock = RunsLock(args.out) if is_main else contextlib.nullcontext()  # one run per --out folder
-    with lock:
-        root = _data_root(args, scale, is_main=is_main)
-        if args.partial is not None and is_main:
-            _adopt(args, scale, config, root)
-        if joined:
-            torch.distributed.barrier()  # every rank reads the last.pt adopted or not
-        config.data = _checked_data(args, root)
-        dtype = DTYPES[args.dtype]
-        train_set, val_set = (CastDataset(d, dtype) if dtype is not torch.float32 else d
-                              for d in (AuthorsLayoutDataset(root, (args.set, split)) for split in ("train", "val")))
-        if joined:
-            result = train_distributed(config, train_set, val_set, Path(args.out), sync_batchnorm=args.sync_bn)
-        else:
-            result = train(config, train_set, val_set, Path(args.out))
+    root = _data_root(args, scale, is_main=is_main)
+    if args.partial is not None and is_main:
+        _adopt(args, scale, config, root)
+    if joined:
+        torch.distributed.barrier()  # every rank reads the last.pt adopted or not
+    config.data = _checked_data(args, root)
+    dtype = DTYPES[args.dtype]
+    train_set, val_set = (CastDataset(d, dtype) if dtype is not torch.float32 else d
+                          for d in (AuthorsLayoutDataset(root, (args.set, split)) for split in ("train", "val")))
+    if joined:
+        result = train_distributed(config, train_set, val_set, Path(args.out), sync_batchnorm=args.sync_bn)
+    else:
+        result = train(config, train_set, val_set, Path(args.out))
     if is_main:
         print(f"{result.epochs} epochs ({result.stop_reason}); best epoch {result.best_epoch}, "
               f"val TM {result.best_val_tm:.4f} -> {result.best_checkpoint}")
