@@ -6,12 +6,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from rgbdvs import partial, predict
-from rgbdvs.cli import ablate, aggregate, commit, data, evaluate, sweep, train
+from rgbdvs.cli import ablate, aggregate, commit, data, evaluate, predict, save_partial, sweep, train
 
 # verb → the module that builds its sub-parser (add_parser) and runs it (run)
 VERBS = {"data": data, "train": train, "evaluate": evaluate, "commit": commit, "aggregate": aggregate,
-         "sweep": sweep, "ablate": ablate, "predict": predict, "save-partial": partial}
+         "sweep": sweep, "ablate": ablate, "predict": predict, "save-partial": save_partial}
 
 
 def parser() -> argparse.ArgumentParser:

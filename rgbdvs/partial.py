@@ -4,7 +4,8 @@ A converged run can outlast a working session, and a fresh machine starts with a
 ``runs/``. ``save`` copies each unfinished run's resume state (its ``last.pt``: weights, optimizer,
 schedule, log, RNG state and best weights so far) to ``results/<scale>/partial/<tag>/`` beside a
 copy of its log and ``partial.json`` (the run's key, the file's sha256, and which machine trained
-which epochs). ``python -m rgbdvs train --partial DIR`` (the workflow's train rule passes it)
+which epochs). ``python -m rgbdvs save-partial`` (``rgbdvs.cli.save_partial``) runs ``save``;
+``python -m rgbdvs train --partial DIR`` (the workflow's train rule passes it)
 ``adopt``s a matching state where its ``--out`` has no ``last.pt``, so ``rgbdvs.train`` resumes it:
 the run finishes as an uninterrupted one would on the same machine. The commit moves the epoch
 segments into the finished run's manifest and deletes the partial folder.
@@ -178,26 +179,3 @@ def save(scale: Scale, *, precision: str, device: str = "cpu", runs: str | Path 
             f"val TM {record['best_val_tm']}) saved to {folder} ({record['size'] / 2**20:.1f} MiB)")
         saved.append(folder)
     return saved
-
-
-def add_parser(sub):
-    from rgbdvs.scales import SCALES
-
-    p = sub.add_parser("save-partial", help="save the unfinished runs of runs/ under results/<scale>/partial/ "
-                                            "(commit them: a fresh clone's workflow resumes them)")
-    p.add_argument("--scale", required=True, choices=list(SCALES))
-    p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
-                   help="the workflow's for the scale (config/config.yaml: bf16 for converged)")
-    p.add_argument("--runs", default="runs", help="the workflow's scratch folder (default: runs/)")
-    p.add_argument("--out", default="results", help="results folder (default: results/)")
-    p.add_argument("--device", default="cpu", help="where the runs trained (recorded, in no key)")
-    return p
-
-
-def run(args) -> int:
-    from rgbdvs.scales import get_scale
-
-    saved = save(get_scale(args.scale), precision=args.precision, device=args.device, runs=args.runs, out=args.out)
-    if not saved:
-        print(f"[partial] no unfinished run of scale {args.scale} ({args.precision}) under {args.runs}")
-    return 0

@@ -1,4 +1,5 @@
-"""``python -m rgbdvs predict``: per-view depth and segmentation PNGs for a split, plus per-sample metrics.
+"""Per-view depth and segmentation PNGs for a split, plus per-sample metrics (``python -m rgbdvs predict``:
+``rgbdvs.cli.predict``).
 
 Output layout (our choice: the SPEC does not name the folders of the authors' predict.py), under
 ``--out`` for the split folder read (e.g. ``Te2``)::
@@ -17,7 +18,6 @@ to ``<out>/<DIR's name>/`` and metrics.csv lists the file ids only.
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +33,7 @@ from rgbdvs.encoding import mask_to_palette, unit_to_uint8
 from rgbdvs.fileio import write_checked
 from rgbdvs.metrics import per_sample_metrics
 
-__all__ = ["FrameFolder", "add_parser", "load_any_checkpoint", "predict", "run", "warn_if_not_committed_bytes"]
+__all__ = ["FrameFolder", "load_any_checkpoint", "predict", "warn_if_not_committed_bytes"]
 
 
 def load_any_checkpoint(path: str | Path, *, device: str = "cpu") -> torch.nn.Module:
@@ -140,20 +140,6 @@ def predict(model: torch.nn.Module, dataset, out: str | Path, *, device: str = "
     return table
 
 
-def add_parser(sub) -> argparse.ArgumentParser:
-    p = sub.add_parser("predict", help="depth and segmentation PNGs (and metrics) for a split of a dataset")
-    p.add_argument("--checkpoint", required=True, help="rgbdvs best.pt/last.pt or the authors' model_weights.pth")
-    source = p.add_mutually_exclusive_group(required=True)
-    source.add_argument("--data", metavar="ROOT", help="dataset root in the authors' layout (split YAMLs, labels)")
-    source.add_argument("--images", metavar="DIR", help="unlabelled frames: DIR/rgb_<s>/ and DIR/dvs_<s>/ PNGs, no YAML")
-    p.add_argument("--split", default="test", choices=("train", "val", "test"))
-    p.add_argument("--set", default="A", choices=("A", "B"))
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    return p
-
-
 def warn_if_not_committed_bytes(path: str | Path) -> str | None:
     """A checkpoint that lies in a committed run folder (beside a manifest.json that lists it) but
     whose sha256 differs from the manifest's: the warning, else None."""
@@ -172,37 +158,3 @@ def warn_if_not_committed_bytes(path: str | Path) -> str | None:
         return None
     return (f"warning: {path} is not the file its run committed: sha256 {found[:16]}…, "
             f"{manifest} records {recorded[:16]}…")
-
-
-def _dataset(args: argparse.Namespace):
-    from rgbdvs.data import AuthorsLayoutDataset, MissingDataFile
-
-    if args.images:
-        return FrameFolder(args.images)
-    try:
-        return AuthorsLayoutDataset(args.data, (args.set, args.split))
-    except MissingDataFile as exc:
-        frames = Path(args.data) / f"rgb_{VIEW_SUFFIX[VIEWS[0]]}"
-        if frames.is_dir():  # a folder of frames, not a dataset root
-            raise MissingDataFile(exc.path, f"{exc.problem}; {args.data} holds frame folders (rgb_<s>/, dvs_<s>/): "
-                                            f"predict them with --images {args.data}") from None
-        raise
-
-
-def run(args: argparse.Namespace) -> int:
-    import sys
-
-    from rgbdvs.device import check_device
-
-    check_device(args.device)  # "no CUDA device", not a checkpoint error
-    model = load_any_checkpoint(args.checkpoint, device=args.device)
-    if (warning := warn_if_not_committed_bytes(args.checkpoint)) is not None:
-        print(warning, file=sys.stderr)
-    dataset = _dataset(args)
-    table = predict(model, dataset, args.out, device=args.device, progress=not args.quiet)
-    if "tm" in table:
-        print(f"{len(table)} samples: TM {table['tm'].mean():.4f}, MAE {table['mae'].mean():.4f}, "
-              f"IoU {table['iou'].mean():.4f} -> {Path(args.out) / dataset.folder}")
-    else:
-        print(f"{len(table)} samples (no labels) -> {Path(args.out) / dataset.folder}")
-    return 0
