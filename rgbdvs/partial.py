@@ -1,7 +1,7 @@
 """Unfinished training runs handed from one machine to the next through git.
 
-A converged run can outlast a working session, and a fresh machine starts with an empty
-``runs/``. ``save`` copies each unfinished run's resume state (its ``last.pt``: weights, optimizer,
+A converged run can outlast its machine (a preemptible cloud machine, a job's time limit), and a
+fresh machine starts with an empty ``runs/``. ``save`` copies each unfinished run's resume state (its ``last.pt``: weights, optimizer,
 schedule, log, RNG state and best weights so far) to ``results/<scale>/partial/<tag>/`` beside a
 copy of its log and ``partial.json`` (the run's key, the file's sha256, and which machine trained
 which epochs). ``python -m rgbdvs save-partial`` (``rgbdvs.cli.save_partial``) runs ``save``;
