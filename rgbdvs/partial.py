@@ -1,14 +1,14 @@
 """Unfinished training runs handed from one machine to the next through git.
 
 A converged run can outlast its machine (a preemptible cloud machine, a job's time limit), and a
-fresh machine starts with an empty ``runs/``. ``save`` copies each unfinished run's resume state (its ``last.pt``: weights, optimizer,
-schedule, log, RNG state and best weights so far) to ``results/<scale>/partial/<tag>/`` beside a
-copy of its log and ``partial.json`` (the run's key, the file's sha256, and which machine trained
-which epochs). ``python -m rgbdvs save-partial`` (``rgbdvs.cli.save_partial``) runs ``save``;
-``python -m rgbdvs train --partial DIR`` (the workflow's train rule passes it)
-``adopt``s a matching state where its ``--out`` has no ``last.pt``, so ``rgbdvs.train`` resumes it:
-the run finishes as an uninterrupted one would on the same machine. The commit moves the epoch
-segments into the finished run's manifest and deletes the partial folder.
+fresh machine starts with an empty ``runs/``. ``save`` copies each unfinished run's resume state
+(its ``last.pt``: weights, optimizer, schedule, log, RNG state and best weights so far) to
+``results/<scale>/partial/<tag>/`` beside a copy of its log and ``partial.json`` (the run's key, the
+file's sha256, and which machine trained which epochs). ``python -m rgbdvs save-partial``
+(``rgbdvs.cli.save_partial``) runs ``save``; ``python -m rgbdvs train --partial DIR`` (the
+workflow's train rule passes it) ``adopt``s a matching state where its ``--out`` has no ``last.pt``,
+so ``rgbdvs.train`` resumes it: the run finishes as an uninterrupted one would on the same machine.
+The commit moves the epoch segments into the finished run's manifest and deletes the partial folder.
 
 The key is the committed run's (``committed.run_key``: its training settings without the device,
 and the data's configuration): a state saved under other settings is not adopted (the run trains
