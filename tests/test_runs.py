@@ -1,5 +1,7 @@
 """rgbdvs.runs: the run tag, built and parsed in one place, and results/medium read back."""
 
+from pathlib import Path
+
 import pandas as pd
 import pytest
 
@@ -41,7 +43,7 @@ def test_group_logs_by_set_and_model_in_seed_order():
 
 
 def test_committed_medium_results_still_load():
-    results = load_results("medium")
+    results = load_results("medium", out=Path(__file__).resolve().parents[1] / "results")
     assert {tag.seed for tag in results.logs} == {0, 1, 2}
     assert set(results.table1["dataset"]) == {"test_A", "test_B"}
     per_sample = results.eval_tables("per_sample", set_name="A", model="A1")
