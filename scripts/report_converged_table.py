@@ -101,13 +101,14 @@ for s in "AB":  # the class-mean Dice arms, where their runs are committed
     if not seeds("A1-classmean", s):
         continue
     arm = a[(a.set == s) & (a.model == "A1-classmean")]
-    if not arm.empty:  # its DVS ablation, one seed: CIs over the test samples
-        print(f"\nA1-classmean, set {s}, DVS ablation (intact → ablated, change [95 % CI over test samples]):")
+    for run_seed in sorted(arm.run_seed.unique()):  # its DVS ablation, per training: CIs over the test samples
+        print(f"\nA1-classmean, set {s}, seed {run_seed}, DVS ablation (intact → ablated, change [95 % CI over test samples]):")
         print("| subset, ablation | TM | IoU pole | IoU pedestrian | IoU vehicle |")
         print("| --- | --- | --- | --- | --- |")
+        one = arm[arm.run_seed == run_seed]
         for subset in ("all", "night"):
-            for mode in arm["mode"].unique():
-                cells = arm[(arm.subset == subset) & (arm["mode"] == mode)].set_index("metric")
+            for mode in one["mode"].unique():
+                cells = one[(one.subset == subset) & (one["mode"] == mode)].set_index("metric")
                 print(f"| {subset}, {mode} (n={cells.n_samples.iloc[0]}) | " + " | ".join(
                     f"{cells.at[m, 'intact']:.3f} → {cells.at[m, 'ablated']:.3f} ({num(cells.at[m, 'change'])} "
                     f"[{num(cells.at[m, 'ci_low'])}, {num(cells.at[m, 'ci_high'])}])"
