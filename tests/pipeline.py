@@ -2,7 +2,8 @@
 test can put stand-ins (tiny models, tiny scales, fake data) under the real names.
 
 ``run_scale`` runs a scale's jobs for the given runs: data per set, then per run train, evaluate
-and commit (workflow/rules/runs.smk), then the aggregates (rules/aggregates.smk). Folders follow
+and commit (workflow/rules/runs.smk), then the aggregates (rules/aggregates.smk); ``ablate`` runs the
+DVS ablation's jobs (rules/ablation.smk). Folders follow
 the workflow's: ``<root>/runs/<scale>/…`` (scratch) and ``<root>/results/<scale>/…``.
 """
 
@@ -14,6 +15,7 @@ from typing import Iterable, Sequence
 
 from rgbdvs import partial
 from rgbdvs.analysis.aggregate import AGGREGATES, figure4_runs, has_claims
+from rgbdvs.cli import ablate as ablate_verb
 from rgbdvs.cli import aggregate as aggregate_verb
 from rgbdvs.cli import commit as commit_verb
 from rgbdvs.cli import data as data_verb
@@ -93,6 +95,14 @@ class Machine:
             data = ["--data", *(f"{s}={self.data(s)}" for s in sorted({t.set for t in figure4_runs(tags).values()}))]
         verb(aggregate_verb, [name, "--scale", self.scale.name, "--results", str(self.results),
                               "--runs", *map(str, tags), *data])
+
+    def ablate(self, tags: Sequence[RunTag]) -> None:
+        """The ablate job of each run (its DVS ablation on its test set), then the ablation job's
+        tables over them (workflow/rules/ablation.smk)."""
+        common = ["--scale", self.scale.name, "--results", str(self.results)]
+        for tag in tags:
+            verb(ablate_verb, ["run", *common, "--run", str(tag), "--data", str(self.data(tag.set)), "--quiet"])
+        verb(ablate_verb, ["table", *common, "--runs", *map(str, tags)])
 
     def run_scale(self, tags: Sequence[RunTag], aggregates: Iterable[str] = AGGREGATES) -> Path:
         """Every job for ``tags``, then ``aggregates`` over them (claims where the runs have a claim,

@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
-from pipeline import Machine, planned, verb
+from pipeline import Machine, planned
 from standins import TINY, install_models, install_scales
 
 import rgbdvs.analysis.tables
@@ -27,7 +27,6 @@ from rgbdvs.__main__ import main
 from rgbdvs.analysis.aggregate import CLAIMS_BOOT, CLAIMS_SEED
 from rgbdvs.analysis.tables import check_identity
 from rgbdvs.checkpoint import load_compact, sha256_of
-from rgbdvs.cli import ablate as ablate_verb
 from rgbdvs.fileio import atomic_write
 from rgbdvs.runs import RunTag, load_results
 
@@ -51,14 +50,6 @@ def machine(tmp_path_factory):
         yield one
 
 
-def ablate(m: Machine, tags) -> None:
-    """The workflow's ablate job of each run, then its ablation table over them."""
-    for tag in tags:
-        verb(ablate_verb, ["run", "--scale", m.scale.name, "--results", str(m.results), "--run", str(tag),
-                           "--data", str(m.data(tag.set)), "--quiet"])
-    verb(ablate_verb, ["table", "--scale", m.scale.name, "--results", str(m.results), "--runs", *map(str, tags)])
-
-
 @pytest.fixture(scope="module")
 def ablated(machine):
     """A1's runs ablated on ``machine``; the names of the checkpoint files the ablation loaded."""
@@ -70,7 +61,7 @@ def ablated(machine):
     with pytest.MonkeyPatch.context() as mp:
         for name in ("load_compact", "load_checkpoint"):
             mp.setattr(rgbdvs.checkpoint, name, recording(getattr(rgbdvs.checkpoint, name)))
-        ablate(machine, A1_RUNS)
+        machine.ablate(A1_RUNS)
     return loaded
 
 
@@ -90,7 +81,7 @@ def remade(machine, ablated, tmp_path_factory):
         for f in OUTPUTS[name]:
             (clone.results / f).unlink()
         clone.aggregate(name, TAGS)
-    ablate(clone, A1_RUNS)
+    clone.ablate(A1_RUNS)
     return clone
 
 
@@ -249,7 +240,7 @@ def test_the_ablation_ci_averages_a1s_seeds_and_covers_their_mean(tmp_path, monk
     install_scales(monkeypatch, two)
     m, tags = Machine(tmp_path, two), [RunTag("A", "A1", 0), RunTag("A", "A1", 1)]
     m.run_scale(tags, aggregates=())
-    ablate(m, tags)
+    m.ablate(tags)
     ci = pd.read_csv(m.results / "ablation_ci.csv")
     assert set(ci["mode"]) == {"zero", "swap", "swap_matched"} and set(ci["model_a"]) == {f"A1-{x}" for x in ci["mode"]}
     assert set(ci["metric"]) == {"tm", "mae", "iou"} and set(ci["seeds"]) == {2} and "verdict" not in ci

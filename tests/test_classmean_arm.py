@@ -8,12 +8,11 @@ import shutil
 
 import pandas as pd
 import pytest
-from pipeline import Machine, planned, verb
+from pipeline import Machine, planned
 from standins import TINY, install_models, install_scales
 
 from rgbdvs.analysis.aggregate import GAP_PAIRS, figure4_runs
 from rgbdvs.checkpoint import load_compact
-from rgbdvs.cli import ablate as ablate_verb
 from rgbdvs.constants import CLASSMEAN_ARM, CLASSMEAN_ARMS, PAPER_MODELS
 from rgbdvs.runs import RunTag
 
@@ -46,14 +45,6 @@ def test_an_arm_trains_its_model_with_the_class_mean_dice_and_nothing_else_chang
     assert {k for k, v in config.to_dict().items() if paper[k] != v} == {"loss"}
 
 
-def ablate(machine: Machine) -> None:
-    """The ablation rules' jobs: each A1 and arm run ablated on its test set, then the tables."""
-    common = ["--scale", ARMED.name, "--results", str(machine.results)]
-    for tag in ABLATED:
-        verb(ablate_verb, ["run", *common, "--run", str(tag), "--data", str(machine.data("A")), "--quiet"])
-    verb(ablate_verb, ["table", *common, "--runs", *map(str, ABLATED)])
-
-
 @pytest.fixture(scope="module")
 def armed(tmp_path_factory):
     """ARMED's set A trained, tested, committed, aggregated and ablated on one machine."""
@@ -62,7 +53,7 @@ def armed(tmp_path_factory):
         install_scales(patch, ARMED)
         machine = Machine(tmp_path_factory.mktemp("trained"), ARMED)
         machine.run_scale(RUNS)
-        ablate(machine)
+        machine.ablate(ABLATED)
         yield machine
 
 
@@ -97,7 +88,7 @@ def test_a_fresh_clone_ablates_its_committed_runs_as_the_machine_that_trained(ar
     fresh = Machine(tmp_path, ARMED)
     shutil.copytree(armed.results / "runs", fresh.results / "runs")
     fresh.write_data("A")
-    ablate(fresh)
+    fresh.ablate(ABLATED)
 
     def ablation_files(results):
         return {p.relative_to(results).as_posix(): p.read_bytes()
