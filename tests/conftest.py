@@ -1,7 +1,7 @@
 """Fixtures shared by the test modules."""
 
 import pytest
-from standins import TinyNet, install_fake_data, install_models, install_scales
+from standins import TinyNet, install_models, install_scales
 
 from rgbdvs.models import MODEL_REGISTRY
 
@@ -10,14 +10,6 @@ from rgbdvs.models import MODEL_REGISTRY
 def tiny_model(monkeypatch):
     """The stand-in model under the name "tiny" (``standins.tiny_config``), for this test only."""
     monkeypatch.setitem(MODEL_REGISTRY, "tiny", TinyNet)
-
-
-@pytest.fixture
-def stand_ins(monkeypatch):
-    """Fake data, the tiny models under the real names and the TINY scale; the list of sets written."""
-    install_models(monkeypatch)
-    install_scales(monkeypatch)
-    return install_fake_data(monkeypatch)
 
 
 @pytest.fixture
