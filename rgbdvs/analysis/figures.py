@@ -197,7 +197,7 @@ def figure4(
 
 
 def _figure4_of_picks(picked: Mapping[str, Mapping[str, Any]], tags: Sequence[Any], models: Sequence[str],
-                      sample_of, model_of, *, device: str | torch.device, where: str) -> Figure:
+                      sample_of, model_of, *, device: str | torch.device) -> Figure:
     """Figure 4 of the ``picked`` samples (title → {"set", "index"}), each predicted by the lowest
     seed among ``tags`` of each of ``models`` trained on that sample's set, as the figure4 rule does."""
     tags = sorted(tags)
@@ -208,7 +208,7 @@ def _figure4_of_picks(picked: Mapping[str, Mapping[str, Any]], tags: Sequence[An
         for model in models:
             runs = [t for t in tags if (t.set, t.model) == (set_name, model)]
             if not runs:
-                raise KeyError(f"{where}: no {model} run of set {set_name} in {sorted(map(str, tags))}")
+                raise KeyError(f"figure4_from_committed: no {model} run of set {set_name} in {sorted(map(str, tags))}")
             per_model[model].append(model_of(runs[0]))
     return figure4(per_model, samples, device=device)
 
@@ -260,7 +260,7 @@ def figure4_from_committed(results: str | Path, *, device: str | torch.device = 
         compact = load_compact(results / "runs" / str(tag) / "best.compact.pt", map_location=device)
         return model_from_checkpoint(compact, device=device)
 
-    return _figure4_of_picks(picked, tags, models, sample_of, model_of, device=device, where="figure4_from_committed")
+    return _figure4_of_picks(picked, tags, models, sample_of, model_of, device=device)
 
 
 # --- the synthetic data across conditions -----------------------------------------------------
