@@ -34,7 +34,10 @@ def save(result: AblationResult, folder: Path) -> None:
 def load(folder: Path, modes=ABLATIONS) -> AblationResult:
     """What ``save`` wrote, as the tables read it (each evaluation's per-sample table)."""
     folder = Path(folder)
-    table = lambda name: SimpleNamespace(per_sample=read_table(folder / f"{name}_per_sample.csv", PER_SAMPLE_COLUMNS))  # noqa: E731
+
+    def table(name: str) -> SimpleNamespace:
+        return SimpleNamespace(per_sample=read_table(folder / f"{name}_per_sample.csv", PER_SAMPLE_COLUMNS))
+
     return AblationResult(intact=table("intact"), ablated={mode: table(mode) for mode in modes},
                           changes=read_table(folder / CHANGES, ("mode", "metric", "change")))
 
