@@ -1,0 +1,63 @@
+"""Each committed table of a scale reads exactly the runs its scale plans.
+
+Snakemake reruns an aggregate when its run list changes only where it recorded that list (its
+metadata, which a fresh clone lacks), so a table left behind by a joining run would otherwise go
+unnoticed: here the seeds a table holds, per set and model, are checked against ``rgbdvs.scales``.
+The one-machine FPS table is the exception by design: a run timed on another machine is left out
+of it, and Table 1's note names it.
+"""
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from rgbdvs.scales import SCALES
+
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+
+
+def _tables():
+    """(scale, table, its (set, model, seed) columns) of each committed table that names its runs."""
+    found = []
+    for scale in sorted(SCALES):
+        folder = RESULTS / scale
+        if not folder.is_dir():
+            continue
+        for path in sorted(folder.rglob("*.csv")):
+            if "runs" in path.relative_to(folder).parts:
+                continue
+            columns = pd.read_csv(path, nrows=0).columns
+            if {"set", "model", "run_seed"} <= set(columns):
+                found.append((scale, path, ("set", "model", "run_seed")))
+            elif {"dataset", "model", "seed"} <= set(columns):
+                found.append((scale, path, ("dataset", "model", "seed")))
+    return found
+
+
+TABLES = _tables()
+
+
+def test_the_converged_scale_has_tables_that_name_their_runs():
+    names = {p.relative_to(RESULTS).as_posix() for s, p, _ in TABLES if s == "converged"}
+    assert {"converged/test_results.csv", "converged/ablation.csv",
+            "converged/sweep/A_classmean_dvs_ablation.csv"} <= names
+
+
+@pytest.mark.parametrize("scale, path, columns", TABLES, ids=[p.relative_to(RESULTS).as_posix() for _, p, _ in TABLES])
+def test_a_committed_table_holds_each_seed_its_scale_plans(scale, path, columns):
+    set_column, model_column, seed_column = columns
+    table = pd.read_csv(path, usecols=list(columns))
+    for (set_value, model), rows in table.groupby([set_column, model_column]):
+        set_name = str(set_value).removeprefix("test_")
+        held = sorted(int(s) for s in rows[seed_column].unique())
+        planned = sorted(SCALES[scale].seeds_of(set_name, model))
+        if path.name == "fps_one_machine.csv":
+            assert set(held) <= set(planned), f"{path.relative_to(RESULTS)}: {model} on {set_name} holds unplanned seeds"
+            if held != planned:
+                note = (path.parent / "table1.md").read_text()
+                assert f"{model} (test {set_name})" in note.split("runs timed on other machines")[-1], (
+                    f"{path.relative_to(RESULTS)} leaves out {model} on {set_name} and Table 1's note does not name it")
+            continue
+        assert held == planned, (f"{path.relative_to(RESULTS)}: set {set_name}, {model} holds seeds {held}, "
+                                 f"the scale plans {planned}")
