@@ -188,13 +188,13 @@ for s in "AB":
     path = Path(f"{base}/sweep/{s}_classmean_dvs_ablation.csv")
     if not path.is_file():
         continue
-    arm = pd.read_csv(path)
-    arm = arm[arm.run_seed == arm.run_seed.min()]
-    for dvs in ("all", "carla", "linear"):
-        print(f"\nset {s}, A1-classmean seed {arm.run_seed.min()}, {dvs} DVS: IoU intact, change zeroed / matched swap [CI]:")
+    table = pd.read_csv(path)
+    for (run_seed, dvs), rows in table.groupby(["run_seed", "dvs_model"], sort=False):
+        if dvs not in ("all", "carla", "linear"):
+            continue
+        print(f"\nset {s}, A1-classmean seed {run_seed}, {dvs} DVS: IoU intact, change zeroed / matched swap [CI]:")
         print("| condition (scenes) | " + " | ".join(("pole", "pedestrian", "vehicle")) + " |")
         print("| --- | --- | --- | --- |")
-        rows = arm[arm.dvs_model == dvs]
         for condition, cell in rows.groupby("condition", sort=False):
             cell = cell.set_index(["metric", "mode"])
             parts = []
