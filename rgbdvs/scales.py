@@ -32,6 +32,10 @@ def written_key(root) -> dict | None:
     return key if isinstance(key, dict) else None
 
 
+# The fields that say which runs a scale has, not how any one of them trains or is scored.
+SEED_FIELDS = ("seeds", "wnet_seeds", "classmean_seeds")
+
+
 @dataclass(frozen=True)
 class Scale:
     name: str
@@ -158,6 +162,16 @@ class Scale:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def settings_hash(self) -> str:
+        """sha256 (16 hex digits) of every setting but the seed lists (``SEED_FIELDS``): what of the
+        scale one run's jobs depend on beyond the run's key, so that a seed that joins changes
+        no other run's record."""
+        import hashlib
+        import json
+
+        settings = {k: v for k, v in self.to_dict().items() if k not in SEED_FIELDS}
+        return hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 SCALES: dict[str, Scale] = {

@@ -67,3 +67,19 @@ def test_the_darker_scales_are_the_converged_one_with_darker_nights_and_its_swee
     dark_sweep, base_sweep = (sweep_key(s, tmp_path / s.name, monkeypatch) for s in (dark, base))
     assert dark_sweep == base_sweep  # the same sweep test scenes: the two scales' gaps pair
     assert json.loads(base_sweep[0]) == {"set": "A", "n": base.sweep_samples, "seed": 0, "image_size": 96}
+
+
+@pytest.mark.parametrize("change, same", [
+    (dict(seeds=(0, 1, 2, 3, 4, 5)), True),
+    (dict(classmean_seeds={"A/A0-classmean": (0, 1, 2)}), True),
+    (dict(wnet_seeds=(0, 1)), True),
+    (dict(max_epochs=250), False),
+    (dict(wnet_batch_size=16), False),
+    (dict(sweep_samples=10), False),
+])
+def test_the_settings_hash_ignores_the_seed_lists_and_nothing_else(change, same):
+    from dataclasses import replace
+
+    base = SCALES["converged"]
+    assert (replace(base, **change).settings_hash() == base.settings_hash()) is same
+    assert len(base.settings_hash()) == 16 and base.settings_hash() != SCALES["medium"].settings_hash()

@@ -68,15 +68,15 @@ def test_a_fresh_clone_of_a_finished_scale_has_nothing_to_do(clone):
 
 
 def test_a_new_seed_starts_its_run_and_the_outputs_that_read_it(clone):
-    output = _snakemake(clone, "-n", "converged", "--config", 'seeds={"converged": {"B/A1-classmean": [0, 1]}}')
+    output = _snakemake(clone, "-n", "converged", "--config", 'seeds={"converged": {"B/A1-classmean": [0, 1, 2]}}')
     # its data set (not in the clone), training, test and commit, and what reads every run; its
     # DVS ablation and sweep scores alone (the sweep set is not in the clone), the ablation tables
-    # and its set's class-mean pair; the sweep's DVS ablation of the arm's two runs of the set (kept
+    # and its set's class-mean pair; the sweep's DVS ablation of the arm's three runs of the set (kept
     # in scratch) and its table; not Figure 3 (A0 and A1 only), Figure 4 (the paper's models' first
     # seeds), the A1 − A0 sweep nor A1's sweep ablation
     assert _jobs(output) == {"data": 1, "train": 1, "evaluate": 1, "commit": 1, "table1": 1, "gaps": 1, "claims": 1,
                              "ablate": 1, "ablation": 1, "sweep_set": 1, "sweep_score": 1, "sweep_arms": 1,
-                             "sweep_ablate": 2, "sweep_class_ablation": 1, "converged": 1}
+                             "sweep_ablate": 3, "sweep_class_ablation": 1, "converged": 1}
 
 
 def test_a_changed_setting_retrains_the_runs_it_changes(clone):

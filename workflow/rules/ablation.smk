@@ -27,6 +27,7 @@ rule ablate:
     params:
         data=lambda w: data_folder(w.scale, w.set),
         code=sources(*EVAL_CODE, "analysis", "cli/ablate.py"),
+        scale=lambda w: scale_settings(w.scale),
     threads: config["threads"]
     resources:
         mem_mb=4000,

@@ -64,6 +64,7 @@ rule figure4:
         runs=lambda w: runs_arg(w.scale),
         data=lambda w: " ".join(f"{s}={data_folder(w.scale, s)}" for s in SETS),
         code=sources(*AGGREGATE_CODE, *TRAIN_CODE),
+        scale=lambda w: scale_settings(w.scale),
     threads: config["threads"]
     shell:
         "{PYTHON} -m rgbdvs aggregate figure4 --scale {wildcards.scale} --results {RESULTS}/{wildcards.scale} "

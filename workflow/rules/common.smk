@@ -155,9 +155,15 @@ def sources(*names):
     return digest.hexdigest()[:16]
 
 
+def scale_settings(scale):
+    """The scale's settings but its seed lists (``Scale.settings_hash``): a seed that joins reruns
+    its own jobs and the aggregates (whose run lists are params), not every other run's."""
+    return get_scale(scale).settings_hash()
+
+
 DATA_CODE = ("constants.py", "splits.py", "encoding.py", "events.py", "data.py", "synthetic", "cli/data.py")
 TRAIN_CODE = DATA_CODE + ("models", "losses.py", "metrics.py", "batching.py", "checkpoint.py", "rng.py",
-                          "train.py", "precision.py", "distributed.py", "scales.py", "cli/train.py")
+                          "train.py", "precision.py", "distributed.py", "cli/train.py")
 EVAL_CODE = TRAIN_CODE + ("evaluate.py", "cli/evaluate.py")
 
 

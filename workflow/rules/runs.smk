@@ -50,6 +50,7 @@ rule train:
         # an unfinished state another machine saved and committed (rgbdvs.partial), resumed from
         partial=lambda w: f"--partial {RESULTS}/{w.scale}/partial/{tag_of(w)}" if DATA_ROOT is None else "",
         code=sources(*TRAIN_CODE),
+        scale=lambda w: scale_settings(w.scale),
     threads: config["threads"]
     resources:
         mem_mb=8000,
@@ -77,6 +78,7 @@ rule evaluate:
         best=lambda w, input: Path(input.finished).parent / "best.pt",
         precision=lambda w: precision(w.scale),
         code=sources(*EVAL_CODE),
+        scale=lambda w: scale_settings(w.scale),
     threads: config["threads"]
     resources:
         mem_mb=4000,

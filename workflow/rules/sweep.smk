@@ -38,6 +38,7 @@ rule sweep_score:
         sweep=lambda w: f"{SCRATCH}/{w.scale}/sweep/{w.set}",
         precision=lambda w: precision(w.scale),
         code=sources(*SWEEP_CODE),
+        scale=lambda w: scale_settings(w.scale),
     threads: config["threads"]
     resources:
         mem_mb=4000,
@@ -72,6 +73,7 @@ rule sweep_gaps:
     params:
         runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0", "A1"))),
         code=sources(*SWEEP_CODE),
+        scale=lambda w: scale_settings(w.scale),
     localrule: True
     shell:
         "{PYTHON} -m rgbdvs sweep pair --scale {wildcards.scale} --set {wildcards.set} --results {RESULTS}/{wildcards.scale} "
@@ -86,6 +88,7 @@ rule sweep_arms:
     params:
         runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0-classmean", "A1-classmean"))),
         code=sources(*SWEEP_CODE),
+        scale=lambda w: scale_settings(w.scale),
     localrule: True
     shell:
         "{PYTHON} -m rgbdvs sweep pair --pair arms_ --scale {wildcards.scale} --set {wildcards.set} "
@@ -110,6 +113,7 @@ rule dark_pair:
         runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0", "A1"))),
         baseline=lambda w: f"{RESULTS}/{get_scale(w.scale).baseline}",
         code=sources(*SWEEP_CODE),
+        scale=lambda w: scale_settings(w.scale),
     threads: config["threads"]
     shell:
         "{PYTHON} -m rgbdvs sweep dark-pair --scale {wildcards.scale} --set {wildcards.set} "
@@ -142,6 +146,7 @@ rule sweep_ablate:
         sweep=lambda w: f"{SCRATCH}/{w.scale}/sweep/{w.set}",
         ablations=lambda w: f"{SCRATCH}/{w.scale}/sweep/ablation",
         code=sources(*SWEEP_CODE),
+        scale=lambda w: scale_settings(w.scale),
     threads: config["threads"]
     resources:
         mem_mb=4000,
@@ -177,6 +182,7 @@ for _model, _name in (("A1", "sweep_ablation"), (CLASSMEAN_ARM, "sweep_class_abl
             ablations=lambda w: f"{SCRATCH}/{w.scale}/sweep/ablation",
             model=_model,
             code=sources(*SWEEP_CODE),
+            scale=lambda w: scale_settings(w.scale),
         threads: config["threads"]
         shell:
             "{PYTHON} -m rgbdvs sweep ablation --scale {wildcards.scale} --set {wildcards.set} --model {params.model} "
