@@ -10,13 +10,21 @@ def fps_file(scale):
     return [ancient(str(path))] if path.is_file() else []
 
 
+def figure4_runs(scale):
+    """The runs Figure 4 draws (the paper's models' first seeds): its inputs and its --runs, so
+    that a seed joining another model does not redraw it."""
+    from rgbdvs.analysis.aggregate import figure4_runs as runs
+
+    return list(runs(planned_runs(scale)).values())
+
+
 def figure4_inputs(w):
     """The first seeds' committed weights, and the test sets the samples are picked from where the
     figure is to be drawn or the sets are here; a present figure does not wait for test sets a fresh
     clone lacks (--forcerun figure4 there generates them in the job)."""
-    from rgbdvs.analysis.aggregate import figure4_picks, figure4_runs
+    from rgbdvs.analysis.aggregate import figure4_picks
 
-    tags = list(figure4_runs(planned_runs(w.scale)).values())
+    tags = figure4_runs(w.scale)
     sets = sorted({s for s, _, _ in figure4_picks(sorted({t.set for t in tags}))} | {t.set for t in tags})
     done = Path(AGGREGATE_OUTPUTS["figure4"](w.scale)[0]).is_file() and all_committed(w.scale, tags)
     return {"runs": run_inputs(w.scale, tags), "data": scratch_inputs([data_key(w.scale, s) for s in sets], done)}
@@ -48,7 +56,7 @@ rule figure3:
     output:
         AGGREGATE_OUTPUTS["figure3"]("{scale}"),
     params:
-        runs=lambda w: runs_arg(w.scale),
+        runs=lambda w: runs_arg(w.scale, figure3_runs(w.scale)),
         code=sources(*AGGREGATE_CODE),
     localrule: True
     shell:
@@ -61,7 +69,7 @@ rule figure4:
     output:
         AGGREGATE_OUTPUTS["figure4"]("{scale}"),
     params:
-        runs=lambda w: runs_arg(w.scale),
+        runs=lambda w: runs_arg(w.scale, figure4_runs(w.scale)),
         data=lambda w: " ".join(f"{s}={data_folder(w.scale, s)}" for s in SETS),
         code=sources(*AGGREGATE_CODE, *TRAIN_CODE),
         scale=lambda w: scale_settings(w.scale),
