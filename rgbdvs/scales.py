@@ -167,11 +167,9 @@ class Scale:
         """sha256 (16 hex digits) of every setting but the seed lists (``SEED_FIELDS``): what of the
         scale one run's jobs depend on beyond the run's key, so that a seed that joins changes
         no other run's record."""
-        import hashlib
-        import json
+        from rgbdvs.committed import key_hash
 
-        settings = {k: v for k, v in self.to_dict().items() if k not in SEED_FIELDS}
-        return hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        return key_hash({k: v for k, v in self.to_dict().items() if k not in SEED_FIELDS})
 
 
 SCALES: dict[str, Scale] = {
