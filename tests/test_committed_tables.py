@@ -4,7 +4,7 @@ Snakemake reruns an aggregate when its run list changes only where it recorded t
 metadata, which a fresh clone lacks), so a table left behind by a joining run would otherwise go
 unnoticed: here the seeds a table holds, per set and model, are checked against ``rgbdvs.scales``.
 The one-machine FPS table is the exception by design: a run timed on another machine is left out
-of it, and Table 1's note names it.
+of it, and Table 1 records it in that row's ``fps_elsewhere``.
 """
 
 from pathlib import Path
@@ -54,10 +54,11 @@ def test_a_committed_table_holds_each_seed_its_scale_plans(scale, path, columns)
         planned = sorted(SCALES[scale].seeds_of(set_name, model))
         if path.name == "fps_one_machine.csv":
             assert set(held) <= set(planned), f"{path.relative_to(RESULTS)}: {model} on {set_name} holds unplanned seeds"
+            row = pd.read_csv(path.parent / "table1.csv").set_index(["dataset", "model"]).loc[(set_value, model)]
+            assert row["fps_runs"] == len(held)
             if held != planned:
-                note = (path.parent / "table1.md").read_text()
-                assert f"{model} (test {set_name})" in note.split("runs timed on other machines")[-1], (
-                    f"{path.relative_to(RESULTS)} leaves out {model} on {set_name} and Table 1's note does not name it")
+                assert pd.notna(row["fps_elsewhere"]), (
+                    f"{path.relative_to(RESULTS)} leaves out {model} on {set_name} and Table 1 does not record it")
             continue
         assert held == planned, (f"{path.relative_to(RESULTS)}: set {set_name}, {model} holds seeds {held}, "
                                  f"the scale plans {planned}")
