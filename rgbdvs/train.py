@@ -13,6 +13,7 @@ W-Nets are independent parameters in one module (``MultiViewWNet``); the optimis
 *sum* of the 4 views' losses, so each network gets exactly the gradient of its own loss, and
 Adam's per-parameter update makes each train exactly as if alone — except that the 4 share one
 batch order, one dropout RNG stream and one stopping epoch (chosen by their mean validation TM).
+``for_wnet("sgd")`` trains the same W-Net by the paper's SGD schedule at batch 16 instead (``WNET_RECIPES``).
 
 Every run writes into ``run_dir``: ``log.csv`` (one row per epoch), ``last.pt`` (everything
 needed to resume, written atomically after each epoch) and ``best.pt`` (the best weights by
@@ -45,6 +46,14 @@ from rgbdvs.precision import PRECISIONS, autocast, full_precision
 LOSS_TASKS = ("seg", "depth", "total")
 # Settings that may differ between an interrupted run and its continuation.
 RESUMABLE_CHANGES = ("max_epochs", "device", "num_workers", "progress")
+
+
+# W-Net's recipes, as changes to the W-Net paper's: "sgd" is A0/A1's optimiser and schedule at
+# their batch, which fitted best in the recipe search (scripts/wnet_recipe_search.py).
+WNET_RECIPES: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "sgd": dict(optimizer="sgd", lr=0.1, momentum=0.9, weight_decay=1e-4, plateau=True, batch_size=16),
+}
 
 
 @dataclass
@@ -111,11 +120,14 @@ class TrainConfig:
                              f"{self.plateau_factor!r}")
 
     @classmethod
-    def for_wnet(cls, **overrides: Any) -> "TrainConfig":
-        """The W-Net paper's configuration (see the module docstring)."""
+    def for_wnet(cls, recipe: str = "paper", **overrides: Any) -> "TrainConfig":
+        """W-Net's configuration: the W-Net paper's (see the module docstring), or another of
+        ``WNET_RECIPES`` over it; ``overrides`` last."""
+        if recipe not in WNET_RECIPES:
+            raise KeyError(f"TrainConfig.for_wnet: no recipe {recipe!r}; have {sorted(WNET_RECIPES)}")
         settings = dict(model="W-Net", optimizer="adam", lr=1e-4, weight_decay=0.0, batch_size=2,
                         plateau=False, loss="wnet")
-        settings.update(overrides)
+        settings.update(WNET_RECIPES[recipe], **overrides)
         return cls(**settings)
 
     def to_dict(self) -> dict[str, Any]:

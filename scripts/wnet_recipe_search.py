@@ -26,13 +26,13 @@ import pandas as pd
 
 from rgbdvs.data import AuthorsLayoutDataset
 from rgbdvs.scales import get_scale
-from rgbdvs.train import TrainConfig, train
+from rgbdvs.train import WNET_RECIPES, TrainConfig, train
 
 # name → overrides of TrainConfig.for_wnet; "plateau" halves the lr after 5 epochs without a
-# better validation TM, as the A0/A1 recipe does
+# better validation TM, as the A0/A1 recipe does. The one chosen is the package's "sgd" recipe.
 CANDIDATES: dict[str, dict] = {
-    "wnet-paper": {},
-    "sgd0.1-plateau-b16": dict(optimizer="sgd", lr=0.1, momentum=0.9, weight_decay=1e-4, plateau=True, batch_size=16),
+    "wnet-paper": WNET_RECIPES["paper"],
+    "sgd0.1-plateau-b16": WNET_RECIPES["sgd"],
     "adam1e-3-plateau-b8": dict(lr=1e-3, plateau=True, batch_size=8),
     "adam1e-3-plateau-b16": dict(lr=1e-3, plateau=True, batch_size=16),
 }
