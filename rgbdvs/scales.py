@@ -12,6 +12,8 @@ import os
 from dataclasses import asdict, dataclass, field
 from typing import Sequence
 
+from rgbdvs.constants import WNET_ARMS, WNET_SGD_ARM
+
 ENV_VAR = "RGBDVS_SCALE"
 DEFAULT_SCALE = "ci"
 
@@ -33,7 +35,7 @@ def written_key(root) -> dict | None:
 
 
 # The fields that say which runs a scale has, not how any one of them trains or is scored.
-SEED_FIELDS = ("seeds", "wnet_seeds", "classmean_seeds")
+SEED_FIELDS = ("seeds", "wnet_seeds", "classmean_seeds", "wnet_sgd_seeds")
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,11 @@ class Scale:
     # Seeds of the extra A0 and A1 arms trained with the class-mean Dice ("paper_classmean"); () = none.
     # A dict gives each "<set>/<arm>" its own seeds (the arms whose seeds are landing one by one).
     classmean_seeds: tuple[int, ...] | dict[str, tuple[int, ...]] = ()
+    # Seeds of W-Net trained by A0/A1's recipe ("W-Net-sgd": rgbdvs.train.WNET_RECIPES["sgd"]), at
+    # wnet_width and wnet_precision, to the paper's stopping rule capped at wnet_sgd_max_epochs;
+    # () = none; a dict: per "<set>/W-Net-sgd", as classmean_seeds.
+    wnet_sgd_seeds: tuple[int, ...] | dict[str, tuple[int, ...]] = ()
+    wnet_sgd_max_epochs: int | None = None
     # Samples of the degradation sweep test set per set (rgbdvs.synthetic.sweep; the workflow's sweep
     # rules score every A0/A1 run on it); 0 = no sweep.
     sweep_samples: int = 0
@@ -88,7 +95,7 @@ class Scale:
 
     def precision_of(self, model: str, precision: str) -> str:
         """The precision ``model`` trains and is tested in when the plan's is ``precision``."""
-        if model == "W-Net" and self.wnet_precision:
+        if model in WNET_ARMS and self.wnet_precision:
             return self.wnet_precision
         return self.precision or precision
 
@@ -96,10 +103,9 @@ class Scale:
         """The seeds of ``model`` trained on set ``set_name``."""
         from rgbdvs.constants import CLASSMEAN_ARMS
 
-        if model in CLASSMEAN_ARMS:
-            if isinstance(self.classmean_seeds, dict):
-                return tuple(self.classmean_seeds.get(f"{set_name}/{model}", ()))
-            return tuple(self.classmean_seeds)
+        if model in CLASSMEAN_ARMS or model == WNET_SGD_ARM:
+            seeds = self.classmean_seeds if model in CLASSMEAN_ARMS else self.wnet_sgd_seeds
+            return tuple(seeds.get(f"{set_name}/{model}", ()) if isinstance(seeds, dict) else seeds)
         return tuple(self.wnet_seeds if model == "W-Net" else self.seeds)
 
     def trains_classmean(self) -> bool:
@@ -118,6 +124,9 @@ class Scale:
         if model == "W-Net":
             return TrainConfig.for_wnet(model_options={"width": self.wnet_width}, batch_size=self.wnet_batch_size,
                                         max_epochs=self.wnet_max_epochs, **common)
+        if model == WNET_SGD_ARM:
+            return TrainConfig.for_wnet("sgd", model_options={"width": self.wnet_width}, batch_size=self.batch_size,
+                                        max_epochs=self.wnet_sgd_max_epochs, **common)
         if model in CLASSMEAN_ARMS:
             return TrainConfig(model=CLASSMEAN_ARMS[model], loss="paper_classmean", batch_size=self.batch_size,
                                max_epochs=self.max_epochs, **common)
@@ -225,6 +234,9 @@ SCALES: dict[str, Scale] = {
         classmean_seeds={"A/A0-classmean": (0, 1, 2), "A/A1-classmean": (0, 1),
                          "B/A0-classmean": (0, 1), "B/A1-classmean": (0, 1)},
         sweep_samples=1000,
+        # W-Net by A0/A1's recipe (44 s per epoch at batch 16 in the recipe search, fp32): to the paper's
+        # rule with a cap that keeps a best epoch near A0/A1's 40-180 out of the last 20 %
+        wnet_sgd_max_epochs=300,
     ),
     # The paper's setting, for a GPU.
     "paper": Scale(
@@ -252,7 +264,7 @@ def _trained_darker(night_light: float, label: str) -> Scale:
     from dataclasses import replace
 
     return replace(SCALES["converged"], name=f"converged_night{label}", seeds=(0,), wnet_seeds=(),
-                   classmean_seeds=(), degradation={"night_light": night_light}, precision="fp32",
+                   classmean_seeds=(), wnet_sgd_seeds=(), degradation={"night_light": night_light}, precision="fp32",
                    baseline="converged", sets=("A",))
 
 
@@ -273,7 +285,8 @@ def get_scale(name: str | None = None) -> Scale:
 def _runs_per_set(scale: Scale) -> dict[str, int]:
     return {"A0": len(scale.seeds), "A1": len(scale.seeds), "W-Net": len(scale.wnet_seeds),
             "A0 class-mean Dice": max(len(scale.seeds_of(s, "A0-classmean")) for s in ("A", "B")),
-            "A1 class-mean Dice": max(len(scale.seeds_of(s, "A1-classmean")) for s in ("A", "B"))}
+            "A1 class-mean Dice": max(len(scale.seeds_of(s, "A1-classmean")) for s in ("A", "B")),
+            WNET_SGD_ARM: max(len(scale.seeds_of(s, WNET_SGD_ARM)) for s in ("A", "B"))}
 
 
 def plan_budget(scale: Scale, samples_per_s_train: float, samples_per_s_eval: float, *,
@@ -301,7 +314,7 @@ def plan_budget(scale: Scale, samples_per_s_train: float, samples_per_s_eval: fl
     for n_epochs in epochs:
         seconds = 0.0
         for model, n_runs in runs.items():
-            speed = wnet_speed if model == "W-Net" else samples_per_s_train
+            speed = wnet_speed if model in WNET_ARMS else samples_per_s_train
             per_epoch = n_train / speed + n_val / samples_per_s_eval
             seconds += n_runs * (n_epochs * per_epoch + n_test / samples_per_s_eval)
         out[f"hours@{n_epochs}"] = seconds / 3600

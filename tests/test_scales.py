@@ -58,7 +58,9 @@ def test_the_darker_scales_are_the_converged_one_with_darker_nights_and_its_swee
                                                                                       night_light):
     dark, base = SCALES[name], SCALES["converged"]
     differ = {k for k, v in asdict(dark).items() if asdict(base)[k] != v}
-    assert differ == {"name", "seeds", "wnet_seeds", "classmean_seeds", "degradation", "precision", "baseline", "sets"}
+    assert differ - {"wnet_sgd_seeds"} == {"name", "seeds", "wnet_seeds", "classmean_seeds", "degradation", "precision",
+                                         "baseline", "sets"}
+    assert dark.wnet_sgd_seeds == ()  # the dark pairs are A0 and A1 only, whatever the converged scale adds
     assert dark.baseline == "converged" and base.baseline is None
     assert dark.precision == "fp32" and base.precision is None  # the pair's precision on any machine
     assert dark.generator_settings().night_light == night_light and dark.seeds == (0,)
@@ -73,6 +75,8 @@ def test_the_darker_scales_are_the_converged_one_with_darker_nights_and_its_swee
     (dict(seeds=(0, 1, 2, 3, 4, 5)), True),
     (dict(classmean_seeds={"A/A0-classmean": (0, 1, 2)}), True),
     (dict(wnet_seeds=(0, 1)), True),
+    (dict(wnet_sgd_seeds={"B/W-Net-sgd": (0,)}), True),
+    (dict(wnet_sgd_max_epochs=200), False),
     (dict(max_epochs=250), False),
     (dict(wnet_batch_size=16), False),
     (dict(sweep_samples=10), False),
@@ -83,3 +87,25 @@ def test_the_settings_hash_ignores_the_seed_lists_and_nothing_else(change, same)
     base = SCALES["converged"]
     assert (replace(base, **change).settings_hash() == base.settings_hash()) is same
     assert len(base.settings_hash()) == 16 and base.settings_hash() != SCALES["medium"].settings_hash()
+
+
+def test_the_wnet_sgd_arm_trains_the_recipe_the_search_chose_at_the_scales_width_and_cap():
+    import importlib.util
+    from dataclasses import replace
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "wnet_recipe_search.py"
+    spec = importlib.util.spec_from_file_location("wnet_recipe_search", path)
+    search = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(search)
+    s = SCALES["converged"]
+    arm, paper = s.train_config("W-Net-sgd", 3, precision="bf16"), s.train_config("W-Net", 3, precision="bf16")
+    assert arm == search.candidate_config("sgd0.1-plateau-b16", width=s.wnet_width, seed=3,
+                                          epochs=s.wnet_sgd_max_epochs, precision=s.wnet_precision)
+    assert (arm.optimizer, arm.lr, arm.batch_size, arm.plateau) == ("sgd", 0.1, 16, True)
+    assert (paper.optimizer, paper.lr, paper.batch_size, paper.plateau) == ("adam", 1e-4, 2, False)
+    assert arm.model == paper.model == "W-Net" and arm.loss == paper.loss == "wnet"
+    assert s.wnet_sgd_max_epochs > s.max_epochs  # its best epoch, like A0/A1's, stays out of the last 20 %
+    planned = replace(s, wnet_sgd_seeds={"A/W-Net-sgd": (0, 1)})
+    assert planned.seeds_of("A", "W-Net-sgd") == (0, 1) and planned.seeds_of("B", "W-Net-sgd") == ()
+    assert replace(s, wnet_sgd_seeds=(2,)).seeds_of("B", "W-Net-sgd") == (2,)

@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(workflow.basedir).parent))  # this checkout's rgbdvs
 
 from rgbdvs import committed, partial
 from rgbdvs.analysis.sweep_outputs import ablation_outputs
-from rgbdvs.constants import ARMS, CLASSMEAN_ARM, CLASSMEAN_ARMS, PAPER_MODELS
+from rgbdvs.constants import ARMS, CLASSMEAN_ARM
 from rgbdvs.runs import RunTag
 from rgbdvs.scales import SCALES, get_scale
 from rgbdvs.splits import SETS
@@ -53,11 +53,11 @@ def precision(scale):
 
 
 def planned_runs(scale_name):
-    """The runs of a scale, in the order its tables list them: sets, models (ARMS), seeds."""
+    """The runs of a scale, in the order its tables list them: sets, models (ARMS), seeds; an arm
+    beyond the paper's models has only the seeds that the scale or --config gives it."""
     scale = get_scale(scale_name)
-    models = PAPER_MODELS + (tuple(CLASSMEAN_ARMS) if scale.trains_classmean() else ())
     override = config.get("seeds", {}).get(scale_name, {})
-    return [RunTag(s, m, int(seed)) for s in scale.sets for m in ARMS if m in models
+    return [RunTag(s, m, int(seed)) for s in scale.sets for m in ARMS
             for seed in override.get(f"{s}/{m}", override.get(m, scale.seeds_of(s, m)))]
 
 
