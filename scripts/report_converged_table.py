@@ -10,6 +10,7 @@ import pandas as pd
 from rgbdvs.analysis.ablation import _class_iou
 from rgbdvs.analysis.claims import seed_plan
 from rgbdvs.analysis.stats import load_per_sample
+from rgbdvs.constants import WNET_ARMS
 
 base = "results/converged"
 t = pd.read_csv(f"{base}/test_results.csv")
@@ -126,15 +127,15 @@ for s in "AB":  # the class-mean Dice arms, where their runs are committed
               f"TM {gap(s, 'tm', **pair)}, at night {gap(s, 'tm', 'time_of_day', 'night', **pair)}; IoU "
               + ", ".join(f"{c} {gap(s, 'iou_' + c, **pair)}" for c in ("pole", "pedestrian", "vehicle", "class_mean")) + ")")
 
-for s in "AB":  # W-Net (capped, one seed), where its run is committed; FPS with the machine that timed it
-    if not seeds("W-Net", s):
+for s, wnet in ((s, m) for s in "AB" for m in WNET_ARMS):  # each W-Net arm's first seed, where committed; FPS with its machine
+    if not seeds(wnet, s):
         continue
-    w = t[(t.model == "W-Net") & (t.dataset == f"test_{s}")].iloc[0]
+    w = t[(t.model == wnet) & (t.dataset == f"test_{s}")].iloc[0]
     a1_fps = table1[(table1.model == "A1") & (table1.dataset == f"test_{s}")].iloc[0]  # one machine's cell
-    print(f"(W-Net, set {s}, seed 0: best epoch {int(w.best_epoch)}; TM {f(w.tm)}, depth MAE {f(w.mae)}, joint IoU {f(w.iou)}; "
-          f"IoU pole, pedestrian, vehicle {cls('W-Net', s)}; class-mean IoU {f(cm('W-Net', s).mean())}; "
-          f"A1 − W-Net, TM {gap(s, 'tm', b_='W-Net')}, at night {gap(s, 'tm', 'time_of_day', 'night', b_='W-Net')}, "
-          f"class-mean IoU {gap(s, 'iou_class_mean', b_='W-Net')}; FPS {w.fps:.1f} on {w.fps_device} "
+    print(f"({wnet}, set {s}, seed {int(w.seed)}: best epoch {int(w.best_epoch)}; TM {f(w.tm)}, depth MAE {f(w.mae)}, "
+          f"joint IoU {f(w.iou)}; IoU pole, pedestrian, vehicle {cls(wnet, s)}; class-mean IoU {f(cm(wnet, s).mean())}; "
+          f"A1 − {wnet}, TM {gap(s, 'tm', b_=wnet)}, at night {gap(s, 'tm', 'time_of_day', 'night', b_=wnet)}, "
+          f"class-mean IoU {gap(s, 'iou_class_mean', b_=wnet)}; FPS {w.fps:.1f} on {w.fps_device} "
           f"(A1 {a1_fps.fps:.1f} on {a1_fps.fps_device}, {a1_fps.fps_runs} runs))")
 
 # REPORT.md Section 4.1: A1 − A0 TM on the sweep set by RGB CNR quartile (moving ego), and at night by light level

@@ -8,7 +8,7 @@ import pytest
 
 from rgbdvs.analysis import stats
 from rgbdvs.analysis.claims import (Claim, basis_line, claim_rows, claims_markdown, claims_table, decide, fit_table,
-                           paper_tm_gaps, seed_plan, training_ledger)
+                           paper_tm_gaps, scale_stops, seed_plan, training_ledger)
 from rgbdvs.runs import RunTag
 from rgbdvs.analysis.welch import pooled_welch, seeds_for_power, welch_half_width, welch_interval, welch_power
 
@@ -232,6 +232,21 @@ def test_one_seed_is_undecided_and_a_baseline_that_does_not_fit_is_not_tested():
     assert misfit.loc["TM A1 − A0", "verdict"] == frame.loc["TM A1 − A0", "verdict"]  # A0 fits: the rule leaves it
 
 
+def test_each_wnet_arm_has_its_own_comparable_claim_and_only_the_one_that_fits_is_tested():
+    table = _seeded(gap=-0.01, seed_sd=0.005, rng=3)
+    a1 = table[table["model"] == "A1"]
+    sgd = a1.assign(model="W-Net-sgd", tm=a1["tm"] + 0.01)  # A1's seeds, 0.01 TM worse: within ±0.035
+    table = pd.concat([table, sgd], ignore_index=True)
+    fits = {("A", "A1"): 0.10, ("A", "A0"): 0.11, ("A", "W-Net"): 0.39, ("A", "W-Net-sgd"): 0.13}
+    frame = claim_rows(table, n_boot=100, seed=0, train_tm=fits).set_index("quantity")
+    assert frame.loc["TM A1 − W-Net", "verdict"].startswith("not tested: baseline does not fit")
+    row = frame.loc["TM A1 − W-Net-sgd"]
+    assert row["claim"] == "A1 and W-Net (A0/A1's recipe) are comparable in TM (test_A)"
+    assert row["estimate"] == pytest.approx(-0.01) and row["verdict"] == "held"
+    unfit = claim_rows(table, n_boot=100, seed=0, train_tm={**fits, ("A", "W-Net-sgd"): 0.16}).set_index("quantity")
+    assert unfit.loc["TM A1 − W-Net-sgd", "verdict"].startswith("not tested: baseline does not fit")
+
+
 def test_a_class_neither_model_segments_is_not_tested():
     frame = claim_rows(_seeded(pole=(0, 0)), n_boot=100, seed=0).set_index("quantity")
     assert frame.loc["IoU pole A1 − A0", "verdict"] == "not tested: neither model segments poles (IoU < 0.01)"
@@ -269,6 +284,14 @@ def test_training_ledger_says_how_each_run_ended_and_the_basis_counts_them():
     assert basis_line(ledger.reset_index()) == ("A0/A1: 1 of 2 early-stopped, 1 at the 6-epoch cap; "
                                                 "W-Net: 0 of 1 early-stopped, 1 at the 6-epoch cap")
     assert fit_table(ledger.reset_index())[("A", "A0")] == 0.15
+    logs[RunTag("A", "W-Net-sgd", 0)], stops[RunTag("A", "W-Net-sgd", 0)] = stopped, (3, 300)
+    assert basis_line(training_ledger(logs, stops)).endswith("; W-Net by A0/A1's recipe: 1 of 1 early-stopped")
+
+
+def test_the_scales_stops_are_each_arms_patience_and_cap():
+    tags = [RunTag("A", m, 0) for m in ("A0", "A1-classmean", "W-Net", "W-Net-sgd")]
+    assert scale_stops("converged", tags) == {tags[0]: (35, 200), tags[1]: (35, 200), tags[2]: (35, 30),
+                                              tags[3]: (35, 300)}
 
 
 def test_claims_table_markdown_prints_every_column_with_true_minus_signs():

@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 
 from rgbdvs.analysis import stats
-from rgbdvs.constants import CLASSMEAN_ARMS
+from rgbdvs.constants import CLASSMEAN_ARMS, WNET_SGD_ARM
 from rgbdvs.analysis.welch import (permutation_p, pooled_welch, seeds_for_power, t_cdf, tost_margin, upper_bound,
                           welch_half_width, welch_interval, welch_power)
 from rgbdvs.runs import Results, RunTag
@@ -375,15 +375,25 @@ def _classmean_rows(inputs: _Inputs, set_name: str) -> list[dict]:
     return _class_rows(inputs, set_name, "A1-classmean", "A0-classmean", trained=", both with the class-mean Dice")
 
 
-WNET_CLAIM = Claim("A1 and W-Net are comparable in TM", "A1", "W-Net", "TM A1 − W-Net", "TM", "equivalent")
+# The paper's W-Net claim, once per W-Net arm: trained by the W-Net paper's recipe ("W-Net") and by
+# A0/A1's (WNET_SGD_ARM), which is the one that can fit its training set here.
+WNET_CLAIMS = {
+    "W-Net": Claim("A1 and W-Net are comparable in TM", "A1", "W-Net", "TM A1 − W-Net", "TM", "equivalent"),
+    WNET_SGD_ARM: Claim("A1 and W-Net (A0/A1's recipe) are comparable in TM", "A1", WNET_SGD_ARM,
+                        f"TM A1 − {WNET_SGD_ARM}", "TM", "equivalent"),
+}
 
 
-def _a1_wnet_rows(inputs: _Inputs, set_name: str) -> list[dict]:
-    tm = stats.paired_bootstrap(inputs.table, set_name=set_name, model_a="A1", model_b="W-Net", n_boot=inputs.n_boot,
+def _a1_wnet_rows(inputs: _Inputs, set_name: str, wnet: str = "W-Net") -> list[dict]:
+    tm = stats.paired_bootstrap(inputs.table, set_name=set_name, model_a="A1", model_b=wnet, n_boot=inputs.n_boot,
                                 seed=inputs.seed, conditions=(), claim_a_better=False).set_index("metric").loc["tm"]
-    return [_claim_row(inputs, set_name, WNET_CLAIM, _values(inputs, set_name, "A1", "tm"),
-                 _values(inputs, set_name, "W-Net", "tm"), boot=(tm["ci_low"], tm["ci_high"]),
+    return [_claim_row(inputs, set_name, WNET_CLAIMS[wnet], _values(inputs, set_name, "A1", "tm"),
+                 _values(inputs, set_name, wnet, "tm"), boot=(tm["ci_low"], tm["ci_high"]),
                  note=f"equivalence margin ±{COMPARABLE_TM}")]
+
+
+def _a1_wnet_sgd_rows(inputs: _Inputs, set_name: str) -> list[dict]:
+    return _a1_wnet_rows(inputs, set_name, WNET_SGD_ARM)
 
 
 def _pooled_tm_row(inputs: _Inputs, sets: list[str]) -> list[dict]:
@@ -450,7 +460,7 @@ def _thin_object_rows(inputs: _Inputs, sets: list[str]) -> list[dict]:
 
 
 # The model pairs the comparative claims compare, each with the function that writes its rows.
-CLAIM_PAIRS = {("A1", "A0"): _a1_a0_rows, ("A1", "W-Net"): _a1_wnet_rows,
+CLAIM_PAIRS = {("A1", "A0"): _a1_a0_rows, ("A1", "W-Net"): _a1_wnet_rows, ("A1", WNET_SGD_ARM): _a1_wnet_sgd_rows,
                ("A1-classmean", "A0-classmean"): _classmean_rows}
 
 
@@ -547,7 +557,8 @@ def seed_plan(table: pd.DataFrame, *, planned_seeds: int = 5, paper_gaps: dict[s
 
 # --- how the runs trained -----------------------------------------------------------------------
 
-BASIS_GROUPS = (("A0/A1", ("A0", "A1")), ("W-Net", ("W-Net",)), ("class-mean arms", tuple(CLASSMEAN_ARMS)))
+BASIS_GROUPS = (("A0/A1", ("A0", "A1")), ("W-Net", ("W-Net",)), ("W-Net by A0/A1's recipe", (WNET_SGD_ARM,)),
+                ("class-mean arms", tuple(CLASSMEAN_ARMS)))
 
 
 def training_ledger(logs: dict, stops: dict) -> pd.DataFrame:
@@ -590,13 +601,12 @@ def basis_line(ledger: pd.DataFrame) -> str:
 
 
 def scale_stops(scale: str, tags) -> dict:
-    """Each run's (early-stop patience, epoch cap) by the scale's configuration (``Scale.max_epochs``,
-    ``Scale.wnet_max_epochs``, ``TrainConfig``'s patience): for results read without a plan."""
+    """Each run's (early-stop patience, epoch cap) by the scale's configuration (``Scale.train_config``):
+    for results read without a plan."""
     from rgbdvs.scales import get_scale
-    from rgbdvs.train import TrainConfig
 
-    s, patience = get_scale(scale), TrainConfig().early_stop_patience
-    return {t: (patience, s.wnet_max_epochs if t.model == "W-Net" else s.max_epochs) for t in tags}
+    s = get_scale(scale)
+    return {t: (c.early_stop_patience, c.max_epochs) for t in tags for c in [s.train_config(t.model, t.seed)]}
 
 
 def fit_table(ledger: pd.DataFrame) -> dict:
