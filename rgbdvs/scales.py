@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, field
-from typing import Sequence
+from typing import Mapping, Sequence
 
-from rgbdvs.constants import WNET_ARMS, WNET_SGD_ARM
+from rgbdvs.constants import ARMS, CLASSMEAN_ARMS, WNET_ARMS, WNET_SGD_ARM
 
 ENV_VAR = "RGBDVS_SCALE"
 DEFAULT_SCALE = "ci"
@@ -101,12 +101,21 @@ class Scale:
 
     def seeds_of(self, set_name: str, model: str) -> tuple[int, ...]:
         """The seeds of ``model`` trained on set ``set_name``."""
-        from rgbdvs.constants import CLASSMEAN_ARMS
-
-        if model in CLASSMEAN_ARMS or model == WNET_SGD_ARM:
-            seeds = self.classmean_seeds if model in CLASSMEAN_ARMS else self.wnet_sgd_seeds
+        per_set = {**dict.fromkeys(CLASSMEAN_ARMS, self.classmean_seeds), WNET_SGD_ARM: self.wnet_sgd_seeds}
+        if model in per_set:  # a tuple for every set, or a dict by "<set>/<arm>"
+            seeds = per_set[model]
             return tuple(seeds.get(f"{set_name}/{model}", ()) if isinstance(seeds, dict) else seeds)
         return tuple(self.wnet_seeds if model == "W-Net" else self.seeds)
+
+    def planned_runs(self, sets: Sequence[str] | None = None, seeds: Mapping[str, Sequence[int]] | None = None) -> list:
+        """The runs (``RunTag``) of this scale on ``sets`` (default: its own), in the order its tables list
+        them: sets, models (ARMS), seeds. ``seeds`` replaces an arm's seeds, by "<set>/<arm>" or "<arm>"
+        (the workflow's ``--config seeds``)."""
+        from rgbdvs.runs import RunTag
+
+        seeds = seeds or {}
+        return [RunTag(s, m, int(seed)) for s in (self.sets if sets is None else sets) for m in ARMS
+                for seed in seeds.get(f"{s}/{m}", seeds.get(m, self.seeds_of(s, m)))]
 
     def trains_classmean(self) -> bool:
         """Whether any class-mean arm has a seed on any set."""
@@ -117,7 +126,6 @@ class Scale:
         """The ``TrainConfig`` of one run of this scale: the one definition that the workflow's
         training, the committed-run key and ``python -m rgbdvs train`` share. ``precision``: the
         one asked for; the scale's own (``precision_of``) wins."""
-        from rgbdvs.constants import CLASSMEAN_ARMS
         from rgbdvs.train import TrainConfig
 
         common = dict(seed=seed, device=device, num_workers=self.workers, precision=self.precision_of(model, precision))
@@ -283,10 +291,9 @@ def get_scale(name: str | None = None) -> Scale:
 
 
 def _runs_per_set(scale: Scale) -> dict[str, int]:
+    per_set = {"A0 class-mean Dice": "A0-classmean", "A1 class-mean Dice": "A1-classmean", WNET_SGD_ARM: WNET_SGD_ARM}
     return {"A0": len(scale.seeds), "A1": len(scale.seeds), "W-Net": len(scale.wnet_seeds),
-            "A0 class-mean Dice": max(len(scale.seeds_of(s, "A0-classmean")) for s in ("A", "B")),
-            "A1 class-mean Dice": max(len(scale.seeds_of(s, "A1-classmean")) for s in ("A", "B")),
-            WNET_SGD_ARM: max(len(scale.seeds_of(s, WNET_SGD_ARM)) for s in ("A", "B"))}
+            **{label: max(len(scale.seeds_of(s, arm)) for s in ("A", "B")) for label, arm in per_set.items()}}
 
 
 def plan_budget(scale: Scale, samples_per_s_train: float, samples_per_s_eval: float, *,

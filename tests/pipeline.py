@@ -21,7 +21,6 @@ from rgbdvs.cli import commit as commit_verb
 from rgbdvs.cli import data as data_verb
 from rgbdvs.cli import evaluate as evaluate_verb
 from rgbdvs.cli import train as train_verb
-from rgbdvs.constants import ARMS, CLASSMEAN_ARMS, PAPER_MODELS
 from rgbdvs.runs import RunTag
 from rgbdvs.scales import Scale
 
@@ -32,10 +31,8 @@ def verb(module, argv: Sequence[str]) -> int:
 
 
 def planned(scale: Scale, sets: Iterable[str] = ("A", "B"), models: Iterable[str] | None = None) -> list[RunTag]:
-    """The runs of a scale in the order its tables list them (as the workflow's planned_runs)."""
-    default = PAPER_MODELS + (tuple(CLASSMEAN_ARMS) if scale.trains_classmean() else ())
-    wanted = set(default if models is None else models)
-    return [RunTag(s, m, seed) for s in sets for m in ARMS if m in wanted for seed in scale.seeds_of(s, m)]
+    """The runs of a scale in the order its tables list them (``Scale.planned_runs``, as the workflow's), of ``models``."""
+    return [t for t in scale.planned_runs(tuple(sets)) if models is None or t.model in set(models)]
 
 
 class Machine:

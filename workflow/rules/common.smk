@@ -53,12 +53,8 @@ def precision(scale):
 
 
 def planned_runs(scale_name):
-    """The runs of a scale, in the order its tables list them: sets, models (ARMS), seeds; an arm
-    beyond the paper's models has only the seeds that the scale or --config gives it."""
-    scale = get_scale(scale_name)
-    override = config.get("seeds", {}).get(scale_name, {})
-    return [RunTag(s, m, int(seed)) for s in scale.sets for m in ARMS
-            for seed in override.get(f"{s}/{m}", override.get(m, scale.seeds_of(s, m)))]
+    """The runs of a scale (``Scale.planned_runs``), with the seeds --config gives."""
+    return get_scale(scale_name).planned_runs(seeds=config.get("seeds", {}).get(scale_name, {}))
 
 
 def tag_of(w):
