@@ -89,19 +89,11 @@ def test_the_settings_hash_ignores_the_seed_lists_and_nothing_else(change, same)
     assert len(base.settings_hash()) == 16 and base.settings_hash() != SCALES["medium"].settings_hash()
 
 
-def test_the_wnet_sgd_arm_trains_the_recipe_the_search_chose_at_the_scales_width_and_cap():
-    import importlib.util
+def test_the_wnet_sgd_arm_is_w_net_by_a0_a1s_recipe_at_the_scales_width_and_cap():
     from dataclasses import replace
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "wnet_recipe_search.py"
-    spec = importlib.util.spec_from_file_location("wnet_recipe_search", path)
-    search = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(search)
     s = SCALES["converged"]
     arm, paper = s.train_config("W-Net-sgd", 3, precision="bf16"), s.train_config("W-Net", 3, precision="bf16")
-    assert arm == search.candidate_config("sgd0.1-plateau-b16", width=s.wnet_width, seed=3,
-                                          epochs=s.wnet_sgd_max_epochs, precision=s.wnet_precision)
     assert (arm.optimizer, arm.lr, arm.batch_size, arm.plateau) == ("sgd", 0.1, 16, True)
     assert (paper.optimizer, paper.lr, paper.batch_size, paper.plateau) == ("adam", 1e-4, 2, False)
     assert arm.model == paper.model == "W-Net" and arm.loss == paper.loss == "wnet"

@@ -26,6 +26,14 @@ def test_the_paper_candidate_is_the_wnet_papers_recipe():
     assert (config.optimizer, config.lr, config.batch_size, config.plateau) == ("adam", 1e-4, 2, False)
 
 
+def test_the_scales_wnet_sgd_arm_trains_the_candidate_the_search_chose():
+    from rgbdvs.scales import SCALES
+
+    s = SCALES["converged"]
+    assert s.train_config("W-Net-sgd", 3, precision="bf16") == search.candidate_config(
+        "sgd0.1-plateau-b16", width=s.wnet_width, seed=3, epochs=s.wnet_sgd_max_epochs, precision=s.wnet_precision)
+
+
 def test_an_unknown_candidate_names_the_known_ones():
     with pytest.raises(KeyError, match="wnet-paper"):
         search.candidate_config("nope", width=0.125, seed=0, epochs=1, precision="fp32")

@@ -29,7 +29,7 @@ from rgbdvs.batching import collate, model_inputs, to_device
 DPI = 100
 FIG3_PANELS = (("val_tm", "Validation total metric (TM)"), ("val_iou", "Validation segm. IoU"),
                ("val_mae", "Validation depth MAE"))
-MODEL_COLOURS = {"A0": "tab:blue", "A1": "tab:orange", "W-Net": "tab:green", "W-Net-sgd": "tab:olive"}
+MODEL_COLOURS = {"A0": "tab:blue", "A1": "tab:orange", "W-Net": "tab:green"}
 
 
 
