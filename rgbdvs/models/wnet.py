@@ -14,7 +14,10 @@ from scratch (no segmentation_models or torchvision dependency):
 * head: conv 3×3 to the output channels.
 
 ``width`` scales every encoder and decoder channel count (1.0 = the full model, about
-24 M parameters per U-Net; e.g. 0.125 trains on a laptop CPU). The original froze an
+24 M parameters per U-Net; e.g. 0.125 trains on a laptop CPU). Scaled, the decoder's last
+steps get narrow: at 0.125 its channels are (32, 16, 8, 4, 2), so each output comes from two
+full-resolution feature maps. ``min_channels`` floors every scaled count (8 gives
+(32, 16, 8, 8, 8), A0/A1's narrowest decoder width); the default 1 is plain scaling. The original froze an
 ImageNet-pretrained U-Net 1; no pretrained weights can be fetched here, so both U-Nets are
 trained from scratch, from Kaiming-normal initialisation.
 
@@ -39,8 +42,8 @@ RESNET34_WIDTHS = (64, 128, 256, 512)
 DECODER_CHANNELS = (256, 128, 64, 32, 16)
 
 
-def _scaled(channels: Sequence[int], width: float) -> tuple[int, ...]:
-    return tuple(max(1, round(c * width)) for c in channels)
+def _scaled(channels: Sequence[int], width: float, floor: int = 1) -> tuple[int, ...]:
+    return tuple(max(floor, round(c * width)) for c in channels)
 
 
 class BasicBlock(nn.Module):
@@ -108,11 +111,12 @@ class UNet(nn.Module):
         out_channels: int,
         *,
         width: float = 1.0,
+        min_channels: int = 1,
         decoder_channels: Sequence[int] = DECODER_CHANNELS,
     ) -> None:
         super().__init__()
-        self.encoder = ResNetEncoder(in_channels, widths=_scaled(RESNET34_WIDTHS, width))
-        decoder_channels = _scaled(decoder_channels, width)
+        self.encoder = ResNetEncoder(in_channels, widths=_scaled(RESNET34_WIDTHS, width, min_channels))
+        decoder_channels = _scaled(decoder_channels, width, min_channels)
         # Skips from deep to shallow: H/16, H/8, H/4, H/2, then none at full resolution.
         skip_channels = (*reversed(self.encoder.out_channels[:-1]), 0)
         up_channels = (self.encoder.out_channels[-1], *decoder_channels[:-1])
@@ -136,13 +140,15 @@ class UNet(nn.Module):
 class WNet(nn.Module):
     """Segmentation U-Net → (rgb, seg probabilities) → depth U-Net, for one view."""
 
-    def __init__(self, *, width: float = 1.0, depth_activation: Literal["none", "relu"] = "none") -> None:
+    def __init__(
+        self, *, width: float = 1.0, min_channels: int = 1, depth_activation: Literal["none", "relu"] = "none"
+    ) -> None:
         super().__init__()
         if depth_activation not in ("none", "relu"):
             raise ValueError(f"depth_activation must be 'none' or 'relu', got {depth_activation!r}")
         rgb, seg, depth = MODALITY_CHANNELS["rgb"], TASK_CHANNELS["seg"], TASK_CHANNELS["depth"]
-        self.seg_net = UNet(rgb, seg, width=width)
-        self.depth_net = UNet(rgb + seg, depth, width=width)
+        self.seg_net = UNet(rgb, seg, width=width, min_channels=min_channels)
+        self.depth_net = UNet(rgb + seg, depth, width=width, min_channels=min_channels)
         self.depth_activation = depth_activation
 
     def forward(self, rgb: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -162,16 +168,38 @@ class MultiViewWNet(nn.Module):
     """
 
     def __init__(
-        self, *, width: float = 1.0, num_views: int = 4, depth_activation: Literal["none", "relu"] = "none"
+        self,
+        *,
+        width: float = 1.0,
+        min_channels: int = 1,
+        zero_init_residual: bool = False,
+        zero_init_depth_head: bool = False,
+        num_views: int = 4,
+        depth_activation: Literal["none", "relu"] = "none",
     ) -> None:
         super().__init__()
         if width <= 0:
             raise ValueError(f"width must be > 0, got {width}")
+        if isinstance(min_channels, bool) or not isinstance(min_channels, int) or min_channels < 1:
+            raise ValueError(f"min_channels must be an integer ≥ 1, got {min_channels!r}")
         self.width = width
+        self.min_channels = min_channels
         self.num_views = num_views
         self.views = view_names(num_views)
-        self.nets = nn.ModuleDict({view: WNet(width=width, depth_activation=depth_activation) for view in self.views})
+        self.nets = nn.ModuleDict({view: WNet(width=width, min_channels=min_channels,
+                                              depth_activation=depth_activation) for view in self.views})
         init_weights(self)
+        self.zero_init_residual = zero_init_residual
+        if zero_init_residual:  # each residual block starts as its shortcut (Goyal et al. 2017)
+            for block in self.modules():
+                if isinstance(block, BasicBlock):
+                    nn.init.zeros_(block.bn2.weight)
+        self.zero_init_depth_head = zero_init_depth_head
+        if zero_init_depth_head:
+            # A random head adds noise to the depth, and MSE then drives the maps it reads to zero (dead
+            # ReLUs: the U-Net stops learning). From zero, the head first learns which maps carry depth.
+            for net in self.nets.values():
+                nn.init.zeros_(net.depth_net.head.weight)
 
     def forward(self, inputs: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         check_multiview_inputs(inputs, ("rgb",), num_views=self.num_views, multiple=32, model=type(self).__name__)
@@ -180,4 +208,7 @@ class MultiViewWNet(nn.Module):
         return {task: torch.stack([out[task] for out in per_view], dim=1) for task in TASK_CHANNELS}
 
     def extra_repr(self) -> str:
-        return f"width={self.width}, views={self.views}"
+        floor = f", min_channels={self.min_channels}" if self.min_channels != 1 else ""
+        zero = ", zero_init_residual=True" if self.zero_init_residual else ""
+        head = ", zero_init_depth_head=True" if self.zero_init_depth_head else ""
+        return f"width={self.width}{floor}{zero}{head}, views={self.views}"
