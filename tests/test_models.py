@@ -206,6 +206,59 @@ def test_build_model_dtype_default_and_option():
     assert build_model("A1", dropout=0.2).dropout.p == 0.2
 
 
+@pytest.mark.parametrize("floor, decoder", [(1, (32, 16, 8, 4, 2)), (8, (32, 16, 8, 8, 8)), (16, (32, 16, 16, 16, 16))])
+def test_wnet_min_channels_floors_the_scaled_widths(floor, decoder):
+    net = build_model("W-Net", width=0.125, min_channels=floor).nets["front"]
+    for unet in (net.seg_net, net.depth_net):
+        assert tuple(block.out_channels for block in unet.decoder) == decoder
+        assert unet.encoder.out_channels == tuple(max(floor, c) for c in (8, 8, 16, 32, 64))
+        assert unet.head.in_channels == decoder[-1]
+    out = build_model("W-Net", width=0.125, min_channels=floor).eval()({"rgb": torch.rand(1, 4, 3, 32, 32)})
+    assert out["depth"].shape == (1, 4, 1, 32, 32) and out["seg"].shape == (1, 4, 6, 32, 32)
+
+
+def test_wnet_min_channels_1_is_plain_scaling():
+    torch.manual_seed(0)
+    plain = build_model("W-Net", width=0.125)
+    torch.manual_seed(0)
+    floored = build_model("W-Net", width=0.125, min_channels=1)
+    assert {k: v.shape for k, v in plain.state_dict().items()} == {k: v.shape for k, v in floored.state_dict().items()}
+    assert all(torch.equal(a, b) for a, b in zip(plain.state_dict().values(), floored.state_dict().values()))
+    assert "min_channels" not in repr(plain) and "min_channels=8" in repr(build_model("W-Net", width=0.125,
+                                                                                       min_channels=8))
+
+
+def test_wnet_zero_init_residual_starts_every_residual_block_as_its_shortcut():
+    from rgbdvs.models.wnet import BasicBlock
+
+    model = build_model("W-Net", width=0.125, zero_init_residual=True).eval()
+    blocks = [m for m in model.modules() if isinstance(m, BasicBlock)]
+    assert len(blocks) == 4 * 2 * 16  # views × U-Nets × ResNet-34's blocks
+    x = torch.rand(2, blocks[1].conv1.in_channels, 8, 8)
+    with torch.no_grad():
+        assert torch.equal(blocks[1](x), torch.relu(blocks[1].shortcut(x)))
+    assert "zero_init_residual=True" in repr(model)
+
+
+def test_wnet_zero_init_depth_head_predicts_zero_depth_at_init_and_leaves_segmentation_alone():
+    torch.manual_seed(0)
+    plain = build_model("W-Net", width=0.125)
+    torch.manual_seed(0)
+    zeroed = build_model("W-Net", width=0.125, zero_init_depth_head=True)
+    inputs = {"rgb": torch.rand(1, 4, 3, 32, 32)}
+    with torch.no_grad():
+        a, b = plain.eval()(inputs), zeroed.eval()(inputs)
+    assert torch.count_nonzero(b["depth"]) == 0 and torch.count_nonzero(a["depth"]) > 0
+    assert torch.equal(a["seg"], b["seg"])  # the same draws: only the depth heads' weights differ
+    assert "zero_init_depth_head=True" in repr(zeroed)
+
+
+@pytest.mark.parametrize("bad", [0, -2, 2.5, True])
+def test_wnet_min_channels_must_be_a_positive_integer(bad):
+    with pytest.raises(ValueError, match=f"min_channels must be an integer ≥ 1, got {bad!r}"):
+        build_model("W-Net", width=0.125, min_channels=bad)
+
+
 def test_wnet_views_are_independent():
     model = build_model("W-Net", depth_activation="relu", **SMALL_WNET).eval()
     assert isinstance(model, MultiViewWNet) and list(model.nets) == ["front", "left", "right", "back"]
