@@ -10,6 +10,7 @@ one with the lowest best validation TM is the recipe to train to the paper's sto
     python scripts/wnet_recipe_search.py ... --plan    # the candidates and the time estimate only
     python scripts/wnet_recipe_search.py ... --only sgd0.1-plateau-b16 \
         --reference wnet-paper results/converged/runs/A_W-Net_seed0/log.csv   # a recipe already trained
+    python scripts/wnet_recipe_search.py ... --only --reference NAME LOG ...   # summarise logs only
 
 Each candidate's folder is an ordinary run folder (``log.csv``, ``last.pt``), so an interrupted
 search resumes where it stopped; ``summary.csv`` in ``--out`` lists every candidate's best epoch,
@@ -30,19 +31,29 @@ from rgbdvs.train import WNET_RECIPES, TrainConfig, train
 
 # name → overrides of TrainConfig.for_wnet; "plateau" halves the lr after 5 epochs without a
 # better validation TM, as the A0/A1 recipe does. The one chosen is the package's "sgd" recipe.
+# "model_options" add to the scale's width: the "floor" candidates keep the scaled decoder's last
+# steps at least that wide (MultiViewWNet's min_channels; at width 0.125 they are 4 and 2 channels).
 CANDIDATES: dict[str, dict] = {
     "wnet-paper": WNET_RECIPES["paper"],
     "sgd0.1-plateau-b16": WNET_RECIPES["sgd"],
     "adam1e-3-plateau-b8": dict(lr=1e-3, plateau=True, batch_size=8),
     "adam1e-3-plateau-b16": dict(lr=1e-3, plateau=True, batch_size=16),
+    "sgd0.1-plateau-b16-floor8": dict(WNET_RECIPES["sgd"], model_options={"min_channels": 8}),
+    "sgd0.1-plateau-b16-floor16": dict(WNET_RECIPES["sgd"], model_options={"min_channels": 16}),
+    "sgd0.1-plateau-b16-paperloss": dict(WNET_RECIPES["sgd"], loss="paper"),
+    "sgd0.1-plateau-b16-zeroinit": dict(WNET_RECIPES["sgd"], model_options={"zero_init_residual": True}),
+    "sgd0.01-plateau-b16": dict(WNET_RECIPES["sgd"], lr=0.01),
+    "sgd0.1-plateau-b16-zerohead": WNET_RECIPES["sgd-zerohead"],
 }
 
 
 def candidate_config(name: str, *, width: float, seed: int, epochs: int, precision: str) -> TrainConfig:
     if name not in CANDIDATES:
         raise KeyError(f"wnet_recipe_search: no candidate {name!r}; have {sorted(CANDIDATES)}")
-    return TrainConfig.for_wnet(model_options={"width": width}, seed=seed, max_epochs=epochs,
-                                precision=precision, **CANDIDATES[name])
+    overrides = dict(CANDIDATES[name])
+    model_options = {"width": width, **overrides.pop("model_options", {})}
+    return TrainConfig.for_wnet(model_options=model_options, seed=seed, max_epochs=epochs,
+                                precision=precision, **overrides)
 
 
 def summarise(log: pd.DataFrame) -> dict:
@@ -71,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"))
-    p.add_argument("--only", nargs="+", default=list(CANDIDATES), help="candidate names")
+    p.add_argument("--only", nargs="*", default=list(CANDIDATES),
+                   help="candidate names (none: summarise the --reference logs only)")
     p.add_argument("--seconds-per-epoch", type=float, default=100.0,
                    help="for the plan: a W-Net epoch's time here (the committed batch-2 run: ~100 s)")
     p.add_argument("--reference", nargs=2, action="append", default=[], metavar=("NAME", "LOG"),
@@ -90,16 +102,19 @@ def main(argv: list[str] | None = None) -> int:
           f"about {hours:.1f} h", flush=True)
     for name, config in configs.items():
         print(f"  {name}: {config.optimizer} lr {config.lr:g}, batch {config.batch_size}, "
-              f"plateau {config.plateau}", flush=True)
+              f"plateau {config.plateau}, model {config.model_options}", flush=True)
     if args.plan:
         return 0
-    train_set = AuthorsLayoutDataset(args.data, (args.set, "train"))
-    val_set = AuthorsLayoutDataset(args.data, (args.set, "val"))
     rows = [{"candidate": name, **summarise(read_log(Path(log), args.epochs))} for name, log in args.reference]
+    if configs:
+        train_set = AuthorsLayoutDataset(args.data, (args.set, "train"))
+        val_set = AuthorsLayoutDataset(args.data, (args.set, "val"))
     for name, config in configs.items():
         result = train(config, train_set, val_set, args.out / name)
         rows.append({"candidate": name, **summarise(result.log)})
         pd.DataFrame(rows).to_csv(args.out / "summary.csv", index=False)
+    args.out.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(rows).to_csv(args.out / "summary.csv", index=False)
     summary = pd.DataFrame(rows).sort_values("best_val_tm")
     print(summary.to_string(index=False))
     print(f"[wnet-recipes] chosen: {summary.iloc[0]['candidate']}")
