@@ -21,11 +21,15 @@ PAPER_MODELS = ("A0", "A1", "W-Net")
 # they are learnt, whether the events help on them (the paper's Fig. 4 claim). Arm → its model.
 CLASSMEAN_ARMS = {"A0-classmean": "A0", "A1-classmean": "A1"}
 CLASSMEAN_ARM = "A1-classmean"  # the arm that reads DVS (ablations)
-# W-Net trained by A0/A1's recipe (SGD 0.1, plateau halving, batch 16: rgbdvs.train.WNET_RECIPES),
-# beside "W-Net" trained by the W-Net paper's (Adam 1e-4, batch 2), which does not fit its training set.
+# W-Net trained by A0/A1's recipe (SGD 0.1, plateau halving, batch 16), beside "W-Net" trained by
+# the W-Net paper's (Adam 1e-4, batch 2), which does not fit its training set; the second arm also
+# starts its depth heads at zero (MultiViewWNet's zero_init_depth_head). Arm → its recipe in
+# rgbdvs.train.WNET_RECIPES.
 WNET_SGD_ARM = "W-Net-sgd"
-WNET_ARMS = ("W-Net", WNET_SGD_ARM)
-ARMS = PAPER_MODELS + (WNET_SGD_ARM,) + tuple(CLASSMEAN_ARMS)
+WNET_ZEROHEAD_ARM = "W-Net-sgd-zerohead"
+WNET_RECIPE_ARMS = {WNET_SGD_ARM: "sgd", WNET_ZEROHEAD_ARM: "sgd-zerohead"}
+WNET_ARMS = ("W-Net", *WNET_RECIPE_ARMS)
+ARMS = PAPER_MODELS + tuple(WNET_RECIPE_ARMS) + tuple(CLASSMEAN_ARMS)
 # The test metrics of Table 1 (rgbdvs.metrics, Eqs. 8-10), in its column order.
 METRICS = ("mae", "iou", "tm")
 # A segmentation channel is "on" where its value is > this (strictly, as the authors' IoU):

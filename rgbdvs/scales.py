@@ -12,7 +12,7 @@ import os
 from dataclasses import asdict, dataclass, field
 from typing import Mapping, Sequence
 
-from rgbdvs.constants import ARMS, CLASSMEAN_ARMS, WNET_ARMS, WNET_SGD_ARM
+from rgbdvs.constants import ARMS, CLASSMEAN_ARMS, WNET_ARMS, WNET_RECIPE_ARMS
 
 ENV_VAR = "RGBDVS_SCALE"
 DEFAULT_SCALE = "ci"
@@ -64,9 +64,9 @@ class Scale:
     # Seeds of the extra A0 and A1 arms trained with the class-mean Dice ("paper_classmean"); () = none.
     # A dict gives each "<set>/<arm>" its own seeds (the arms whose seeds are landing one by one).
     classmean_seeds: tuple[int, ...] | dict[str, tuple[int, ...]] = ()
-    # Seeds of W-Net trained by A0/A1's recipe ("W-Net-sgd": rgbdvs.train.WNET_RECIPES["sgd"]), at
-    # wnet_width and wnet_precision, to the paper's stopping rule capped at wnet_sgd_max_epochs;
-    # () = none; a dict: per "<set>/W-Net-sgd", as classmean_seeds.
+    # Seeds of the W-Net arms trained by A0/A1's recipe (constants.WNET_RECIPE_ARMS: "W-Net-sgd",
+    # "W-Net-sgd-zerohead"), at wnet_width and wnet_precision, to the paper's stopping rule capped at
+    # wnet_sgd_max_epochs; () = none; a dict: per "<set>/<arm>", as classmean_seeds.
     wnet_sgd_seeds: tuple[int, ...] | dict[str, tuple[int, ...]] = ()
     wnet_sgd_max_epochs: int | None = None
     # Samples of the degradation sweep test set per set (rgbdvs.synthetic.sweep; the workflow's sweep
@@ -101,7 +101,8 @@ class Scale:
 
     def seeds_of(self, set_name: str, model: str) -> tuple[int, ...]:
         """The seeds of ``model`` trained on set ``set_name``."""
-        per_set = {**dict.fromkeys(CLASSMEAN_ARMS, self.classmean_seeds), WNET_SGD_ARM: self.wnet_sgd_seeds}
+        per_set = {**dict.fromkeys(CLASSMEAN_ARMS, self.classmean_seeds),
+                   **dict.fromkeys(WNET_RECIPE_ARMS, self.wnet_sgd_seeds)}
         if model in per_set:  # a tuple for every set, or a dict by "<set>/<arm>"
             seeds = per_set[model]
             return tuple(seeds.get(f"{set_name}/{model}", ()) if isinstance(seeds, dict) else seeds)
@@ -132,9 +133,9 @@ class Scale:
         if model == "W-Net":
             return TrainConfig.for_wnet(model_options={"width": self.wnet_width}, batch_size=self.wnet_batch_size,
                                         max_epochs=self.wnet_max_epochs, **common)
-        if model == WNET_SGD_ARM:
-            return TrainConfig.for_wnet("sgd", model_options={"width": self.wnet_width}, batch_size=self.batch_size,
-                                        max_epochs=self.wnet_sgd_max_epochs, **common)
+        if model in WNET_RECIPE_ARMS:
+            return TrainConfig.for_wnet(WNET_RECIPE_ARMS[model], model_options={"width": self.wnet_width},
+                                        batch_size=self.batch_size, max_epochs=self.wnet_sgd_max_epochs, **common)
         if model in CLASSMEAN_ARMS:
             return TrainConfig(model=CLASSMEAN_ARMS[model], loss="paper_classmean", batch_size=self.batch_size,
                                max_epochs=self.max_epochs, **common)
@@ -292,7 +293,8 @@ def get_scale(name: str | None = None) -> Scale:
 
 
 def _runs_per_set(scale: Scale) -> dict[str, int]:
-    per_set = {"A0 class-mean Dice": "A0-classmean", "A1 class-mean Dice": "A1-classmean", WNET_SGD_ARM: WNET_SGD_ARM}
+    per_set = {"A0 class-mean Dice": "A0-classmean", "A1 class-mean Dice": "A1-classmean",
+               **{arm: arm for arm in WNET_RECIPE_ARMS}}
     return {"A0": len(scale.seeds), "A1": len(scale.seeds), "W-Net": len(scale.wnet_seeds),
             **{label: max(len(scale.seeds_of(s, arm)) for s in ("A", "B")) for label, arm in per_set.items()}}
 

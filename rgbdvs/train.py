@@ -13,7 +13,8 @@ W-Nets are independent parameters in one module (``MultiViewWNet``); the optimis
 *sum* of the 4 views' losses, so each network gets exactly the gradient of its own loss, and
 Adam's per-parameter update makes each train exactly as if alone — except that the 4 share one
 batch order, one dropout RNG stream and one stopping epoch (chosen by their mean validation TM).
-``for_wnet("sgd")`` trains the same W-Net by the paper's SGD schedule at batch 16 instead (``WNET_RECIPES``).
+``for_wnet("sgd")`` trains the same W-Net by the paper's SGD schedule at batch 16 instead, and
+``for_wnet("sgd-zerohead")`` so with its depth heads starting at zero (``WNET_RECIPES``).
 
 Every run writes into ``run_dir``: ``log.csv`` (one row per epoch), ``last.pt`` (everything
 needed to resume, written atomically after each epoch) and ``best.pt`` (the best weights by
@@ -49,10 +50,14 @@ RESUMABLE_CHANGES = ("max_epochs", "device", "num_workers", "progress")
 
 
 # W-Net's recipes, as changes to the W-Net paper's: "sgd" is A0/A1's optimiser and schedule at
-# their batch, which fitted best in the recipe search (scripts/wnet_recipe_search.py).
+# their batch, which fitted best in the recipe search (scripts/wnet_recipe_search.py); "sgd-zerohead"
+# also starts each depth head at zero, without which the depth U-Nets' last maps die early on.
+# A recipe's "model_options" add to the caller's.
+_SGD = dict(optimizer="sgd", lr=0.1, momentum=0.9, weight_decay=1e-4, plateau=True, batch_size=16)
 WNET_RECIPES: dict[str, dict[str, Any]] = {
     "paper": {},
-    "sgd": dict(optimizer="sgd", lr=0.1, momentum=0.9, weight_decay=1e-4, plateau=True, batch_size=16),
+    "sgd": _SGD,
+    "sgd-zerohead": dict(_SGD, model_options={"zero_init_depth_head": True}),
 }
 
 
@@ -127,8 +132,10 @@ class TrainConfig:
             raise KeyError(f"TrainConfig.for_wnet: no recipe {recipe!r}; have {sorted(WNET_RECIPES)}")
         settings = dict(model="W-Net", optimizer="adam", lr=1e-4, weight_decay=0.0, batch_size=2,
                         plateau=False, loss="wnet")
-        settings.update(WNET_RECIPES[recipe], **overrides)
-        return cls(**settings)
+        recipe_settings = dict(WNET_RECIPES[recipe])
+        model_options = {**recipe_settings.pop("model_options", {}), **overrides.pop("model_options", {})}
+        settings.update(recipe_settings, **overrides)
+        return cls(**settings, model_options=model_options)
 
     def to_dict(self) -> dict[str, Any]:
         config = asdict(self)

@@ -245,6 +245,17 @@ def test_each_wnet_arm_has_its_own_comparable_claim_and_only_the_one_that_fits_i
     assert row["estimate"] == pytest.approx(-0.01) and row["verdict"] == "held"
     unfit = claim_rows(table, n_boot=100, seed=0, train_tm={**fits, ("A", "W-Net-sgd"): 0.16}).set_index("quantity")
     assert unfit.loc["TM A1 − W-Net-sgd", "verdict"].startswith("not tested: baseline does not fit")
+    assert "TM A1 − W-Net-sgd-zerohead" not in frame.index  # an arm without runs has no row
+
+
+def test_the_zero_head_arm_has_its_own_comparable_claim():
+    table = _seeded(gap=-0.01, seed_sd=0.005, rng=3)
+    a1 = table[table["model"] == "A1"]
+    table = pd.concat([table, a1.assign(model="W-Net-sgd-zerohead", tm=a1["tm"] + 0.01)], ignore_index=True)
+    fits = {("A", "A1"): 0.10, ("A", "A0"): 0.11, ("A", "W-Net"): 0.39, ("A", "W-Net-sgd-zerohead"): 0.12}
+    row = claim_rows(table, n_boot=100, seed=0, train_tm=fits).set_index("quantity").loc["TM A1 − W-Net-sgd-zerohead"]
+    assert row["claim"] == "A1 and W-Net (A0/A1's recipe, zero-initialised depth head) are comparable in TM (test_A)"
+    assert row["estimate"] == pytest.approx(-0.01) and row["verdict"] == "held"
 
 
 def test_a_class_neither_model_segments_is_not_tested():

@@ -101,3 +101,15 @@ def test_the_wnet_sgd_arm_is_w_net_by_a0_a1s_recipe_at_the_scales_width_and_cap(
     planned = replace(s, wnet_sgd_seeds={"A/W-Net-sgd": (0, 1)})
     assert planned.seeds_of("A", "W-Net-sgd") == (0, 1) and planned.seeds_of("B", "W-Net-sgd") == ()
     assert replace(s, wnet_sgd_seeds=(2,)).seeds_of("B", "W-Net-sgd") == (2,)
+
+
+def test_the_zero_head_arm_is_the_wnet_sgd_arm_with_its_depth_heads_starting_at_zero():
+    from dataclasses import replace
+
+    s = SCALES["converged"]
+    zerohead, sgd = s.train_config("W-Net-sgd-zerohead", 3), s.train_config("W-Net-sgd", 3)
+    assert zerohead.model_options == {"width": s.wnet_width, "zero_init_depth_head": True}
+    assert replace(zerohead, model_options=sgd.model_options) == sgd
+    planned = replace(s, wnet_sgd_seeds={"B/W-Net-sgd-zerohead": (0,)})
+    assert planned.seeds_of("B", "W-Net-sgd-zerohead") == (0,) and planned.seeds_of("B", "W-Net-sgd") == ()
+    assert replace(s, wnet_sgd_seeds=(1,)).seeds_of("A", "W-Net-sgd-zerohead") == (1,)  # a tuple: every recipe arm

@@ -128,6 +128,18 @@ def test_wnet_configuration_is_the_w_net_papers():
     assert config.early_stop_patience == 35 and config.model == "W-Net"
 
 
+def test_a_wnet_recipes_model_options_add_to_the_callers():
+    from rgbdvs.train import WNET_RECIPES
+
+    config = TrainConfig.for_wnet("sgd-zerohead", model_options={"width": 0.25})
+    assert config.model_options == {"width": 0.25, "zero_init_depth_head": True}
+    assert (config.optimizer, config.lr, config.batch_size, config.plateau) == ("sgd", 0.1, 16, True)
+    assert TrainConfig.for_wnet("sgd", model_options={"width": 0.25}).model_options == {"width": 0.25}
+    assert WNET_RECIPES["sgd-zerohead"]["model_options"] == {"zero_init_depth_head": True}  # not mutated
+    assert TrainConfig.for_wnet("sgd-zerohead", model_options={"zero_init_depth_head": False}).model_options == {
+        "zero_init_depth_head": False}  # the caller's last
+
+
 def test_wnet_loss_gives_each_view_exactly_its_own_gradient():
     # Summing (not averaging) the views' losses: the gradient reaching view k equals the gradient
     # of view k's loss computed alone, so each of the 4 independent W-Nets trains as if alone.

@@ -13,7 +13,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import pandas as pd
 
-from rgbdvs.constants import ARMS, CLASSMEAN_ARM, PAPER_MODELS, WNET_SGD_ARM
+from rgbdvs.constants import ARMS, CLASSMEAN_ARM, PAPER_MODELS, WNET_ARMS
 from rgbdvs.fileio import write_text
 from rgbdvs.runs import RunTag, collect_test_results, group_logs
 
@@ -24,7 +24,7 @@ FIGURE3_MODELS = ("A0", "A1")
 # (A, B, does the paper claim A beats B): A1 − A0 is the paper's claim; A1 − W-Net "comparable";
 # the class-mean A1 arm − A1 has no claim (does a class-mean Dice segment the small classes?); the
 # class-mean arms A1 − A0 carry the paper's claim to a loss that learns the thin classes.
-GAP_PAIRS = (("A1", "A0", True), ("A1", "W-Net", False), ("A1", WNET_SGD_ARM, False), (CLASSMEAN_ARM, "A1", False),
+GAP_PAIRS = (("A1", "A0", True), *(("A1", wnet, False) for wnet in WNET_ARMS), (CLASSMEAN_ARM, "A1", False),
              (CLASSMEAN_ARM, "A0-classmean", True))
 # the claims' bootstrap: 2000 replicates, bootstrap seed 0
 CLAIMS_BOOT, CLAIMS_SEED = 2000, 0

@@ -35,13 +35,14 @@ ordering is never sold as a finding.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from rgbdvs.analysis import stats
-from rgbdvs.constants import CLASSMEAN_ARMS, WNET_SGD_ARM
+from rgbdvs.constants import CLASSMEAN_ARMS, WNET_SGD_ARM, WNET_ZEROHEAD_ARM
 from rgbdvs.analysis.welch import (permutation_p, pooled_welch, seeds_for_power, t_cdf, tost_margin, upper_bound,
                           welch_half_width, welch_interval, welch_power)
 from rgbdvs.runs import Results, RunTag
@@ -375,12 +376,15 @@ def _classmean_rows(inputs: _Inputs, set_name: str) -> list[dict]:
     return _class_rows(inputs, set_name, "A1-classmean", "A0-classmean", trained=", both with the class-mean Dice")
 
 
-# The paper's W-Net claim, once per W-Net arm: trained by the W-Net paper's recipe ("W-Net") and by
-# A0/A1's (WNET_SGD_ARM), which is the one that can fit its training set here.
+# The paper's W-Net claim, once per W-Net arm: trained by the W-Net paper's recipe ("W-Net"), by
+# A0/A1's (WNET_SGD_ARM), and by A0/A1's with its depth heads starting at zero (WNET_ZEROHEAD_ARM).
+# Each is tested only where that arm fits its training set.
 WNET_CLAIMS = {
     "W-Net": Claim("A1 and W-Net are comparable in TM", "A1", "W-Net", "TM A1 − W-Net", "TM", "equivalent"),
     WNET_SGD_ARM: Claim("A1 and W-Net (A0/A1's recipe) are comparable in TM", "A1", WNET_SGD_ARM,
                         f"TM A1 − {WNET_SGD_ARM}", "TM", "equivalent"),
+    WNET_ZEROHEAD_ARM: Claim("A1 and W-Net (A0/A1's recipe, zero-initialised depth head) are comparable in TM",
+                             "A1", WNET_ZEROHEAD_ARM, f"TM A1 − {WNET_ZEROHEAD_ARM}", "TM", "equivalent"),
 }
 
 
@@ -390,10 +394,6 @@ def _a1_wnet_rows(inputs: _Inputs, set_name: str, wnet: str = "W-Net") -> list[d
     return [_claim_row(inputs, set_name, WNET_CLAIMS[wnet], _values(inputs, set_name, "A1", "tm"),
                  _values(inputs, set_name, wnet, "tm"), boot=(tm["ci_low"], tm["ci_high"]),
                  note=f"equivalence margin ±{COMPARABLE_TM}")]
-
-
-def _a1_wnet_sgd_rows(inputs: _Inputs, set_name: str) -> list[dict]:
-    return _a1_wnet_rows(inputs, set_name, WNET_SGD_ARM)
 
 
 def _pooled_tm_row(inputs: _Inputs, sets: list[str]) -> list[dict]:
@@ -460,7 +460,7 @@ def _thin_object_rows(inputs: _Inputs, sets: list[str]) -> list[dict]:
 
 
 # The model pairs the comparative claims compare, each with the function that writes its rows.
-CLAIM_PAIRS = {("A1", "A0"): _a1_a0_rows, ("A1", "W-Net"): _a1_wnet_rows, ("A1", WNET_SGD_ARM): _a1_wnet_sgd_rows,
+CLAIM_PAIRS = {("A1", "A0"): _a1_a0_rows, **{("A1", wnet): partial(_a1_wnet_rows, wnet=wnet) for wnet in WNET_CLAIMS},
                ("A1-classmean", "A0-classmean"): _classmean_rows}
 
 
@@ -558,6 +558,7 @@ def seed_plan(table: pd.DataFrame, *, planned_seeds: int = 5, paper_gaps: dict[s
 # --- how the runs trained -----------------------------------------------------------------------
 
 BASIS_GROUPS = (("A0/A1", ("A0", "A1")), ("W-Net", ("W-Net",)), ("W-Net by A0/A1's recipe", (WNET_SGD_ARM,)),
+                ("W-Net by A0/A1's recipe, zero-initialised depth head", (WNET_ZEROHEAD_ARM,)),
                 ("class-mean arms", tuple(CLASSMEAN_ARMS)))
 
 
