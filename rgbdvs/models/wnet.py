@@ -17,9 +17,12 @@ from scratch (no segmentation_models or torchvision dependency):
 24 M parameters per U-Net; e.g. 0.125 trains on a laptop CPU). Scaled, the decoder's last
 steps get narrow: at 0.125 its channels are (32, 16, 8, 4, 2), so each output comes from two
 full-resolution feature maps. ``min_channels`` floors every scaled count (8 gives
-(32, 16, 8, 8, 8), A0/A1's narrowest decoder width); the default 1 is plain scaling. The original froze an
-ImageNet-pretrained U-Net 1; no pretrained weights can be fetched here, so both U-Nets are
-trained from scratch, from Kaiming-normal initialisation.
+(32, 16, 8, 8, 8), A0/A1's narrowest decoder width); the default 1 is plain scaling.
+
+The original froze an ImageNet-pretrained U-Net 1; no pretrained weights can be fetched here,
+so both U-Nets are trained from scratch, from Kaiming-normal initialisation.
+``zero_init_residual`` starts every residual block as its shortcut, ``zero_init_depth_head``
+every depth head at zero (without it, SGD at lr 0.1 leaves the depth U-Nets' last maps dead).
 
 ``MultiViewWNet`` holds one independent W-Net per view (the RGBDVS paper trains 4).
 """
