@@ -22,8 +22,8 @@ full-resolution feature maps. ``min_channels`` floors every scaled count (8 give
 The original froze an ImageNet-pretrained U-Net 1; no pretrained weights can be fetched here,
 so both U-Nets are trained from scratch, from Kaiming-normal initialisation.
 ``zero_init_residual`` starts every residual block as its shortcut, ``zero_init_depth_head``
-every depth head at zero (without it, SGD at lr 0.1 or 0.01 left most depth U-Nets' last maps dead
-at width 0.125: REPORT.md Section 3.3).
+every depth head at zero (without it, SGD at lr 0.1 or 0.01 left the last maps of two or three
+of the four depth U-Nets dead at width 0.125: REPORT.md Section 3.3).
 
 ``MultiViewWNet`` holds one independent W-Net per view (the RGBDVS paper trains 4).
 """
