@@ -106,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.plan:
         return 0
     rows = [{"candidate": name, **summarise(read_log(Path(log), args.epochs))} for name, log in args.reference]
+    args.out.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(rows).to_csv(args.out / "summary.csv", index=False)  # then after each candidate: resumable
     if configs:
         train_set = AuthorsLayoutDataset(args.data, (args.set, "train"))
         val_set = AuthorsLayoutDataset(args.data, (args.set, "val"))
@@ -113,8 +115,6 @@ def main(argv: list[str] | None = None) -> int:
         result = train(config, train_set, val_set, args.out / name)
         rows.append({"candidate": name, **summarise(result.log)})
         pd.DataFrame(rows).to_csv(args.out / "summary.csv", index=False)
-    args.out.mkdir(parents=True, exist_ok=True)
-    pd.DataFrame(rows).to_csv(args.out / "summary.csv", index=False)
     summary = pd.DataFrame(rows).sort_values("best_val_tm")
     print(summary.to_string(index=False))
     print(f"[wnet-recipes] chosen: {summary.iloc[0]['candidate']}")
