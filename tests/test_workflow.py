@@ -79,9 +79,10 @@ def test_a_new_seed_starts_its_run_and_the_outputs_that_read_it(clone):
                              "sweep_ablate": 3, "sweep_class_ablation": 1, "converged": 1}
 
 
-@pytest.mark.parametrize("set_name, arm", [("B", "W-Net-sgd"), ("B", "W-Net-sgd-zerohead")])
-def test_a_wnet_recipe_arms_seed_trains_tests_and_commits_and_reruns_only_the_tables_and_claims(clone, set_name, arm):
-    output = _snakemake(clone, "-n", "converged", "--config", f'seeds={{"converged": {{"{set_name}/{arm}": [0]}}}}')
+@pytest.mark.parametrize("set_name, arm, seeds", [("B", "W-Net-sgd", "[0]"), ("B", "W-Net-sgd-zerohead", "[0, 1]")])
+def test_a_wnet_recipe_arms_seed_trains_tests_and_commits_and_reruns_only_the_tables_and_claims(clone, set_name, arm,
+                                                                                              seeds):
+    output = _snakemake(clone, "-n", "converged", "--config", f'seeds={{"converged": {{"{set_name}/{arm}": {seeds}}}}}')
     # not Figure 3 (A0 and A1), Figure 4 (the paper's models), the DVS ablations nor the sweep (A0/A1 and
     # the class-mean arms)
     assert _jobs(output) == {"data": 1, "train": 1, "evaluate": 1, "commit": 1, "table1": 1, "gaps": 1, "claims": 1,
