@@ -246,7 +246,7 @@ SCALES: dict[str, Scale] = {
         # W-Net by A0/A1's recipe (44 s per epoch at batch 16 in the recipe search, fp32): to the paper's
         # rule with a cap that keeps a best epoch near A0/A1's 40-180 out of the last 20 %
         wnet_sgd_max_epochs=300,
-        wnet_sgd_seeds={"A/W-Net-sgd": (0,), "A/W-Net-sgd-zerohead": (0, 1), "B/W-Net-sgd-zerohead": (0,)},
+        wnet_sgd_seeds={"A/W-Net-sgd": (0,), "A/W-Net-sgd-zerohead": (0, 1), "B/W-Net-sgd-zerohead": (0, 1)},
     ),
     # The paper's setting, for a GPU.
     "paper": Scale(

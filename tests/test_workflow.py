@@ -79,7 +79,7 @@ def test_a_new_seed_starts_its_run_and_the_outputs_that_read_it(clone):
                              "sweep_ablate": 3, "sweep_class_ablation": 1, "converged": 1}
 
 
-@pytest.mark.parametrize("set_name, arm, seeds", [("B", "W-Net-sgd", "[0]"), ("B", "W-Net-sgd-zerohead", "[0, 1]")])
+@pytest.mark.parametrize("set_name, arm, seeds", [("B", "W-Net-sgd", "[0]"), ("B", "W-Net-sgd-zerohead", "[0, 1, 2]")])
 def test_a_wnet_recipe_arms_seed_trains_tests_and_commits_and_reruns_only_the_tables_and_claims(clone, set_name, arm,
                                                                                               seeds):
     output = _snakemake(clone, "-n", "converged", "--config", f'seeds={{"converged": {{"{set_name}/{arm}": {seeds}}}}}')
