@@ -79,10 +79,17 @@ def test_a_new_seed_starts_its_run_and_the_outputs_that_read_it(clone):
                              "sweep_ablate": 3, "sweep_class_ablation": 1, "converged": 1}
 
 
-@pytest.mark.parametrize("set_name, arm, seeds", [("B", "W-Net-sgd", "[0]"), ("B", "W-Net-sgd-zerohead", "[0, 1, 2]")])
-def test_a_wnet_recipe_arms_seed_trains_tests_and_commits_and_reruns_only_the_tables_and_claims(clone, set_name, arm,
-                                                                                              seeds):
-    output = _snakemake(clone, "-n", "converged", "--config", f'seeds={{"converged": {{"{set_name}/{arm}": {seeds}}}}}')
+def _with_next_seed(scale: str, set_name: str, arm: str) -> str:
+    """``--config`` for the committed seeds of ``arm`` on ``set_name`` and one more: a run not committed."""
+    from rgbdvs.scales import SCALES
+
+    seeds = SCALES[scale].seeds_of(set_name, arm)
+    return "seeds=" + json.dumps({scale: {f"{set_name}/{arm}": [*seeds, max(seeds, default=-1) + 1]}})
+
+
+@pytest.mark.parametrize("set_name, arm", [("B", "W-Net-sgd"), ("B", "W-Net-sgd-zerohead")])
+def test_a_wnet_recipe_arms_seed_trains_tests_and_commits_and_reruns_only_the_tables_and_claims(clone, set_name, arm):
+    output = _snakemake(clone, "-n", "converged", "--config", _with_next_seed("converged", set_name, arm))
     # not Figure 3 (A0 and A1), Figure 4 (the paper's models), the DVS ablations nor the sweep (A0/A1 and
     # the class-mean arms)
     assert _jobs(output) == {"data": 1, "train": 1, "evaluate": 1, "commit": 1, "table1": 1, "gaps": 1, "claims": 1,
