@@ -67,24 +67,27 @@ def test_a_fresh_clone_of_a_finished_scale_has_nothing_to_do(clone):
     assert _listing(clone) == before  # wrote nothing
 
 
-def test_a_new_seed_starts_its_run_and_the_outputs_that_read_it(clone):
-    output = _snakemake(clone, "-n", "converged", "--config", 'seeds={"converged": {"B/A1-classmean": [0, 1, 2]}}')
-    # its data set (not in the clone), training, test and commit, and what reads every run; its
-    # DVS ablation and sweep scores alone (the sweep set is not in the clone), the ablation tables
-    # and its set's class-mean pair; the sweep's DVS ablation of the arm's three runs of the set (kept
-    # in scratch) and its table; not Figure 3 (A0 and A1 only), Figure 4 (the paper's models' first
-    # seeds), the A1 − A0 sweep nor A1's sweep ablation
-    assert _jobs(output) == {"data": 1, "train": 1, "evaluate": 1, "commit": 1, "table1": 1, "gaps": 1, "claims": 1,
-                             "ablate": 1, "ablation": 1, "sweep_set": 1, "sweep_score": 1, "sweep_arms": 1,
-                             "sweep_ablate": 3, "sweep_class_ablation": 1, "converged": 1}
-
-
 def _with_next_seed(scale: str, set_name: str, arm: str) -> str:
     """``--config`` for the committed seeds of ``arm`` on ``set_name`` and one more: a run not committed."""
     from rgbdvs.scales import SCALES
 
     seeds = SCALES[scale].seeds_of(set_name, arm)
     return "seeds=" + json.dumps({scale: {f"{set_name}/{arm}": [*seeds, max(seeds, default=-1) + 1]}})
+
+
+def test_a_new_seed_starts_its_run_and_the_outputs_that_read_it(clone):
+    from rgbdvs.scales import SCALES
+
+    output = _snakemake(clone, "-n", "converged", "--config", _with_next_seed("converged", "B", "A1-classmean"))
+    # its data set (not in the clone), training, test and commit, and what reads every run; its
+    # DVS ablation and sweep scores alone (the sweep set is not in the clone), the ablation tables
+    # and its set's class-mean pair; the sweep's DVS ablation of each of the arm's runs of the set
+    # (kept in scratch) and its table; not Figure 3 (A0 and A1 only), Figure 4 (the paper's models'
+    # first seeds), the A1 − A0 sweep nor A1's sweep ablation
+    runs_of_the_arm = len(SCALES["converged"].seeds_of("B", "A1-classmean")) + 1
+    assert _jobs(output) == {"data": 1, "train": 1, "evaluate": 1, "commit": 1, "table1": 1, "gaps": 1, "claims": 1,
+                             "ablate": 1, "ablation": 1, "sweep_set": 1, "sweep_score": 1, "sweep_arms": 1,
+                             "sweep_ablate": runs_of_the_arm, "sweep_class_ablation": 1, "converged": 1}
 
 
 @pytest.mark.parametrize("set_name, arm", [("B", "W-Net-sgd"), ("B", "W-Net-sgd-zerohead")])
