@@ -87,7 +87,67 @@ def test_a_new_seed_starts_its_run_and_the_outputs_that_read_it(clone):
     runs_of_the_arm = len(SCALES["converged"].seeds_of("B", "A1-classmean")) + 1
     assert _jobs(output) == {"data": 1, "train": 1, "evaluate": 1, "commit": 1, "table1": 1, "gaps": 1, "claims": 1,
                              "ablate": 1, "ablation": 1, "sweep_set": 1, "sweep_score": 1, "sweep_arms": 1,
-                             "sweep_ablate": runs_of_the_arm, "sweep_class_ablation": 1, "converged": 1}
+                             "sweep_ablate": runs_of_the_arm, "sweep_class_ablation": 1, "runs_changed": 6,
+                             "converged": 1}
+
+
+def _drop_from_covered_runs(clone: Path, scale: str, tag: str) -> dict[Path, str]:
+    """Takes ``tag`` out of each covered-runs list of ``scale`` that names it; the lists as they were."""
+    before = {}
+    for path in sorted((clone / "results" / scale / "covered_runs").glob("*.txt")):
+        runs = path.read_text().split()
+        if tag in runs:
+            before[path] = path.read_text()
+            path.write_text("".join(f"{r}\n" for r in runs if r != tag))
+    return before
+
+
+def test_a_committed_run_the_tables_were_not_made_from_remakes_them_and_what_they_lack(clone):
+    from rgbdvs.scales import SCALES
+
+    # as a run committed by an invocation that stopped before the tables: they were made without
+    # it, and its test-set ablation is not there
+    tag = "B_A1-classmean_seed2"
+    ablation, aside = clone / "results" / "converged" / "ablation" / tag, clone / "ablation_aside"
+    lists = _drop_from_covered_runs(clone, "converged", tag)
+    shutil.move(ablation, aside)
+    try:
+        output = _snakemake(clone, "-n", "converged")
+    finally:
+        for path, text in lists.items():
+            path.write_text(text)
+        shutil.move(aside, ablation)
+    assert {p.stem for p in lists} == {"table1", "gaps", "claims", "ablation", "sweep_arms_B", "sweep_class_ablation_B"}
+    # each table that reads it, its test-set ablation (its test set is not in the clone) and the
+    # sweep's DVS ablation of each of the arm's runs of the set; nothing trains, tests or commits
+    runs_of_the_arm = len(SCALES["converged"].seeds_of("B", "A1-classmean"))
+    assert _jobs(output) == {"runs_changed": len(lists), "table1": 1, "gaps": 1, "claims": 1, "data": 1, "ablate": 1,
+                             "ablation": 1, "sweep_arms": 1, "sweep_set": 1, "sweep_ablate": runs_of_the_arm,
+                             "sweep_class_ablation": 1, "converged": 1}, output[-2000:]
+
+
+def test_a_table_made_from_other_runs_is_made_again_once_from_the_runs_it_reads(clone):
+    folder = clone / "results" / "converged"
+    listed = folder / "covered_runs" / "table1.txt"
+    text = listed.read_text()
+    outputs = ["table1.csv", "table1.md", "test_results.csv"]
+    committed = {name: (folder / name).read_bytes() for name in outputs}
+    listed.write_text("".join(f"{r}\n" for r in text.split()[1:]))  # made before its first run joined
+    try:
+        jobs = _jobs(_snakemake(clone, "-n", "converged"))
+        _snakemake(clone, "converged", "--cores", "2")
+    finally:
+        made, listed_now = {name: (folder / name).read_bytes() for name in outputs}, listed.read_text()
+        listed.write_text(text)
+    assert jobs == {"runs_changed": 1, "table1": 1, "converged": 1}
+    assert listed_now == text and made == committed
+    assert _jobs(_snakemake(clone, "-n", "converged")) == {}
+    listed.write_text("".join(f"{r}\n" for r in text.split()[1:]))  # the same list once more (a checkout)
+    try:
+        again = _jobs(_snakemake(clone, "-n", "converged"))
+    finally:
+        listed.write_text(text)
+    assert again == jobs
 
 
 @pytest.mark.parametrize("set_name, arm", [("B", "W-Net-sgd"), ("B", "W-Net-sgd-zerohead")])
@@ -96,7 +156,7 @@ def test_a_wnet_recipe_arms_seed_trains_tests_and_commits_and_reruns_only_the_ta
     # not Figure 3 (A0 and A1), Figure 4 (the paper's models), the DVS ablations nor the sweep (A0/A1 and
     # the class-mean arms)
     assert _jobs(output) == {"data": 1, "train": 1, "evaluate": 1, "commit": 1, "table1": 1, "gaps": 1, "claims": 1,
-                             "converged": 1}
+                             "runs_changed": 3, "converged": 1}
     assert f"--scale converged --model {arm} --set {set_name} " in output  # the arm's own TrainConfig
 
 

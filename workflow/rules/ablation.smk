@@ -1,13 +1,6 @@
 # The DVS ablation of the test set (rgbdvs.analysis.ablation_outputs): each A1 and class-mean A1
 # run ablated once, stored per run, so that a run that joins is the only one ablated; the tables
 # over every such run. The sweep's ablations: rules/sweep.smk.
-ABLATED_MODELS = ("A1", "A1-classmean")
-
-
-def ablated_runs(scale):
-    return [t for t in planned_runs(scale) if t.model in ABLATED_MODELS]
-
-
 def ablation_of(scale, tag):
     return f"{RESULTS}/{scale}/ablation/{tag}/changes.csv"
 
@@ -45,7 +38,8 @@ def ablation_inputs(w):
     tags = ablated_runs(w.scale)
     return {"runs": run_inputs(w.scale, tags),
             "ablations": [ancient(ablation_of(w.scale, t)) if is_committed(w.scale, t) else ablation_of(w.scale, t)
-                          for t in tags]}
+                          for t in tags],
+            "changed": coverage(w.scale, "ablation")}
 
 
 rule ablation:
@@ -54,9 +48,10 @@ rule ablation:
     output:
         f"{RESULTS}/{{scale}}/ablation.csv",
         f"{RESULTS}/{{scale}}/ablation_ci.csv",
+        record=covered_runs("{scale}", "ablation"),
     params:
         runs=lambda w: runs_arg(w.scale, ablated_runs(w.scale)),
         code=sources("analysis", "cli/ablate.py"),
     threads: config["threads"]
     shell:
-        "{PYTHON} -m rgbdvs ablate table --scale {wildcards.scale} --results {RESULTS}/{wildcards.scale} --runs {params.runs}"
+        "{PYTHON} -m rgbdvs ablate table --scale {wildcards.scale} --results {RESULTS}/{wildcards.scale} --runs {params.runs}" + RECORD

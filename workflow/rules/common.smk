@@ -46,6 +46,7 @@ wildcard_constraints:
     model="|".join(m.replace("-", "\\-") for m in ARMS),
     seed=r"\d+",
     key="[0-9a-f]{8}",
+    name=r"[\w\-]+",
 
 
 def precision(scale):
@@ -209,26 +210,89 @@ def pair_sets(scale, models):
     return [s for s in get_scale(scale).sets if all(runs_of(scale, s, (m,)) for m in models)]
 
 
-def sweep_targets(scale, names):
-    """The sweep's outputs of each set that has the runs they read (rules/sweep.smk)."""
-    out = []
-    if "sweep" in names:
-        out += [f"{RESULTS}/{scale}/sweep/{s}_gaps_snr.csv" for s in pair_sets(scale, ("A0", "A1"))]
-    if "sweep_arms" in names:
-        out += [f"{RESULTS}/{scale}/sweep/{s}_arms_gaps_snr.csv" for s in pair_sets(scale, ("A0-classmean", "A1-classmean"))]
-    if "ablation" in names and any(t.model in ("A1", "A1-classmean") for t in planned_runs(scale)):
-        out.append(f"{RESULTS}/{scale}/ablation.csv")
-    if "sweep_ablation" in names:
-        out += [str(ablation_outputs(f"{RESULTS}/{scale}/sweep", s, "A1")[0]) for s in pair_sets(scale, ("A1",))]
-    if "sweep_class_ablation" in names:
-        out += [str(ablation_outputs(f"{RESULTS}/{scale}/sweep", s, CLASSMEAN_ARM)[0])
-                for s in pair_sets(scale, (CLASSMEAN_ARM,))]
-    if "dark_pair" in names and get_scale(scale).baseline:
-        out += [f"{RESULTS}/{scale}/sweep/{s}_dark_pair_time_of_day.csv" for s in pair_sets(scale, ("A0", "A1"))]
+def figure3_runs(scale):
+    from rgbdvs.analysis.aggregate import figure3_runs as runs
+
+    return runs(planned_runs(scale))
+
+
+def figure4_runs(scale):
+    """The runs Figure 4 draws (the paper's models' first seeds): its inputs and its --runs, so
+    that a seed joining another model does not redraw it."""
+    from rgbdvs.analysis.aggregate import figure4_runs as runs
+
+    return list(runs(planned_runs(scale)).values())
+
+
+ABLATED_MODELS = ("A1", "A1-classmean")
+
+
+def ablated_runs(scale):
+    """The runs whose test-set DVS ablation the ablation tables read (rules/ablation.smk)."""
+    return [t for t in planned_runs(scale) if t.model in ABLATED_MODELS]
+
+
+@functools.cache
+def aggregates(scale):
+    """The aggregate outputs the scale's target builds (config targets): {name: (first output, the
+    runs it reads)}, named as its covered-runs list is: the rule's name in config, with the set for
+    each set's sweep output (made for each set that has the runs it reads, rules/sweep.smk)."""
+    names = config["targets"].get(scale, config["targets"]["default"])
+    out = {}
+    for name in names:
+        if name in AGGREGATE_OUTPUTS and (name != "claims" or has_claims(scale)):
+            tags = {"figure3": figure3_runs, "figure4": figure4_runs}.get(name, planned_runs)(scale)
+            out[name] = (AGGREGATE_OUTPUTS[name](scale)[0], tags)
+    sweep = f"{RESULTS}/{scale}/sweep"
+    per_set = {"sweep": (("A0", "A1"), lambda s: f"{sweep}/{s}_gaps_snr.csv"),
+               "sweep_arms": (("A0-classmean", "A1-classmean"), lambda s: f"{sweep}/{s}_arms_gaps_snr.csv"),
+               "sweep_ablation": (("A1",), lambda s: str(ablation_outputs(sweep, s, "A1")[0])),
+               "sweep_class_ablation": ((CLASSMEAN_ARM,), lambda s: str(ablation_outputs(sweep, s, CLASSMEAN_ARM)[0]))}
+    if get_scale(scale).baseline:
+        per_set["dark_pair"] = (("A0", "A1"), lambda s: f"{sweep}/{s}_dark_pair_time_of_day.csv")
+    for name, (models, first) in per_set.items():
+        if name in names:
+            for s in pair_sets(scale, models):
+                out[f"{name}_{s}"] = (first(s), runs_of(scale, s, models))
+    if "ablation" in names and ablated_runs(scale):
+        out["ablation"] = (f"{RESULTS}/{scale}/ablation.csv", ablated_runs(scale))
     return out
 
 
+# Which runs each aggregate was made from. File times cannot tell (a committed run reads as ancient,
+# and a fresh clone has no metadata for the params rerun trigger), so a run committed by an
+# invocation that did not remake the tables, or a seed that joins or leaves, would leave them as they
+# are. Each aggregate job writes the list of the runs it read beside its outputs; where that list
+# is missing or differs from the runs it reads now, its input gains a scratch file that the scale's
+# target asks for, made in the invocation and so newer than the outputs: the job, with what it
+# reads that is missing (a run's ablation), runs again.
+def covered_runs(scale, name):
+    """The committed list (one run tag a line) of the runs the aggregate ``name`` was made from."""
+    return f"{RESULTS}/{scale}/covered_runs/{name}.txt"
+
+
+def coverage(scale, name):
+    """The input of aggregate ``name``: where it was made from other runs than it reads now, a
+    scratch file named by the list, the runs and the outputs' time, so that each such state has its
+    own, missing until this invocation (a file made for an earlier state, and kept because the
+    target reads it, starts nothing); nothing otherwise."""
+    first, tags = aggregates(scale).get(name, (None, ()))
+    if first is None or not Path(first).is_file():
+        return []  # made in any case
+    listed = Path(covered_runs(scale, name))
+    runs = "\n".join(str(t) for t in tags) + "\n"
+    text = listed.read_text() if listed.is_file() else None
+    if text is not None and text.split() == runs.split():
+        return []
+    state = f"{text}\0{runs}\0{Path(first).stat().st_mtime_ns}".encode()
+    return [f"{SCRATCH}/{scale}/covered_runs/{name}-{hashlib.sha256(state).hexdigest()[:12]}.changed"]
+
+
+# The aggregate rules' shell ends with it: the runs it read (its --runs), written once it succeeded.
+RECORD = " && printf '%s\\n' {params.runs} > {output.record}"
+
+
 def targets(scale):
-    names = config["targets"].get(scale, config["targets"]["default"])
-    return run_targets(scale) + [AGGREGATE_OUTPUTS[name](scale)[0] for name in names if name in AGGREGATE_OUTPUTS
-                                 and (name != "claims" or has_claims(scale))] + sweep_targets(scale, names)
+    outputs = aggregates(scale)
+    return (run_targets(scale) + [first for first, _ in outputs.values()]
+            + [p for name in outputs for p in coverage(scale, name)])

@@ -52,10 +52,11 @@ rule sweep_score:
         "--results {RESULTS}/{wildcards.scale} --precision {params.precision} --device {config[device]} --quiet > {log} 2>&1"
 
 
-def pair_rule_inputs(models):
+def pair_rule_inputs(name, models):
     def inputs(w):
         tags = runs_of(w.scale, w.set, models)
-        return {"runs": run_inputs(w.scale, tags), "scores": sweep_scores(w.scale, tags)}
+        return {"runs": run_inputs(w.scale, tags), "scores": sweep_scores(w.scale, tags),
+                "changed": coverage(w.scale, f"{name}_{w.set}")}
 
     return inputs
 
@@ -67,9 +68,10 @@ def pair_outputs(prefix):
 
 rule sweep_gaps:
     input:
-        unpack(pair_rule_inputs(("A0", "A1"))),
+        unpack(pair_rule_inputs("sweep", ("A0", "A1"))),
     output:
         pair_outputs(""),
+        record=covered_runs("{scale}", "sweep_{set}"),
     params:
         runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0", "A1"))),
         code=sources(*SWEEP_CODE),
@@ -77,14 +79,15 @@ rule sweep_gaps:
     localrule: True
     shell:
         "{PYTHON} -m rgbdvs sweep pair --scale {wildcards.scale} --set {wildcards.set} --results {RESULTS}/{wildcards.scale} "
-        "--runs {params.runs}"
+        "--runs {params.runs}" + RECORD
 
 
 rule sweep_arms:
     input:
-        unpack(pair_rule_inputs(("A0-classmean", "A1-classmean"))),
+        unpack(pair_rule_inputs("sweep_arms", ("A0-classmean", "A1-classmean"))),
     output:
         pair_outputs("arms_"),
+        record=covered_runs("{scale}", "sweep_arms_{set}"),
     params:
         runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0-classmean", "A1-classmean"))),
         code=sources(*SWEEP_CODE),
@@ -92,14 +95,15 @@ rule sweep_arms:
     localrule: True
     shell:
         "{PYTHON} -m rgbdvs sweep pair --pair arms_ --scale {wildcards.scale} --set {wildcards.set} "
-        "--results {RESULTS}/{wildcards.scale} --runs {params.runs}"
+        "--results {RESULTS}/{wildcards.scale} --runs {params.runs}" + RECORD
 
 
 def dark_pair_inputs(w):
     tags = runs_of(w.scale, w.set, ("A0", "A1"))
     baseline = get_scale(w.scale).baseline
     return {"runs": run_inputs(w.scale, tags), "scores": sweep_scores(w.scale, tags),
-            "baseline": [ancient(p) for p in sweep_scores(baseline, tags)]}
+            "baseline": [ancient(p) for p in sweep_scores(baseline, tags)],
+            "changed": coverage(w.scale, f"dark_pair_{w.set}")}
 
 
 rule dark_pair:
@@ -109,6 +113,7 @@ rule dark_pair:
         [f"{RESULTS}/{{scale}}/sweep/{{set}}_dark_pair_{what}.csv" for what in ("time_of_day", "night_light", "snr", "read_noise")],
         f"{RESULTS}/{{scale}}/sweep/{{set}}_dark_pair.png",
         f"{RESULTS}/{{scale}}/sweep/{{set}}_dark_pair_read_noise.png",
+        record=covered_runs("{scale}", "dark_pair_{set}"),
     params:
         runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0", "A1"))),
         baseline=lambda w: f"{RESULTS}/{get_scale(w.scale).baseline}",
@@ -117,7 +122,7 @@ rule dark_pair:
     threads: config["threads"]
     shell:
         "{PYTHON} -m rgbdvs sweep dark-pair --scale {wildcards.scale} --set {wildcards.set} "
-        "--results {RESULTS}/{wildcards.scale} --baseline-results {params.baseline} --runs {params.runs}"
+        "--results {RESULTS}/{wildcards.scale} --baseline-results {params.baseline} --runs {params.runs}" + RECORD
 
 
 # The sweep's DVS ablations: A1 and the class-mean A1 arm on the sweep set intact and with their
@@ -129,11 +134,13 @@ def sweep_ablation_of(scale, tag):
 
 
 def sweep_ablate_inputs(w):
-    """The run, and the sweep set unless its model's table is there and reads committed runs only
-    (then nothing asks for the ablation, and a sweep set made for another job starts none)."""
+    """The run, and the sweep set unless its model's table is there, made from the runs it reads now,
+    all committed (then nothing asks for the ablation, and a sweep set made for another job starts none)."""
     tag, key = tag_of(w), f"{SCRATCH}/{w.scale}/sweep/{w.set}/sweep_key.json"
+    tags = runs_of(w.scale, w.set, (w.model,))
     table = ablation_outputs(f"{RESULTS}/{w.scale}/sweep", w.set, w.model)[0]
-    done = Path(table).is_file() and all_committed(w.scale, runs_of(w.scale, w.set, (w.model,)))
+    done = (Path(table).is_file() and all_committed(w.scale, tags)
+            and not coverage(w.scale, f"{ABLATION_TABLES[w.model]}_{w.set}"))
     return {"run": run_inputs(w.scale, [tag]), "sweep": scratch_inputs([key], done)}
 
 
@@ -160,15 +167,20 @@ rule sweep_ablate:
         "--results {RESULTS}/{wildcards.scale} --ablations {params.ablations} --device {config[device]} --quiet > {log} 2>&1"
 
 
+# each model's table, by its rule's name
+ABLATION_TABLES = {"A1": "sweep_ablation", CLASSMEAN_ARM: "sweep_class_ablation"}
+
+
 def sweep_ablation_rule(model):
     def inputs(w):
         tags = runs_of(w.scale, w.set, (model,))
-        return {"runs": run_inputs(w.scale, tags), "ablations": [sweep_ablation_of(w.scale, t) for t in tags]}
+        return {"runs": run_inputs(w.scale, tags), "ablations": [sweep_ablation_of(w.scale, t) for t in tags],
+                "changed": coverage(w.scale, f"{ABLATION_TABLES[model]}_{w.set}")}
 
     return inputs
 
 
-for _model, _name in (("A1", "sweep_ablation"), (CLASSMEAN_ARM, "sweep_class_ablation")):
+for _model, _name in ABLATION_TABLES.items():
 
     rule:
         name:
@@ -177,6 +189,7 @@ for _model, _name in (("A1", "sweep_ablation"), (CLASSMEAN_ARM, "sweep_class_abl
             unpack(sweep_ablation_rule(_model)),
         output:
             [str(p) for p in ablation_outputs(f"{RESULTS}/{{scale}}/sweep", "{set}", _model)],
+            record=covered_runs("{scale}", f"{_name}_{{set}}"),
         params:
             runs=lambda w, model=_model: runs_arg(w.scale, runs_of(w.scale, w.set, (model,))),
             ablations=lambda w: f"{SCRATCH}/{w.scale}/sweep/ablation",
@@ -186,4 +199,4 @@ for _model, _name in (("A1", "sweep_ablation"), (CLASSMEAN_ARM, "sweep_class_abl
         threads: config["threads"]
         shell:
             "{PYTHON} -m rgbdvs sweep ablation --scale {wildcards.scale} --set {wildcards.set} --model {params.model} "
-            "--results {RESULTS}/{wildcards.scale} --ablations {params.ablations} --runs {params.runs}"
+            "--results {RESULTS}/{wildcards.scale} --ablations {params.ablations} --runs {params.runs}" + RECORD
