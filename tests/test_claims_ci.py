@@ -361,5 +361,8 @@ def test_the_pre_registered_thin_object_rows_follow_the_one_seed_rule_and_decide
     assert primary["claim"] == "A1 segments poles better than A0, both with the class-mean Dice (both sets, pre-registered primary)"
     three = claim_rows(_with_arms(both, seeds=3, pole_gap=20), n_boot=50, seed=0)
     primary = three[three["claim"].str.contains("pre-registered primary")].iloc[0]
+    assert primary["verdict"] == "held (interim: 3 of 4 seeds)" and primary["ci_low"] > 0
+    four = claim_rows(_with_arms(both, seeds=4, pole_gap=20), n_boot=50, seed=0)
+    primary = four[four["claim"].str.contains("pre-registered primary")].iloc[0]
     assert primary["verdict"] == "held" and primary["ci_low"] > 0 and primary["estimate"] == pytest.approx(0.2, abs=0.02)
     assert primary["bound_text"].startswith("A1-classmean's advantage < 0.2")

@@ -75,9 +75,25 @@ def _seeded(effect: float, sd: float, seeds: int, seed: int) -> pd.DataFrame:
 
 @pytest.mark.parametrize("effect, expected", [(0.10, "held"), (-0.10, "refuted")])
 def test_a_clear_effect_is_decided_in_its_direction(effect, expected):
-    frame = thin.analyse(_seeded(effect, 0.01, 3, seed=1)).set_index("endpoint")
+    frame = thin.analyse(_seeded(effect, 0.01, thin.DESIGN_SEEDS, seed=1)).set_index("endpoint")
     assert frame.loc["pole IoU", "verdict"] == expected
     assert (frame.loc["pole IoU", "lower_bound"] > 0) == (effect > 0)
+
+
+@pytest.mark.parametrize("seeds, expected", [(2, "held (interim: 2 of 4 seeds)"), (3, "held (interim: 3 of 4 seeds)"),
+                                             (4, "held"), (5, "held")])
+def test_a_verdict_before_the_designs_runs_reads_as_an_interim_look(seeds, expected):
+    frame = thin.analyse(_seeded(0.10, 0.01, seeds, seed=1)).set_index("endpoint")
+    assert frame.loc["pole IoU", "verdict"] == expected
+
+
+def test_one_short_cell_makes_the_look_interim():
+    values = _seeded(0.10, 0.01, thin.DESIGN_SEEDS, seed=1)
+    short = values[~((values["set"] == "B") & (values["model"] == thin.ARMS[1]) & (values["run_seed"] == 3))]
+    frame = thin.analyse(short).set_index("endpoint")
+    assert frame.loc["pole IoU", "min_seeds"] == 3
+    assert frame.loc["pole IoU", "verdict"] == "held (interim: 3 of 4 seeds)"
+    assert thin.interim("undecided", 3) == "undecided"
 
 
 def test_one_seed_of_an_arm_is_undecided_however_large_the_gap():

@@ -426,7 +426,7 @@ def _thin_object_rows(inputs: _Inputs, sets: list[str]) -> list[dict]:
     """The pre-registered thin-object endpoints (``rgbdvs.analysis.thin_objects``: both sets pooled with the set
     a fixed effect) under this module's rules: one run of an arm on a set gives "undecided (one
     seed)"; the primary endpoint is decided by its interval, a secondary one needs its Holm-adjusted
-    p below the level as well."""
+    p below the level as well; with fewer runs than the design's a verdict reads as an interim look."""
     from rgbdvs.analysis import thin_objects
 
     fused, plain = thin_objects.ARMS
@@ -455,6 +455,7 @@ def _thin_object_rows(inputs: _Inputs, sets: list[str]) -> list[dict]:
         decided = seed_verdict(interval, claim)
         if not end.primary and decided["verdict"] in ("held", "refuted") and not end.p_adjusted < thin_objects.ALPHA:
             decided["verdict"] = "undecided"
+        decided["verdict"] = thin_objects.interim(decided["verdict"], end.min_seeds)
         rows.append({**row, "ci_low": end.ci_low, "ci_high": end.ci_high, **decided, "note": note})
     return rows
 

@@ -16,7 +16,11 @@ seeing the runs it decides):
 - secondary endpoints: the pedestrian and vehicle gaps and the pole gap over night test samples
   only, each by the same model, their p-values Holm-adjusted as one family of three;
 - a verdict needs at least ``MIN_SEEDS`` runs of each arm on each set; with fewer the row reads
-  "undecided (one seed)" whatever its p-value, as every other comparison of the package.
+  "undecided (one seed)" whatever its p-value, as every other comparison of the package;
+- the design is ``DESIGN_SEEDS`` runs of each arm on each set (seeds 0-3), the size its power was
+  planned for. The test is run again as each seed lands, and every such look is another chance of a
+  false verdict, so one reached with fewer runs reads as an interim look ("held (interim: 3 of 4
+  seeds)"); only the design's runs decide at α.
 """
 
 from __future__ import annotations
@@ -31,12 +35,13 @@ import pandas as pd
 
 from rgbdvs.analysis.welch import holm, t_cdf, t_quantile  # noqa: F401 (holm: part of this module's API)
 
-__all__ = ["ARMS", "ALPHA", "ENDPOINTS", "MIN_SEEDS", "Endpoint", "analyse", "holm", "pooled_gap",
-           "power", "read_committed_arms", "run_values"]
+__all__ = ["ARMS", "ALPHA", "DESIGN_SEEDS", "ENDPOINTS", "MIN_SEEDS", "Endpoint", "analyse", "holm", "interim",
+           "pooled_gap", "power", "read_committed_arms", "run_values"]
 
 ARMS = ("A1-classmean", "A0-classmean")  # (fused, RGB only): the gap is fused − RGB only
 ALPHA = 0.05
 MIN_SEEDS = 2
+DESIGN_SEEDS = 4
 
 
 @dataclass(frozen=True)
@@ -135,6 +140,14 @@ def analyse(table: pd.DataFrame) -> pd.DataFrame:
     return frame
 
 
+def interim(verdict: str, min_seeds: int) -> str:
+    """``verdict`` as it reads where the fewest runs of an arm on a set, ``min_seeds``, are fewer
+    than the design's: a held or refuted claim is then an interim look."""
+    if verdict in ("held", "refuted") and min_seeds < DESIGN_SEEDS:
+        return f"{verdict} (interim: {min_seeds} of {DESIGN_SEEDS} seeds)"
+    return verdict
+
+
 def _verdict(row) -> str:
     if row.min_seeds < MIN_SEEDS:
         return "undecided (one seed)"
@@ -142,7 +155,7 @@ def _verdict(row) -> str:
         return "undecided"
     if row.p_adjusted >= ALPHA:
         return "undecided"
-    return "held" if row.estimate > 0 else "refuted"
+    return interim("held" if row.estimate > 0 else "refuted", row.min_seeds)
 
 
 def power(*, effect: float, sd: float, seeds_per_cell: int, n_sets: int = 2, n_sim: int = 20_000,
