@@ -238,7 +238,7 @@ SCALES: dict[str, Scale] = {
         wnet_precision="fp32",
         fps_repeats=50,
         dvs_source="carla",
-        # the thin-object comparison (rgbdvs.analysis.thin_objects): seeds 0-4 of each arm are planned;
+        # the thin-object comparison (rgbdvs.analysis.thin_objects): seeds 0-3 of each arm are its design;
         # listed here are those trained, so that the workflow's target is what results/converged holds
         classmean_seeds={"A/A0-classmean": (0, 1, 2), "A/A1-classmean": (0, 1, 2),
                          "B/A0-classmean": (0, 1, 2, 3), "B/A1-classmean": (0, 1, 2)},
