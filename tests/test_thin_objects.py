@@ -94,6 +94,10 @@ def test_one_short_cell_makes_the_look_interim():
     assert frame.loc["pole IoU", "min_seeds"] == 3
     assert frame.loc["pole IoU", "verdict"] == "held (interim: 3 of 4 seeds)"
     assert thin.interim("undecided", 3) == "undecided"
+    from rgbdvs.analysis.claims import is_verdict
+
+    assert is_verdict(thin.interim("held", 3)) and is_verdict(thin.interim("refuted", 2))
+    assert not is_verdict("held (interim)")
 
 
 def test_one_seed_of_an_arm_is_undecided_however_large_the_gap():

@@ -34,6 +34,7 @@ ordering is never sold as a finding.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -166,8 +167,10 @@ CI_VERDICTS = VERDICTS  # "not tested: <why>" besides these (``is_verdict``)
 
 
 def is_verdict(text: str) -> bool:
-    """Whether ``text`` is one of the comparative claims' verdicts (VERDICTS, or "not tested: <why>")."""
-    return text in VERDICTS or text.startswith(f"{NOT_TESTED}: ")
+    """Whether ``text`` is one of the comparative claims' verdicts (VERDICTS, "not tested: <why>", or a
+    pre-registered comparison's interim look, ``thin_objects.interim``)."""
+    return (text in VERDICTS or text.startswith(f"{NOT_TESTED}: ")
+            or re.fullmatch(r"(held|refuted) \(interim: \d+ of \d+ seeds\)", text) is not None)
 
 
 @dataclass(frozen=True)
