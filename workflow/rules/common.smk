@@ -232,6 +232,16 @@ def ablated_runs(scale):
     return [t for t in planned_runs(scale) if t.model in ABLATED_MODELS]
 
 
+# The models each set's sweep output reads, by its target in config (rules/sweep.smk).
+SET_MODELS = {"sweep": ("A0", "A1"), "sweep_arms": ("A0-classmean", "A1-classmean"), "dark_pair": ("A0", "A1"),
+              "sweep_ablation": ("A1",), "sweep_class_ablation": (CLASSMEAN_ARM,)}
+
+
+def set_runs(scale, name, set_name):
+    """The runs of set ``set_name`` that its sweep output ``name`` (a key of SET_MODELS) reads."""
+    return runs_of(scale, set_name, SET_MODELS[name])
+
+
 @functools.cache
 def aggregates(scale):
     """The aggregate outputs the scale's target builds (config targets): {name: (first output, the
@@ -244,16 +254,16 @@ def aggregates(scale):
             tags = {"figure3": figure3_runs, "figure4": figure4_runs}.get(name, planned_runs)(scale)
             out[name] = (AGGREGATE_OUTPUTS[name](scale)[0], tags)
     sweep = f"{RESULTS}/{scale}/sweep"
-    per_set = {"sweep": (("A0", "A1"), lambda s: f"{sweep}/{s}_gaps_snr.csv"),
-               "sweep_arms": (("A0-classmean", "A1-classmean"), lambda s: f"{sweep}/{s}_arms_gaps_snr.csv"),
-               "sweep_ablation": (("A1",), lambda s: str(ablation_outputs(sweep, s, "A1")[0])),
-               "sweep_class_ablation": ((CLASSMEAN_ARM,), lambda s: str(ablation_outputs(sweep, s, CLASSMEAN_ARM)[0]))}
+    firsts = {"sweep": lambda s: f"{sweep}/{s}_gaps_snr.csv",
+              "sweep_arms": lambda s: f"{sweep}/{s}_arms_gaps_snr.csv",
+              "sweep_ablation": lambda s: str(ablation_outputs(sweep, s, "A1")[0]),
+              "sweep_class_ablation": lambda s: str(ablation_outputs(sweep, s, CLASSMEAN_ARM)[0])}
     if get_scale(scale).baseline:
-        per_set["dark_pair"] = (("A0", "A1"), lambda s: f"{sweep}/{s}_dark_pair_time_of_day.csv")
-    for name, (models, first) in per_set.items():
+        firsts["dark_pair"] = lambda s: f"{sweep}/{s}_dark_pair_time_of_day.csv"
+    for name, first in firsts.items():
         if name in names:
-            for s in pair_sets(scale, models):
-                out[f"{name}_{s}"] = (first(s), runs_of(scale, s, models))
+            for s in pair_sets(scale, SET_MODELS[name]):
+                out[f"{name}_{s}"] = (first(s), set_runs(scale, name, s))
     if "ablation" in names and ablated_runs(scale):
         out["ablation"] = (f"{RESULTS}/{scale}/ablation.csv", ablated_runs(scale))
     return out

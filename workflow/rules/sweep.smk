@@ -52,9 +52,9 @@ rule sweep_score:
         "--results {RESULTS}/{wildcards.scale} --precision {params.precision} --device {config[device]} --quiet > {log} 2>&1"
 
 
-def pair_rule_inputs(name, models):
+def pair_rule_inputs(name):
     def inputs(w):
-        tags = runs_of(w.scale, w.set, models)
+        tags = set_runs(w.scale, name, w.set)
         return {"runs": run_inputs(w.scale, tags), "scores": sweep_scores(w.scale, tags),
                 "changed": coverage(w.scale, f"{name}_{w.set}")}
 
@@ -68,12 +68,12 @@ def pair_outputs(prefix):
 
 rule sweep_gaps:
     input:
-        unpack(pair_rule_inputs("sweep", ("A0", "A1"))),
+        unpack(pair_rule_inputs("sweep")),
     output:
         pair_outputs(""),
         record=covered_runs("{scale}", "sweep_{set}"),
     params:
-        runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0", "A1"))),
+        runs=lambda w: runs_arg(w.scale, set_runs(w.scale, "sweep", w.set)),
         code=sources(*SWEEP_CODE),
         scale=lambda w: scale_settings(w.scale),
     localrule: True
@@ -84,12 +84,12 @@ rule sweep_gaps:
 
 rule sweep_arms:
     input:
-        unpack(pair_rule_inputs("sweep_arms", ("A0-classmean", "A1-classmean"))),
+        unpack(pair_rule_inputs("sweep_arms")),
     output:
         pair_outputs("arms_"),
         record=covered_runs("{scale}", "sweep_arms_{set}"),
     params:
-        runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0-classmean", "A1-classmean"))),
+        runs=lambda w: runs_arg(w.scale, set_runs(w.scale, "sweep_arms", w.set)),
         code=sources(*SWEEP_CODE),
         scale=lambda w: scale_settings(w.scale),
     localrule: True
@@ -99,7 +99,7 @@ rule sweep_arms:
 
 
 def dark_pair_inputs(w):
-    tags = runs_of(w.scale, w.set, ("A0", "A1"))
+    tags = set_runs(w.scale, "dark_pair", w.set)
     baseline = get_scale(w.scale).baseline
     return {"runs": run_inputs(w.scale, tags), "scores": sweep_scores(w.scale, tags),
             "baseline": [ancient(p) for p in sweep_scores(baseline, tags)],
@@ -115,7 +115,7 @@ rule dark_pair:
         f"{RESULTS}/{{scale}}/sweep/{{set}}_dark_pair_read_noise.png",
         record=covered_runs("{scale}", "dark_pair_{set}"),
     params:
-        runs=lambda w: runs_arg(w.scale, runs_of(w.scale, w.set, ("A0", "A1"))),
+        runs=lambda w: runs_arg(w.scale, set_runs(w.scale, "dark_pair", w.set)),
         baseline=lambda w: f"{RESULTS}/{get_scale(w.scale).baseline}",
         code=sources(*SWEEP_CODE),
         scale=lambda w: scale_settings(w.scale),
@@ -167,8 +167,8 @@ rule sweep_ablate:
         "--results {RESULTS}/{wildcards.scale} --ablations {params.ablations} --device {config[device]} --quiet > {log} 2>&1"
 
 
-# each model's table, by its rule's name
-ABLATION_TABLES = {"A1": "sweep_ablation", CLASSMEAN_ARM: "sweep_class_ablation"}
+# each ablated model's table, by its rule's name
+ABLATION_TABLES = {SET_MODELS[name][0]: name for name in ("sweep_ablation", "sweep_class_ablation")}
 
 
 def sweep_ablation_rule(model):
