@@ -34,7 +34,6 @@ ordering is never sold as a finding.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -42,7 +41,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rgbdvs.analysis import stats
+from rgbdvs.analysis import stats, thin_objects
 from rgbdvs.constants import CLASSMEAN_ARMS, WNET_SGD_ARM, WNET_ZEROHEAD_ARM
 from rgbdvs.analysis.welch import (permutation_p, pooled_welch, seeds_for_power, t_cdf, tost_margin, upper_bound,
                           welch_half_width, welch_interval, welch_power)
@@ -169,8 +168,7 @@ CI_VERDICTS = VERDICTS  # "not tested: <why>" besides these (``is_verdict``)
 def is_verdict(text: str) -> bool:
     """Whether ``text`` is one of the comparative claims' verdicts (VERDICTS, "not tested: <why>", or a
     pre-registered comparison's interim look, ``thin_objects.interim``)."""
-    return (text in VERDICTS or text.startswith(f"{NOT_TESTED}: ")
-            or re.fullmatch(r"(held|refuted) \(interim: \d+ of \d+ seeds\)", text) is not None)
+    return text in VERDICTS or text.startswith(f"{NOT_TESTED}: ") or thin_objects.is_interim(text)
 
 
 @dataclass(frozen=True)
@@ -430,8 +428,6 @@ def _thin_object_rows(inputs: _Inputs, sets: list[str]) -> list[dict]:
     a fixed effect) under this module's rules: one run of an arm on a set gives "undecided (one
     seed)"; the primary endpoint is decided by its interval, a secondary one needs its Holm-adjusted
     p below the level as well; with fewer runs than the design's a verdict reads as an interim look."""
-    from rgbdvs.analysis import thin_objects
-
     fused, plain = thin_objects.ARMS
     if not sets or any(_misfit(inputs.train_tm, s, Claim("", fused, plain, "", "IoU", "positive")) for s in sets):
         return []

@@ -26,6 +26,7 @@ seeing the runs it decides):
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -36,7 +37,7 @@ import pandas as pd
 from rgbdvs.analysis.welch import holm, t_cdf, t_quantile  # noqa: F401 (holm: part of this module's API)
 
 __all__ = ["ARMS", "ALPHA", "DESIGN_SEEDS", "ENDPOINTS", "MIN_SEEDS", "Endpoint", "analyse", "holm", "interim",
-           "pooled_gap", "power", "read_committed_arms", "run_values"]
+           "is_interim", "pooled_gap", "power", "read_committed_arms", "run_values"]
 
 ARMS = ("A1-classmean", "A0-classmean")  # (fused, RGB only): the gap is fused − RGB only
 ALPHA = 0.05
@@ -140,12 +141,20 @@ def analyse(table: pd.DataFrame) -> pd.DataFrame:
     return frame
 
 
+INTERIM = re.compile(r"(held|refuted) \(interim: \d+ of \d+ seeds\)")  # what ``interim`` writes
+
+
 def interim(verdict: str, min_seeds: int) -> str:
     """``verdict`` as it reads where the fewest runs of an arm on a set, ``min_seeds``, are fewer
     than the design's: a held or refuted claim is then an interim look."""
     if verdict in ("held", "refuted") and min_seeds < DESIGN_SEEDS:
         return f"{verdict} (interim: {min_seeds} of {DESIGN_SEEDS} seeds)"
     return verdict
+
+
+def is_interim(text: str) -> bool:
+    """Whether ``text`` is a verdict ``interim`` marked as an interim look."""
+    return INTERIM.fullmatch(text) is not None
 
 
 def _verdict(row) -> str:
