@@ -240,7 +240,7 @@ SCALES: dict[str, Scale] = {
         dvs_source="carla",
         # the thin-object comparison (rgbdvs.analysis.thin_objects): seeds 0-3 of each arm are its design;
         # listed here are those trained, so that the workflow's target is what results/converged holds
-        classmean_seeds={"A/A0-classmean": (0, 1, 2, 3), "A/A1-classmean": (0, 1, 2),
+        classmean_seeds={"A/A0-classmean": (0, 1, 2, 3), "A/A1-classmean": (0, 1, 2, 3),
                          "B/A0-classmean": (0, 1, 2, 3), "B/A1-classmean": (0, 1, 2, 3)},
         sweep_samples=1000,
         # W-Net by A0/A1's recipe (44 s per epoch at batch 16 in the recipe search, fp32): to the paper's
