@@ -366,3 +366,23 @@ def test_the_pre_registered_thin_object_rows_follow_the_one_seed_rule_and_decide
     primary = four[four["claim"].str.contains("pre-registered primary")].iloc[0]
     assert primary["verdict"] == "held" and primary["ci_low"] > 0 and primary["estimate"] == pytest.approx(0.2, abs=0.02)
     assert primary["bound_text"].startswith("A1-classmean's advantage < 0.2")
+
+
+def test_a_one_sided_bound_below_zero_does_not_decide_a_secondary_that_holm_leaves_undecided():
+    # vehicle intersections (of 100) 20 + (-2, -1, 1, 2) for the A1 arm's seeds and 1.8 more for the A0 arm's:
+    # residual SD sqrt(40 / 13), t = -1.8 / (1.754 * sqrt(1/4)) = -2.05 on 13 df, two-sided p = 0.061 >= 0.05
+    # while the one-sided 95 % bound, -0.018 + 1.771 * 0.00877 = -0.0025, lies below zero
+    both = pd.concat([_seeded(rng=1), _seeded(rng=2, set_name="B")])
+    table = _with_arms(both, seeds=4, pole_gap=20)
+    offsets = np.array([-2.0, -1.0, 1.0, 2.0])
+    arm = table["model"].isin(["A0-classmean", "A1-classmean"])
+    inter = 20 + offsets[table["run_seed"].clip(0, 3)] + np.where(table["model"] == "A0-classmean", 1.8, 0.0)
+    table["inter_vehicle"] = table["inter_vehicle"].astype(float)
+    table.loc[arm, "inter_vehicle"] = inter[arm]
+    table.loc[arm, "iou_vehicle"] = inter[arm] / 100
+    rows = claim_rows(table, n_boot=50, seed=0)
+    vehicle = rows[rows["claim"].str.contains("vehicles better than A0, both with the class-mean Dice \\(both")].iloc[0]
+    assert vehicle["estimate"] == pytest.approx(-0.018)
+    assert vehicle["p"] == pytest.approx(0.061, abs=0.002) and vehicle["ci_high"] > 0
+    assert vehicle["verdict"] == "undecided"
+    assert vehicle["bound_text"] == "A1-classmean's advantage < −0.0025 IoU, 95 %"

@@ -426,8 +426,8 @@ def _pooled_tm_row(inputs: _Inputs, sets: list[str]) -> list[dict]:
 def _thin_object_rows(inputs: _Inputs, sets: list[str]) -> list[dict]:
     """The pre-registered thin-object endpoints (``rgbdvs.analysis.thin_objects``: both sets pooled with the set
     a fixed effect) under this module's rules: one run of an arm on a set gives "undecided (one
-    seed)"; the primary endpoint is decided by its interval, a secondary one needs its Holm-adjusted
-    p below the level as well; with fewer runs than the design's a verdict reads as an interim look."""
+    seed)"; otherwise the verdict is ``thin_objects.analyse``'s (two-sided, a secondary by its
+    Holm-adjusted p; with fewer runs than the design's it reads as an interim look)."""
     fused, plain = thin_objects.ARMS
     if not sets or any(_misfit(inputs.train_tm, s, Claim("", fused, plain, "", "IoU", "positive")) for s in sets):
         return []
@@ -451,10 +451,9 @@ def _thin_object_rows(inputs: _Inputs, sets: list[str]) -> list[dict]:
             continue
         interval = {"difference": end.estimate, "ci_low": end.ci_low, "ci_high": end.ci_high, "se": end.se,
                     "df": end.df}
-        decided = seed_verdict(interval, claim)
-        if not end.primary and decided["verdict"] in ("held", "refuted") and not end.p_adjusted < thin_objects.ALPHA:
-            decided["verdict"] = "undecided"
-        decided["verdict"] = thin_objects.interim(decided["verdict"], end.min_seeds)
+        # the bound and its wording are this module's; the verdict is the pre-registered two-sided
+        # (Holm-adjusted for a secondary) test's, so that a one-sided bound alone cannot decide it
+        decided = {**seed_verdict(interval, claim), "verdict": end.verdict}
         rows.append({**row, "ci_low": end.ci_low, "ci_high": end.ci_high, **decided, "note": note})
     return rows
 
